@@ -1,0 +1,38 @@
+# Two environments: .venv (Python 3.11, the ML stack) and .venv-sim (Python 3.9,
+# phyre 0.2.2). Every target creates what it needs, idempotently.
+PYTHON ?= python3.11
+VENV := .venv
+BIN := $(VENV)/bin
+# torch and torchvision from the local wheel store where there is one (pip's
+# configured find-links/index); never let an install pick a multi-GB build by itself.
+TORCH := torch==2.14.1 torchvision==0.29.1
+export LFID_HOME ?= $(CURDIR)/.lfid
+export LFID_SIM_VENV ?= $(CURDIR)/.venv-sim
+PYTEST_ARGS ?=
+
+.PHONY: setup demo test test-slow bench clean
+setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
+
+$(VENV)/.installed: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(BIN)/pip install --quiet --disable-pip-version-check $(TORCH)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev]'
+	touch $@
+
+$(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed
+	$(BIN)/lfid setup
+
+demo: setup
+	$(BIN)/lfid showcase
+
+test: setup
+	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+
+test-slow: setup
+	$(BIN)/python -m pytest $(PYTEST_ARGS)
+
+bench: setup
+	$(BIN)/python benchmarks/bench_simulator.py
+
+clean:
+	rm -rf $(VENV) $(LFID_SIM_VENV) $(LFID_HOME)

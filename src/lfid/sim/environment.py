@@ -1,0 +1,183 @@
+"""The simulator environment: a Python 3.9 venv holding phyre 0.2.2.
+
+PHYRE 0.2.2 ships wheels for CPython <= 3.9 only, so it cannot live in the main
+(3.11) environment. ``setup_sim_env`` finds a 3.9 interpreter, makes the venv,
+installs phyre, verifies it by simulating one action through a real worker and
+records the versions in ``<venv>/lfid-sim.json``. It is idempotent: a venv whose
+record matches the wanted requirements is left alone.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import shutil
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Optional
+
+from lfid.errors import LfidError
+
+SIM_PYTHON_VERSION = (3, 9)
+SIM_REQUIREMENTS = ("phyre==0.2.2", "numpy<1.24")
+RECORD_NAME = "lfid-sim.json"
+HOW_TO_GET_PYTHON39 = (
+    "install one with `uv python install 3.9` or `pyenv install 3.9`, "
+    "or point $LFID_SIM_PYTHON at a Python 3.9 executable"
+)
+
+
+class SimEnvironmentError(LfidError):
+    """The simulator environment is missing or broken."""
+
+
+def _python_version(executable: str) -> Optional[tuple[int, int]]:
+    """(major, minor) of an interpreter, or None where it does not run
+    (a pyenv shim for a version that is not active exits non-zero)."""
+    try:
+        out = subprocess.run(
+            [executable, "-c", "import sys; print('%d %d' % sys.version_info[:2])"],
+            capture_output=True, text=True, timeout=30, check=True)
+        major, minor = out.stdout.split()
+        return int(major), int(minor)
+    except (OSError, subprocess.SubprocessError, ValueError):
+        return None
+
+
+def _pyenv_candidates() -> list[str]:
+    pyenv = shutil.which("pyenv")
+    roots = []
+    if pyenv:
+        try:
+            roots.append(subprocess.run([pyenv, "root"], capture_output=True, text=True,
+                                        timeout=30, check=True).stdout.strip())
+        except (OSError, subprocess.SubprocessError):
+            pass
+    if os.environ.get("PYENV_ROOT"):
+        roots.append(os.environ["PYENV_ROOT"])
+    roots.append(str(Path.home() / ".pyenv"))
+    found = []
+    for root in dict.fromkeys(roots):
+        versions = Path(root) / "versions"
+        if versions.is_dir():
+            # Newest 3.9.x first.
+            for version in sorted(versions.glob("3.9*"), key=lambda p: p.name, reverse=True):
+                found.append(str(version / "bin" / "python3.9"))
+    return found
+
+
+def _uv_candidate() -> list[str]:
+    uv = shutil.which("uv")
+    if not uv:
+        return []
+    try:
+        out = subprocess.run([uv, "python", "find", "3.9"], capture_output=True, text=True,
+                             timeout=60, check=True)
+        return [out.stdout.strip()] if out.stdout.strip() else []
+    except (OSError, subprocess.SubprocessError):
+        return []
+
+
+def find_python39() -> str:
+    """A working Python 3.9 interpreter: ``$LFID_SIM_PYTHON``, then ``python3.9``
+    on PATH, then pyenv's versions, then ``uv python find 3.9``."""
+    explicit = os.environ.get("LFID_SIM_PYTHON")
+    if explicit:
+        if _python_version(explicit) != SIM_PYTHON_VERSION:
+            raise SimEnvironmentError(
+                f"$LFID_SIM_PYTHON={explicit} is not a working Python 3.9; "
+                f"point it at one or unset it, or {HOW_TO_GET_PYTHON39}.")
+        return explicit
+    candidates = [c for c in [shutil.which("python3.9")] if c]
+    candidates += _pyenv_candidates()
+    for candidate in candidates:
+        if _python_version(candidate) == SIM_PYTHON_VERSION:
+            return candidate
+    for candidate in _uv_candidate():  # last: `uv python find` may be slow
+        if _python_version(candidate) == SIM_PYTHON_VERSION:
+            return candidate
+    raise SimEnvironmentError(
+        f"No Python 3.9 interpreter found (PHYRE 0.2.2 needs one); {HOW_TO_GET_PYTHON39}.")
+
+
+def venv_python(venv: Path) -> Path:
+    return Path(venv) / "bin" / "python"
+
+
+def load_record(venv: Path) -> Optional[dict]:
+    """The record ``setup_sim_env`` wrote, or None where there is none."""
+    path = Path(venv) / RECORD_NAME
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def require_sim_python(venv: Path) -> Path:
+    """The simulator venv's interpreter; a clear error where setup has not run."""
+    python = venv_python(venv)
+    if not python.exists() or load_record(venv) is None:
+        raise SimEnvironmentError(
+            f"The simulator environment at {venv} is missing or incomplete; "
+            f"run `lfid setup` (or `make setup`) to create it.")
+    return python
+
+
+def setup_sim_env(venv: Path, force: bool = False,
+                  log: Callable[[str], None] = print) -> dict:
+    """Create (or verify) the simulator venv and return its record.
+
+    Args:
+        venv: where the venv lives.
+        force: rebuild even where a matching record exists.
+        log: where progress lines go.
+    """
+    venv = Path(venv).absolute()
+    record = load_record(venv)
+    if (not force and record is not None and venv_python(venv).exists()
+            and record.get("requirements") == list(SIM_REQUIREMENTS)):
+        log(f"simulator environment ok: {venv} (phyre {record['phyre']}, "
+            f"Python {record['python']})")
+        return record
+
+    python39 = find_python39()
+    log(f"creating the simulator environment at {venv} with {python39}")
+    (venv / RECORD_NAME).unlink(missing_ok=True)
+    _run([python39, "-m", "venv", "--clear", str(venv)], "create the venv")
+    _run([str(venv_python(venv)), "-m", "pip", "install", "--quiet",
+          "--disable-pip-version-check", *SIM_REQUIREMENTS], "install phyre")
+
+    from lfid.sim.pool import SimulatorPool  # here: the pool needs the venv made above
+
+    started = time.perf_counter()
+    with SimulatorPool(num_workers=1, venv=venv, require_record=False) as pool:
+        versions = pool.versions()
+        status = pool.verify_one_action()
+    record = {
+        "python": versions["python"],
+        "phyre": versions["phyre"],
+        "numpy": versions["numpy"],
+        "requirements": list(SIM_REQUIREMENTS),
+        "interpreter": python39,
+        "verified_status": status,
+        "verify_seconds": round(time.perf_counter() - started, 2),
+        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "main_python": "%d.%d.%d" % sys.version_info[:3],
+    }
+    tmp = venv / (RECORD_NAME + ".tmp")
+    tmp.write_text(json.dumps(record, indent=2) + "\n")
+    tmp.replace(venv / RECORD_NAME)
+    log(f"simulator environment ready: phyre {record['phyre']}, numpy {record['numpy']}, "
+        f"Python {record['python']}; one action simulated (status {status})")
+    return record
+
+
+def _run(command: list[str], what: str) -> None:
+    result = subprocess.run(command, capture_output=True, text=True)
+    if result.returncode != 0:
+        tail = (result.stderr or result.stdout).strip().splitlines()[-5:]
+        raise SimEnvironmentError(
+            f"Could not {what} ({' '.join(command[:3])} ... exited {result.returncode}): "
+            + " | ".join(tail))

@@ -1,0 +1,524 @@
+"""SimulatorPool: PHYRE behind a process boundary, for the main environment.
+
+The pool starts N worker processes under the simulator venv's Python 3.9 (see
+``worker.py``) and talks to them over pipes (``protocol.py``). Every method
+takes pairs: ``task_ids[i]`` goes with ``actions[i]``. A request is checked in
+this process first (unknown task id, action outside [0,1]^3, wrong shape), then
+cut into order-preserving chunks that go to whichever worker is idle, and the
+answers are put back together in order.
+
+A worker that dies (kill -9, segfault) or stays silent past ``timeout_s`` is
+killed, restarted, and its chunk retried once; a second failure raises
+SimulatorError naming the task and action the worker was simulating (each
+worker writes its position into a small shared file before every pair).
+Workers load tasks lazily, on first use. The pool is a context manager; its
+workers are also stopped at interpreter exit and die with this process (Linux
+parent-death signal), so no simulator is ever left behind.
+
+The pool is not thread-safe: use one per thread.
+"""
+
+from __future__ import annotations
+
+import atexit
+import collections
+import io
+import itertools
+import math
+import os
+import select
+import shutil
+import signal
+import subprocess
+import tempfile
+import time
+import weakref
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from lfid.errors import SimulatorError
+from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.sim import protocol
+from lfid.sim.environment import require_sim_python, venv_python
+
+WORKER_SCRIPT = Path(__file__).with_name("worker.py")
+SCENE_SIZE = 256
+# Chunk sizes per op: small enough to spread work over workers and to bound
+# the reply size (a rollout is up to 17 frames of 64 KiB), large enough that
+# the per-message cost vanishes next to simulation (~1.3 ms a pair).
+MAX_CHUNK = {"statuses": 256, "first_frames": 128, "rollouts": 24, "initial_scenes": 64}
+CHUNKS_PER_WORKER = 4
+STATUS_NAMES = {-1: "unsolved", 0: "invalid", 1: "solved"}
+
+
+@dataclass(frozen=True)
+class FirstFrames:
+    """First frames of (task, action) pairs, with the red ball drawn in.
+
+    frames: uint8 (N, 256, 256) colour indices, row 0 at the bottom of the
+        scene; all zeros where the action is invalid.
+    valid: bool (N,), False where PHYRE calls the action INVALID_INPUT.
+    """
+
+    frames: np.ndarray
+    valid: np.ndarray
+
+
+@dataclass(frozen=True)
+class Rollouts:
+    """Simulated rollouts of (task, action) pairs.
+
+    statuses: int8 (N,), -1 unsolved, 0 invalid, 1 solved.
+    frames: N uint8 arrays (T_i, 256, 256), one frame every ``stride`` steps
+        (stride 60 = one per simulated second) from the first; T_i = 0 for an
+        invalid action. Unsolved runs give 17 frames at stride 60, solved 7-15.
+    """
+
+    statuses: np.ndarray
+    frames: list
+
+
+@dataclass
+class _Chunk:
+    start: int
+    stop: int
+    failures: int = 0
+
+
+class _WorkerProcess:
+    """One simulator worker process and its pipes."""
+
+    _spawned = itertools.count()
+
+    def __init__(self, python: Path, workdir: Path, slot: int):
+        # A fresh file per process: the old one may still be mapped.
+        serial = next(self._spawned)
+        self.progress_path = workdir / f"progress-{slot}-{serial}.bin"
+        self.log_path = workdir / f"worker-{slot}.log"
+        np.zeros(2, np.int64).tofile(self.progress_path)
+        self.progress = np.memmap(self.progress_path, dtype=np.int64, mode="r", shape=(2,))
+        env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
+        env["PYTHONUNBUFFERED"] = "1"
+        self._log = open(self.log_path, "ab")
+        self.process = subprocess.Popen(
+            [str(python), "-s", str(WORKER_SCRIPT), "--progress", str(self.progress_path)],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
+            bufsize=0, env=env, cwd=str(WORKER_SCRIPT.parent))
+        # stdin buffered (whole writes), stdout raw (select() sees all unread bytes)
+        self.stdin = io.BufferedWriter(self.process.stdin)
+        self.stdout = self.process.stdout
+        self.pid = self.process.pid
+
+    def fileno(self) -> int:
+        return self.stdout.fileno()
+
+    def send(self, header: dict, arrays: Optional[dict] = None) -> None:
+        protocol.write_message(self.stdin, header, arrays)
+
+    def receive(self) -> tuple[dict, dict]:
+        return protocol.read_message(self.stdout)
+
+    def position(self, request_id: int) -> Optional[int]:
+        """Index (within its chunk) of the pair the worker was last simulating
+        for ``request_id``, or None where it had not started that request."""
+        if int(self.progress[0]) != request_id:
+            return None
+        return int(self.progress[1])
+
+    def log_tail(self, lines: int = 5) -> str:
+        try:
+            text = self.log_path.read_text(errors="replace").strip().splitlines()
+        except OSError:
+            return ""
+        return " | ".join(text[-lines:])
+
+    def kill(self) -> None:
+        if self.process.poll() is None:
+            self.process.kill()
+        self._close()
+
+    def stop(self, grace_s: float = 2.0) -> None:
+        """Ask the worker to exit; kill it if it does not within ``grace_s``."""
+        if self.process.poll() is None:
+            try:
+                self.send({"op": "exit", "id": -1})
+                self.process.wait(timeout=grace_s)
+            except (OSError, ValueError, subprocess.TimeoutExpired):
+                self.process.kill()
+        self._close()
+
+    def _close(self) -> None:
+        for stream in (self.stdin, self.stdout, self._log):
+            try:
+                stream.close()
+            except OSError:
+                pass
+        try:
+            self.process.wait(timeout=5)
+        except subprocess.TimeoutExpired:
+            pass
+
+
+def _shutdown(workers: dict, workdir: Path) -> None:
+    """Stop every worker and remove the work directory (also run at exit)."""
+    for worker in list(workers.values()):
+        worker.stop()
+    workers.clear()
+    shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _default_num_workers() -> int:
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:
+        return os.cpu_count() or 1
+
+
+class SimulatorPool:
+    """PHYRE's ball tier served by ``num_workers`` simulator processes.
+
+    Args:
+        num_workers: worker processes; default: the cores this process may use.
+        venv: the simulator venv (default ``$LFID_SIM_VENV`` or the lfid home's).
+        cache_dir: where task lists and folds are cached (default lfid home's).
+        timeout_s: seconds a worker may take for one chunk before it counts as
+            hung (killed, restarted, chunk retried once).
+        require_record: False only while ``lfid setup`` verifies a fresh venv.
+    """
+
+    def __init__(self, num_workers: Optional[int] = None, venv: Optional[Path] = None,
+                 cache_dir: Optional[Path] = None, timeout_s: float = 300.0,
+                 require_record: bool = True):
+        if num_workers is None:
+            num_workers = _default_num_workers()
+        if not isinstance(num_workers, int) or num_workers < 1:
+            raise ValueError(f"num_workers must be a positive integer, got {num_workers!r}")
+        if not timeout_s > 0:
+            raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
+        self.num_workers = num_workers
+        self.venv = (Path(venv) if venv is not None else default_sim_venv()).absolute()
+        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+        self.timeout_s = float(timeout_s)
+        self._python = require_sim_python(self.venv) if require_record else venv_python(self.venv)
+        if not self._python.exists():
+            raise SimulatorError(f"No simulator interpreter at {self._python}; run `lfid setup`.")
+        self._workdir = Path(tempfile.mkdtemp(prefix="lfid-sim-"))
+        self._workers: dict[int, _WorkerProcess] = {}  # slot -> worker
+        self._request_id = 0
+        self._known_tasks: Optional[frozenset] = None
+        self._closed = False
+        self._finalizer = weakref.finalize(self, _shutdown, self._workers, self._workdir)
+        atexit.register(self._finalizer)
+
+    # --- lifecycle
+
+    def __enter__(self) -> "SimulatorPool":
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        """Stop all workers; the pool cannot be used afterwards."""
+        self._closed = True
+        self._finalizer()
+
+    def worker_pids(self) -> list[int]:
+        """Process ids of the running workers (started lazily)."""
+        return [w.pid for w in self._workers.values() if w.process.poll() is None]
+
+    # --- public API
+
+    def versions(self) -> dict:
+        """Versions the simulator environment reports: python, phyre, numpy."""
+        header, _ = self._single({"op": "hello"})
+        return {k: header[k] for k in ("python", "phyre", "numpy")}
+
+    def statuses(self, task_ids: Sequence[str], actions) -> np.ndarray:
+        """int8 (N,) statuses: -1 unsolved, 0 invalid, 1 solved."""
+        task_ids, actions = self._check_pairs(task_ids, actions)
+        parts = self._map("statuses", task_ids, actions, {})
+        return _concat([p["statuses"] for p in parts], np.int8, (0,))
+
+    def first_frames(self, task_ids: Sequence[str], actions) -> FirstFrames:
+        """First frames with the red ball drawn in, equal to
+        ``simulate_action(...).images[0]``, without simulating the rollout."""
+        task_ids, actions = self._check_pairs(task_ids, actions)
+        parts = self._map("first_frames", task_ids, actions, {})
+        return FirstFrames(
+            frames=_concat([p["frames"] for p in parts], np.uint8, (0, SCENE_SIZE, SCENE_SIZE)),
+            valid=_concat([p["valid"] for p in parts], np.bool_, (0,)))
+
+    def rollouts(self, task_ids: Sequence[str], actions, stride: int = 60,
+                 max_frames: Optional[int] = None) -> Rollouts:
+        """Statuses and frames every ``stride`` simulator steps (60 = 1 s),
+        at most ``max_frames`` frames per rollout."""
+        if not isinstance(stride, (int, np.integer)) or stride < 1:
+            raise SimulatorError(f"stride must be a positive integer, got {stride!r}.")
+        if max_frames is not None and (not isinstance(max_frames, (int, np.integer))
+                                       or max_frames < 1):
+            raise SimulatorError(
+                f"max_frames must be a positive integer or None, got {max_frames!r}.")
+        task_ids, actions = self._check_pairs(task_ids, actions)
+        extra = {"stride": int(stride),
+                 "max_frames": None if max_frames is None else int(max_frames)}
+        statuses, frames = [], []
+        for part in self._map("rollouts", task_ids, actions, extra):
+            statuses.append(part["statuses"])
+            frames.extend(np.split(part["frames"], np.cumsum(part["lengths"])[:-1]))
+        return Rollouts(statuses=_concat(statuses, np.int8, (0,)), frames=frames)
+
+    def initial_scenes(self, task_ids: Sequence[str]) -> np.ndarray:
+        """uint8 (N, 256, 256) initial scenes (no ball), row 0 at the bottom."""
+        task_ids = self._check_task_ids(task_ids)
+        parts = self._map("initial_scenes", task_ids, None, {})
+        return _concat([p["scenes"] for p in parts], np.uint8, (0, SCENE_SIZE, SCENE_SIZE))
+
+    def templates(self, task_ids: Sequence[str]) -> list[str]:
+        """The template id ('00000' .. '00024') of each task."""
+        from lfid.tasks import template_of
+
+        return [template_of(t) for t in self._check_task_ids(task_ids)]
+
+    def phyre_fold(self, eval_setup: str, fold: int) -> dict:
+        """phyre.get_fold computed in a worker (slow: prefer lfid.tasks.get_fold,
+        which caches it): {'train': [...], 'dev': [...], 'test': [...]}."""
+        header, _ = self._single({"op": "fold", "eval_setup": eval_setup, "fold": int(fold)})
+        return {k: header[k] for k in ("train", "dev", "test")}
+
+    def phyre_standard_actions(self, count: int, seed: int = 42) -> np.ndarray:
+        """The standard action list as phyre itself samples it (float32 (count, 3));
+        lfid.tasks.standard_actions computes the same list without phyre."""
+        _, arrays = self._single({"op": "standard_actions", "count": int(count), "seed": seed})
+        return arrays["actions"]
+
+    def verify_one_action(self) -> int:
+        """Simulate one valid action on one task; returns its status (setup's check)."""
+        from lfid.tasks import standard_actions
+
+        task_id = sorted(self.known_task_ids())[0]
+        return int(self.statuses([task_id], standard_actions(1))[0])
+
+    def known_task_ids(self) -> frozenset:
+        """All task ids of PHYRE's ball tier (cached on disk by lfid.tasks)."""
+        if self._known_tasks is None:
+            from lfid.tasks import all_task_ids
+
+            self._known_tasks = frozenset(all_task_ids(self.cache_dir, pool=self))
+        return self._known_tasks
+
+    # --- validation (in this process, before anything is sent)
+
+    def _check_task_ids(self, task_ids) -> list[str]:
+        if isinstance(task_ids, str):
+            raise SimulatorError(
+                f"task_ids must be a sequence of task ids, not the single string {task_ids!r}; "
+                f"wrap it in a list.")
+        task_ids = list(task_ids)
+        known = self.known_task_ids()
+        for i, task_id in enumerate(task_ids):
+            if task_id not in known:
+                raise SimulatorError(
+                    f"Unknown task id {task_id!r} at index {i}; PHYRE ball-tier ids look like "
+                    f"'00000:001' (template:task), see lfid.tasks.all_task_ids().")
+        return task_ids
+
+    def _check_pairs(self, task_ids, actions) -> tuple[list[str], np.ndarray]:
+        task_ids = self._check_task_ids(task_ids)
+        try:
+            actions = np.asarray(actions)
+        except (TypeError, ValueError) as error:
+            raise SimulatorError(f"actions must be an (N, 3) array of floats: {error}.")
+        if actions.dtype not in (np.float32, np.float64):
+            if not (np.issubdtype(actions.dtype, np.number) or actions.size == 0):
+                raise SimulatorError(
+                    f"actions must be an (N, 3) array of floats, got dtype {actions.dtype}.")
+            actions = actions.astype(np.float64)
+        if actions.ndim != 2 or actions.shape[1] != 3:
+            raise SimulatorError(
+                f"actions must have shape (N, 3) (x, y, radius in [0, 1]), got {actions.shape}.")
+        if len(actions) != len(task_ids):
+            raise SimulatorError(
+                f"{len(task_ids)} task ids but {len(actions)} actions; pass one action per "
+                f"task id (task_ids[i] goes with actions[i]).")
+        outside = ~(np.isfinite(actions).all(axis=1)
+                    & (actions >= 0).all(axis=1) & (actions <= 1).all(axis=1))
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise SimulatorError(
+                f"Action {i} ({actions[i].tolist()}) is outside [0, 1]^3; ball actions are "
+                f"(x, y, radius) scaled to [0, 1].")
+        return task_ids, np.ascontiguousarray(actions)
+
+    # --- dispatch
+
+    def _next_id(self) -> int:
+        self._request_id += 1
+        return self._request_id
+
+    def _spawn(self, slot: int) -> _WorkerProcess:
+        worker = _WorkerProcess(self._python, self._workdir, slot)
+        self._workers[slot] = worker
+        return worker
+
+    def _ensure_workers(self) -> None:
+        if self._closed:
+            raise SimulatorError("This SimulatorPool is closed; make a new one.")
+        fresh = [self._spawn(slot) for slot in range(self.num_workers)
+                 if slot not in self._workers or self._workers[slot].process.poll() is not None]
+        for worker in fresh:  # started side by side above; greet each
+            self._handshake(worker)
+
+    def _handshake(self, worker: _WorkerProcess) -> None:
+        request_id = self._next_id()
+        try:
+            worker.send({"op": "hello", "id": request_id})
+            header = self._await_reply(worker, request_id, time.monotonic() + self.timeout_s)
+        except (OSError, protocol.ProtocolError, TimeoutError) as error:
+            worker.kill()
+            raise SimulatorError(
+                f"A simulator worker failed to start ({error}); its log says: "
+                f"{worker.log_tail() or 'nothing'}. Check the simulator environment with "
+                f"`lfid setup`.") from None
+        if not header[0].get("ok"):
+            raise SimulatorError(f"A simulator worker failed to start: {header[0].get('error')}")
+
+    def _await_reply(self, worker, request_id, deadline):
+        while True:
+            remaining = deadline - time.monotonic()
+            if remaining <= 0:
+                raise TimeoutError(f"no answer within {self.timeout_s:g} s")
+            readable, _, _ = select.select([worker], [], [], remaining)
+            if readable:
+                header, arrays = worker.receive()
+                if header.get("id") == request_id:
+                    return header, arrays
+
+    def _single(self, header: dict) -> tuple[dict, dict]:
+        """Send one request to the first worker (with the same restart rule)."""
+        self._ensure_workers()
+        for attempt in range(2):
+            worker = self._workers[0]
+            request_id = self._next_id()
+            try:
+                worker.send(dict(header, id=request_id))
+                reply, arrays = self._await_reply(worker, request_id,
+                                                  time.monotonic() + self.timeout_s)
+            except (OSError, protocol.ProtocolError, TimeoutError) as error:
+                worker.kill()
+                self._handshake(self._spawn(0))
+                if attempt:
+                    raise SimulatorError(
+                        f"The simulator worker failed twice on {header['op']!r}: {error}.")
+                continue
+            if not reply.get("ok"):
+                raise SimulatorError(f"The simulator failed on {header['op']!r}: {reply['error']}")
+            return reply, arrays
+        raise AssertionError("unreachable")
+
+    def _map(self, op: str, task_ids: list[str], actions: Optional[np.ndarray],
+             extra: dict) -> list[dict]:
+        """Run ``op`` over all pairs in order-preserving chunks; returns the
+        chunks' reply arrays in order."""
+        n = len(task_ids)
+        if n == 0:
+            return []
+        self._ensure_workers()
+        size = max(1, min(MAX_CHUNK[op], math.ceil(n / (self.num_workers * CHUNKS_PER_WORKER))))
+        pending = collections.deque(_Chunk(s, min(s + size, n)) for s in range(0, n, size))
+        order = {id(c): i for i, c in enumerate(pending)}
+        results: list[Optional[dict]] = [None] * len(pending)
+        in_flight: dict[int, tuple[_Chunk, int, float]] = {}  # slot -> chunk, id, deadline
+
+        def send(slot: int, chunk: _Chunk) -> None:
+            request_id = self._next_id()
+            header = dict(extra, op=op, id=request_id, task_ids=task_ids[chunk.start:chunk.stop])
+            arrays = {} if actions is None else {"actions": actions[chunk.start:chunk.stop]}
+            in_flight[slot] = (chunk, request_id, time.monotonic() + self.timeout_s)
+            try:
+                self._workers[slot].send(header, arrays)
+            except OSError:
+                pass  # a dead worker: found by the select below as EOF
+
+        def fail(slot: int, reason: str) -> None:
+            chunk, request_id, _ = in_flight.pop(slot)
+            worker = self._workers[slot]
+            index = chunk.start + (worker.position(request_id) or 0)
+            log = worker.log_tail()
+            worker.kill()
+            self._handshake(self._spawn(slot))
+            chunk.failures += 1
+            if chunk.failures > 1:
+                self._abort(in_flight)
+                raise SimulatorError(
+                    f"A simulator worker {reason} twice while simulating task "
+                    f"{task_ids[index]!r}" + ("" if actions is None else
+                                             f" with action {actions[index].tolist()}")
+                    + (f" (worker log: {log})" if log else "") + ".")
+            pending.appendleft(chunk)
+
+        try:
+            while pending or in_flight:
+                for slot in self._workers:
+                    if slot not in in_flight and pending:
+                        send(slot, pending.popleft())
+                now = time.monotonic()
+                wait = max(0.0, min(deadline for _, _, deadline in in_flight.values()) - now)
+                slots = list(in_flight)
+                readable, _, _ = select.select([self._workers[s] for s in slots], [], [], wait)
+                ready = {w.pid for w in readable}
+                for slot in slots:
+                    chunk, request_id, deadline = in_flight[slot]
+                    worker = self._workers[slot]
+                    if worker.pid in ready:
+                        try:
+                            header, arrays = worker.receive()
+                        except protocol.ProtocolError:
+                            code = worker.process.poll()
+                            fail(slot, "died" if code is None else
+                                 f"died ({_describe_exit(code)})")
+                            continue
+                        if header.get("id") != request_id:
+                            continue  # a stale answer from an aborted call
+                        if not header.get("ok"):
+                            index = chunk.start + int(header.get("index", 0))
+                            in_flight.pop(slot)
+                            self._abort(in_flight)
+                            raise SimulatorError(
+                                f"PHYRE failed on task {task_ids[index]!r}"
+                                + ("" if actions is None else
+                                   f" with action {actions[index].tolist()}")
+                                + f": {header.get('error')}")
+                        in_flight.pop(slot)
+                        results[order[id(chunk)]] = arrays
+                    elif time.monotonic() >= deadline:
+                        fail(slot, f"hung (no answer within {self.timeout_s:g} s)")
+        except KeyboardInterrupt:
+            self._abort(in_flight)
+            raise
+        return results  # type: ignore[return-value]
+
+    def _abort(self, in_flight: dict) -> None:
+        """Kill workers that still owe an answer to an abandoned call; they are
+        restarted on the next request."""
+        for slot in list(in_flight):
+            self._workers[slot].kill()
+            in_flight.pop(slot)
+
+
+def _describe_exit(code: int) -> str:
+    if code < 0:
+        try:
+            return f"signal {signal.Signals(-code).name}"
+        except ValueError:
+            return f"signal {-code}"
+    return f"exit code {code}"
+
+
+def _concat(parts: list, dtype, empty_shape: tuple) -> np.ndarray:
+    if not parts:
+        return np.zeros(empty_shape, dtype)
+    return np.concatenate(parts).astype(dtype, copy=False)

@@ -1,0 +1,200 @@
+"""Simulator worker: the only program in lfid that imports ``phyre``.
+
+It runs under the simulator venv's Python 3.9 (``lfid setup`` makes it), so it
+must stay Python 3.9 syntax and import only the standard library, numpy, phyre
+and its sibling ``protocol.py``; nothing from the main environment.
+
+It reads framed requests (see ``protocol.py``) on stdin and answers each on the
+original stdout. Anything else that writes to fd 1 (phyre, native code) is sent
+to stderr instead, so it cannot corrupt the protocol. Before each simulated pair
+it writes (request id, pair index) into a small shared file, so that when the
+worker dies the pool knows which pair it was simulating.
+
+Usage: python worker.py --progress FILE
+"""
+
+import argparse
+import ctypes
+import os
+import signal
+import sys
+import traceback
+
+import numpy as np
+
+import protocol
+
+phyre = None  # imported in main(), after stdout is protected
+
+TIER = "ball"
+SCENE_SIZE = 256
+
+
+class Worker(object):
+    """Holds phyre state: the task dump (loaded on first need) and one
+    single-task ActionSimulator per task that a request has named."""
+
+    def __init__(self, progress):
+        self.progress = progress
+        self._task_dict = None
+        self._simulators = {}
+        self._mapper = phyre.action_mappers.SingleBallActionMapper()
+
+    def _simulator(self, task_id):
+        simulator = self._simulators.get(task_id)
+        if simulator is None:
+            if self._task_dict is None:
+                self._task_dict = phyre.loader.load_compiled_task_dict()
+            task = self._task_dict.get(task_id)
+            if task is None:
+                raise KeyError("unknown task id %r" % (task_id,))
+            simulator = phyre.action_simulator.ActionSimulator([task], TIER)
+            self._simulators[task_id] = simulator
+        return simulator
+
+    def _mark(self, request_id, index):
+        self.progress[0] = request_id
+        self.progress[1] = index
+
+    # --- ops: each takes (request id, header, arrays) and returns (header, arrays)
+
+    def op_hello(self, request_id, header, arrays):
+        import importlib.metadata as metadata
+
+        return {
+            "python": "%d.%d.%d" % sys.version_info[:3],
+            "phyre": metadata.version("phyre"),
+            "numpy": np.__version__,
+            "pid": os.getpid(),
+        }, {}
+
+    def op_fold(self, request_id, header, arrays):
+        train, dev, test = phyre.get_fold(header["eval_setup"], int(header["fold"]))
+        return {"train": list(train), "dev": list(dev), "test": list(test)}, {}
+
+    def op_standard_actions(self, request_id, header, arrays):
+        rng = np.random.RandomState(int(header["seed"]))
+        actions = [self._mapper.sample(rng=rng) for _ in range(int(header["count"]))]
+        return {}, {"actions": np.asarray(actions, dtype=np.float32).reshape(-1, 3)}
+
+    def op_initial_scenes(self, request_id, header, arrays):
+        scenes = np.zeros((len(header["task_ids"]), SCENE_SIZE, SCENE_SIZE), np.uint8)
+        for i, task_id in enumerate(header["task_ids"]):
+            self._mark(request_id, i)
+            scenes[i] = self._simulator(task_id).initial_scenes[0]
+        return {}, {"scenes": scenes}
+
+    def op_statuses(self, request_id, header, arrays):
+        task_ids, actions = header["task_ids"], arrays["actions"]
+        statuses = np.zeros(len(task_ids), np.int8)
+        for i, task_id in enumerate(task_ids):
+            self._mark(request_id, i)
+            simulation = self._simulator(task_id).simulate_action(
+                0, actions[i], need_images=False)
+            statuses[i] = int(simulation.status)
+        return {}, {"statuses": statuses}
+
+    def op_first_frames(self, request_id, header, arrays):
+        # The fast path: one simulator step with images gives exactly
+        # simulate_action(...).images[0] and the same validity verdict
+        # (the 'occluded' flag), without simulating the whole rollout.
+        task_ids, actions = header["task_ids"], arrays["actions"]
+        frames = np.zeros((len(task_ids), SCENE_SIZE, SCENE_SIZE), np.uint8)
+        valid = np.zeros(len(task_ids), np.bool_)
+        for i, task_id in enumerate(task_ids):
+            self._mark(request_id, i)
+            simulator = self._simulator(task_id)
+            user_input, is_valid = simulator._action_mapper.action_to_user_input(actions[i])
+            if not is_valid:
+                continue
+            _, occluded, images, _ = phyre.simulator.magic_ponies(
+                simulator._serialized[0], user_input, steps=1, stride=1,
+                keep_space_around_bodies=simulator._action_mapper.KEEP_SPACE_AROUND_BODIES,
+                need_images=True)
+            if occluded:
+                continue
+            frames[i] = images[0]
+            valid[i] = True
+        return {}, {"frames": frames, "valid": valid}
+
+    def op_rollouts(self, request_id, header, arrays):
+        task_ids, actions = header["task_ids"], arrays["actions"]
+        stride = int(header["stride"])
+        max_frames = header.get("max_frames")
+        statuses = np.zeros(len(task_ids), np.int8)
+        lengths = np.zeros(len(task_ids), np.int32)
+        pieces = []
+        for i, task_id in enumerate(task_ids):
+            self._mark(request_id, i)
+            simulation = self._simulator(task_id).simulate_action(
+                0, actions[i], need_images=True, stride=stride)
+            statuses[i] = int(simulation.status)
+            if simulation.images is not None:
+                images = simulation.images
+                if max_frames is not None:
+                    images = images[:int(max_frames)]
+                pieces.append(images.astype(np.uint8, copy=False))
+                lengths[i] = len(images)
+        if pieces:
+            frames = np.concatenate(pieces)
+        else:
+            frames = np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
+
+
+def _die_with_parent():
+    """Ask Linux to SIGKILL this worker when the pool's process dies, so that a
+    killed pool never leaves simulators behind. A no-op elsewhere."""
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        pr_set_pdeathsig = 1
+        libc.prctl(pr_set_pdeathsig, signal.SIGKILL)
+    except (OSError, AttributeError):
+        pass
+
+
+def main():
+    parser = argparse.ArgumentParser()
+    parser.add_argument("--progress", required=True)
+    args = parser.parse_args()
+
+    _die_with_parent()
+    # Keep the real stdout for the protocol; send everything else to stderr.
+    protocol_out = os.fdopen(os.dup(1), "wb")
+    os.dup2(2, 1)
+    sys.stdout = sys.stderr
+    requests = sys.stdin.buffer
+
+    global phyre
+    import phyre as phyre_module
+
+    phyre = phyre_module
+
+    progress = np.memmap(args.progress, dtype=np.int64, mode="r+", shape=(2,))
+    worker = Worker(progress)
+    while True:
+        try:
+            header, arrays = protocol.read_message(requests)
+        except protocol.StreamClosed:
+            return 0
+        op = header.get("op")
+        request_id = int(header.get("id", 0))
+        if op == "exit":
+            protocol.write_message(protocol_out, {"id": request_id, "ok": True})
+            return 0
+        handler = getattr(worker, "op_" + str(op), None)
+        try:
+            if handler is None:
+                raise ValueError("unknown op %r" % (op,))
+            reply, reply_arrays = handler(request_id, header, arrays)
+            reply.update(id=request_id, ok=True)
+        except Exception as error:  # reported to the pool, which raises it
+            reply = {"id": request_id, "ok": False,
+                     "error": "%s: %s" % (type(error).__name__, error),
+                     "index": int(progress[1]), "traceback": traceback.format_exc()}
+            reply_arrays = {}
+        protocol.write_message(protocol_out, reply, reply_arrays)
+
+
+if __name__ == "__main__":
+    sys.exit(main())

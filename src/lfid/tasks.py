@@ -1,0 +1,145 @@
+"""PHYRE-B tasks, eval setups, folds and the standard action list.
+
+``phyre.get_fold`` reloads the whole task dump (8-19 s a call), so folds are
+computed once through the simulator pool and cached as JSON, one file per
+(setup, fold). The standard action list is computed here without phyre, from
+the same random stream phyre's 100k cache uses; a test pins it to phyre's own.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Iterable, Optional
+
+import numpy as np
+
+from lfid.errors import LfidError
+
+if TYPE_CHECKING:
+    from lfid.sim.pool import SimulatorPool
+
+EVAL_SETUPS = ("ball_within_template", "ball_cross_template")
+FOLDS = tuple(range(10))
+STANDARD_ACTION_SEED = 42
+SCENE_SIZE = 256
+# phyre.action_mappers.BallScaler: radius = 2 + a2 * (256 // 8 - 2) pixels.
+MIN_RADIUS, MAX_RADIUS = 2, SCENE_SIZE // 8
+
+
+@dataclass(frozen=True)
+class Fold:
+    """One fold of an eval setup: sorted task ids per split."""
+
+    eval_setup: str
+    fold: int
+    train: tuple
+    dev: tuple
+    test: tuple
+
+    @property
+    def train_and_dev(self) -> tuple:
+        """What the papers train on (train + dev), sorted."""
+        return tuple(sorted(self.train + self.dev))
+
+    def split(self, name: str) -> tuple:
+        """Task ids of 'train', 'dev', 'test' or 'train+dev'."""
+        splits = {"train": self.train, "dev": self.dev, "test": self.test,
+                  "train+dev": self.train_and_dev}
+        if name not in splits:
+            raise LfidError(f"Unknown split {name!r}; choose one of {', '.join(splits)}.")
+        return splits[name]
+
+
+def template_of(task_id: str) -> str:
+    """'00012:345' -> '00012'."""
+    return task_id.split(":")[0]
+
+
+def group_by_template(task_ids: Iterable[str]) -> dict:
+    """template -> list of its task ids, both in sorted order."""
+    groups: dict = {}
+    for task_id in sorted(task_ids):
+        groups.setdefault(template_of(task_id), []).append(task_id)
+    return groups
+
+
+def check_eval_setup(eval_setup: str, fold: int) -> None:
+    if eval_setup not in EVAL_SETUPS:
+        raise LfidError(f"Unknown eval setup {eval_setup!r}; choose one of {', '.join(EVAL_SETUPS)}.")
+    if isinstance(fold, bool) or not isinstance(fold, (int, np.integer)) or fold not in FOLDS:
+        raise LfidError(f"Fold must be an integer from {FOLDS[0]} to {FOLDS[-1]}, got {fold!r}.")
+
+
+def _write_json_atomic(path: Path, payload: dict) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
+    with os.fdopen(fd, "w") as stream:
+        json.dump(payload, stream)
+    os.replace(tmp, path)
+
+
+def _read_json(path: Path) -> Optional[dict]:
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+
+
+def _with_pool(pool: Optional["SimulatorPool"], cache_dir: Path, work):
+    if pool is not None:
+        return work(pool)
+    from lfid.sim.pool import SimulatorPool
+
+    with SimulatorPool(num_workers=1, cache_dir=cache_dir) as own_pool:
+        return work(own_pool)
+
+
+def get_fold(eval_setup: str, fold: int, cache_dir: Path,
+             pool: Optional["SimulatorPool"] = None) -> Fold:
+    """The (train, dev, test) task ids of ``phyre.get_fold(eval_setup, fold)``,
+    cached in ``cache_dir/folds``. ``pool`` computes a missing one (a
+    one-worker pool is started where none is given)."""
+    check_eval_setup(eval_setup, fold)
+    path = Path(cache_dir) / "folds" / f"{eval_setup}-{int(fold)}.json"
+    cached = _read_json(path)
+    if cached is None:
+        splits = _with_pool(pool, cache_dir, lambda p: p.phyre_fold(eval_setup, int(fold)))
+        cached = {"eval_setup": eval_setup, "fold": int(fold), **splits}
+        _write_json_atomic(path, cached)
+    return Fold(eval_setup, int(fold), tuple(cached["train"]), tuple(cached["dev"]),
+                tuple(cached["test"]))
+
+
+def all_task_ids(cache_dir: Path, pool: Optional["SimulatorPool"] = None) -> tuple:
+    """All 2500 PHYRE-B task ids (25 templates x 100), sorted: every fold
+    splits exactly these."""
+    fold = get_fold(EVAL_SETUPS[0], 0, cache_dir, pool)
+    return tuple(sorted(fold.train + fold.dev + fold.test))
+
+
+def standard_actions(count: int, seed: int = STANDARD_ACTION_SEED) -> np.ndarray:
+    """float32 (count, 3): the first ``count`` actions of PHYRE's standard list.
+
+    phyre samples ``rng.uniform(size=3)`` from ``RandomState(seed)`` until the
+    ball lies inside the scene (radius <= x, y <= 256 - radius, in pixels), and
+    its 100k cache stores the float32 cast. Drawing blocks of triples consumes
+    the same stream, so filtering blocks gives the identical list, vectorised.
+    """
+    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
+        raise LfidError(f"The action count must be a non-negative integer, got {count!r}.")
+    rng = np.random.RandomState(seed)
+    kept, have = [], 0
+    while have < count:
+        block = rng.uniform(size=(max(1024, int((count - have) * 1.3)), 3))
+        # Same float64 arithmetic as phyre's BallScaler and _is_inside_scene.
+        x = block[:, 0] * (SCENE_SIZE - 1)
+        y = block[:, 1] * (SCENE_SIZE - 1)
+        r = block[:, 2] * (MAX_RADIUS - MIN_RADIUS) + MIN_RADIUS
+        inside = (r <= x) & (x <= SCENE_SIZE - r) & (r <= y) & (y <= SCENE_SIZE - r)
+        kept.append(block[inside])
+        have += int(inside.sum())
+    return np.concatenate(kept)[:count].astype(np.float32)
