@@ -449,16 +449,21 @@ class SimulatorPool:
             index = chunk.start + (worker.position(request_id) or 0)
             log = worker.log_tail()
             worker.kill()
-            self._handshake(self._spawn(slot))
             chunk.failures += 1
-            if chunk.failures > 1:
-                self._abort(in_flight)
-                raise SimulatorError(
-                    f"A simulator worker {reason} twice while simulating task "
-                    f"{task_ids[index]!r}" + ("" if actions is None else
-                                             f" with action {actions[index].tolist()}")
-                    + (f" (worker log: {log})" if log else "") + ".")
-            pending.appendleft(chunk)
+            if chunk.failures == 1:
+                try:
+                    self._handshake(self._spawn(slot))
+                    pending.appendleft(chunk)
+                    return
+                except SimulatorError:
+                    reason += ", and its replacement failed to start,"
+            else:
+                reason += " twice"
+            self._abort(in_flight)
+            raise SimulatorError(
+                f"A simulator worker {reason} while simulating task {task_ids[index]!r}"
+                + ("" if actions is None else f" with action {actions[index].tolist()}")
+                + (f" (worker log: {log})" if log else "") + ".")
 
         try:
             while pending or in_flight:

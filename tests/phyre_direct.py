@@ -1,0 +1,55 @@
+"""The tests' oracle: plain, public phyre calls, run under the simulator venv's
+Python 3.9 (never through lfid's worker). Reads a JSON request on stdin, writes
+an .npz file of answers.
+
+Request: {"out": path, "task_ids": [...], "actions": [[x, y, r], ...],
+          "stride": 60, "standard_actions": 0, "folds": [[setup, fold], ...]}
+"""
+
+import json
+import sys
+
+import numpy as np
+import phyre
+
+
+def main():
+    request = json.load(sys.stdin)
+    out = {}
+    task_ids = request.get("task_ids", [])
+    if task_ids:
+        unique = sorted(set(task_ids))
+        simulator = phyre.initialize_simulator(unique, "ball")
+        index = {task_id: i for i, task_id in enumerate(unique)}
+        out["initial_scenes"] = simulator.initial_scenes.astype(np.uint8)
+        out["scene_task_ids"] = np.array(unique)
+        actions = np.asarray(request["actions"], dtype=np.float32)
+        statuses, lengths, frames = [], [], []
+        for task_id, action in zip(task_ids, actions):
+            simulation = simulator.simulate_action(
+                index[task_id], action, need_images=True, stride=request.get("stride", 60))
+            statuses.append(int(simulation.status))
+            images = simulation.images if simulation.images is not None else np.zeros(
+                (0, 256, 256), np.uint8)
+            lengths.append(len(images))
+            frames.append(images)
+            status_only = simulator.simulate_action(index[task_id], action, need_images=False)
+            assert int(status_only.status) == statuses[-1]
+        out["statuses"] = np.array(statuses, np.int8)
+        out["lengths"] = np.array(lengths, np.int32)
+        out["frames"] = np.concatenate(frames) if frames else np.zeros((0, 256, 256), np.uint8)
+    count = request.get("standard_actions", 0)
+    if count:
+        rng = np.random.RandomState(42)
+        mapper = phyre.action_mappers.SingleBallActionMapper()
+        out["standard_actions"] = np.array(
+            [mapper.sample(rng=rng) for _ in range(count)], dtype=np.float32)
+    for eval_setup, fold in request.get("folds", []):
+        train, dev, test = phyre.get_fold(eval_setup, fold)
+        for name, ids in (("train", train), ("dev", dev), ("test", test)):
+            out["fold:%s:%d:%s" % (eval_setup, fold, name)] = np.array(ids)
+    np.savez(request["out"], **out)
+
+
+if __name__ == "__main__":
+    main()

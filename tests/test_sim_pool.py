@@ -1,0 +1,107 @@
+"""SimulatorPool against plain phyre calls, on a few tasks of several templates."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from lfid.errors import SimulatorError
+from lfid.sim.pool import SimulatorPool
+from lfid.tasks import standard_actions
+
+
+def _split(truth):
+    return np.split(truth["frames"], np.cumsum(truth["lengths"])[:-1])
+
+
+def test_sample_covers_every_status(sample_truth):
+    # The parity tests below mean something only if all three statuses occur.
+    assert set(np.unique(sample_truth["statuses"])) == {-1, 0, 1}
+
+
+def test_statuses_equal_phyre(pool, sample_pairs, sample_truth):
+    statuses = pool.statuses(*sample_pairs)
+    assert statuses.dtype == np.int8
+    np.testing.assert_array_equal(statuses, sample_truth["statuses"])
+
+
+def test_first_frames_equal_first_image_of_simulate_action(pool, sample_pairs, sample_truth):
+    result = pool.first_frames(*sample_pairs)
+    assert result.frames.dtype == np.uint8 and result.frames.shape == (len(sample_pairs[0]), 256, 256)
+    np.testing.assert_array_equal(result.valid, sample_truth["statuses"] != 0)
+    for frame, valid, images in zip(result.frames, result.valid, _split(sample_truth)):
+        if valid:
+            np.testing.assert_array_equal(frame, images[0])
+            assert (frame == 1).any(), "the red ball is drawn in"
+        else:
+            assert not frame.any()
+
+
+def test_rollouts_equal_phyre(pool, sample_pairs, sample_truth):
+    result = pool.rollouts(*sample_pairs, stride=60)
+    np.testing.assert_array_equal(result.statuses, sample_truth["statuses"])
+    truth = _split(sample_truth)
+    assert len(result.frames) == len(truth)
+    for frames, expected in zip(result.frames, truth):
+        assert frames.dtype == np.uint8
+        np.testing.assert_array_equal(frames, expected)
+
+
+def test_rollouts_max_frames_and_stride(pool, sample_pairs, sample_truth, phyre_direct):
+    task_ids, actions = sample_pairs[0][:12], sample_pairs[1][:12]
+    clipped = pool.rollouts(task_ids, actions, stride=60, max_frames=3)
+    for frames, expected in zip(clipped.frames, _split(sample_truth)[:12]):
+        np.testing.assert_array_equal(frames, expected[:3])
+    fine = pool.rollouts(task_ids, actions, stride=30)
+    truth = phyre_direct(task_ids=task_ids, actions=actions.tolist(), stride=30)
+    for frames, expected in zip(fine.frames, _split(truth)):
+        np.testing.assert_array_equal(frames, expected)
+
+
+def test_initial_scenes_and_templates(pool, sample_truth):
+    task_ids = list(sample_truth["scene_task_ids"])
+    scenes = pool.initial_scenes(task_ids[::-1])
+    assert scenes.dtype == np.uint8
+    np.testing.assert_array_equal(scenes, sample_truth["initial_scenes"][::-1])
+    assert pool.templates(task_ids) == [t.split(":")[0] for t in task_ids]
+
+
+def test_empty_request(pool):
+    assert pool.statuses([], np.zeros((0, 3))).shape == (0,)
+    assert pool.rollouts([], np.zeros((0, 3))).frames == []
+
+
+def test_one_and_many_workers_agree(sim_venv, cache_dir, sample_pairs, sample_truth):
+    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as single:
+        np.testing.assert_array_equal(single.statuses(*sample_pairs), sample_truth["statuses"])
+
+
+def test_standard_actions_equal_phyre_sampler(pool):
+    ours = standard_actions(1000)
+    assert ours.dtype == np.float32 and ours.shape == (1000, 3)
+    np.testing.assert_array_equal(ours, pool.phyre_standard_actions(1000))
+    np.testing.assert_array_equal(standard_actions(7), ours[:7])
+
+
+@pytest.mark.parametrize("bad, message", [
+    ((["99999:999"], [[0.5, 0.5, 0.5]]), "Unknown task id '99999:999'"),
+    (("00000:001", [[0.5, 0.5, 0.5]]), "single string"),
+    ((["00000:001"], [[0.5, 1.5, 0.5]]), "outside [0, 1]^3"),
+    ((["00000:001"], [[0.5, np.nan, 0.5]]), "outside [0, 1]^3"),
+    ((["00000:001"], [[0.5, 0.5]]), "shape (N, 3)"),
+    ((["00000:001", "00000:001"], [[0.5, 0.5, 0.5]]), "2 task ids but 1 actions"),
+    ((["00000:001"], [["a", "b", "c"]]), "array of floats"),
+])
+def test_bad_input_is_rejected_before_anything_is_sent(sim_venv, cache_dir, fold0, bad, message):
+    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as fresh:
+        with pytest.raises(SimulatorError) as error:
+            fresh.statuses(*bad)
+        assert message in str(error.value)
+        assert fresh.worker_pids() == [], "no worker was started for a bad request"
+
+
+def test_bad_rollout_arguments(pool):
+    with pytest.raises(SimulatorError, match="stride"):
+        pool.rollouts(["00000:001"], [[0.5, 0.5, 0.5]], stride=0)
+    with pytest.raises(SimulatorError, match="max_frames"):
+        pool.rollouts(["00000:001"], [[0.5, 0.5, 0.5]], max_frames=0)
