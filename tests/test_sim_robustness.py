@@ -91,14 +91,15 @@ def test_second_failure_names_task_and_action(sim_venv, cache_dir, workload):
 
 
 def test_hung_worker_times_out_and_is_replaced(sim_venv, cache_dir, workload, truth):
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir, timeout_s=3) as pool:
+    # The replacement must load phyre's task dump (~3 s) within the timeout too.
+    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir, timeout_s=8) as pool:
         pool.statuses(workload[0][:1], workload[1][:1])
         (hung,) = pool.worker_pids()
         os.kill(hung, signal.SIGSTOP)
         started = time.monotonic()
-        statuses = pool.statuses(workload[0][:50], workload[1][:50])
-        assert time.monotonic() - started >= 3
-        np.testing.assert_array_equal(statuses, truth[:50])
+        statuses = pool.statuses(workload[0][:20], workload[1][:20])
+        assert time.monotonic() - started >= 8
+        np.testing.assert_array_equal(statuses, truth[:20])
         assert pool.worker_pids() != [hung]
     assert _wait_gone([hung]) == []
 
@@ -120,6 +121,7 @@ _CHILD = textwrap.dedent("""
     pool = SimulatorPool(num_workers=2, venv=Path(sys.argv[1]), cache_dir=Path(sys.argv[2]))
     pool.versions()
     print(" ".join(map(str, pool.worker_pids())), flush=True)
+    print(pool._workdir, flush=True)
     if sys.argv[3] == "hang":
         import time
         time.sleep(600)
@@ -134,8 +136,12 @@ def test_no_worker_outlives_its_pool_process(sim_venv, cache_dir, ending):
                               "hang" if ending == "kill" else "exit"],
                              stdout=subprocess.PIPE, text=True)
     pids = [int(p) for p in child.stdout.readline().split()]
-    assert len(pids) == 2
+    workdir = Path(child.stdout.readline().strip())
+    assert len(pids) == 2 and workdir.is_dir()
     if ending == "kill":
         child.kill()
     child.wait(timeout=30)
     assert _wait_gone(pids) == []
+    if ending == "kill":  # its shared-memory folder is swept by the next pool
+        SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir).close()
+    assert not workdir.exists()

@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import atexit
 import collections
+import fcntl
 import io
 import itertools
 import math
@@ -51,6 +52,13 @@ SCENE_SIZE = 256
 # the per-message cost vanishes next to simulation (~1.3 ms a pair).
 MAX_CHUNK = {"statuses": 256, "first_frames": 128, "rollouts": 24, "initial_scenes": 64}
 CHUNKS_PER_WORKER = 4
+PIPELINE_DEPTH = 2
+# Pipes of 1 MiB instead of Linux's 64 KiB: 16x fewer reads and context
+# switches for frames (a 17-frame rollout is 1.1 MB).
+PIPE_BYTES = 1 << 20
+# Two halves, each holding one reply's large arrays (a rollouts chunk of 24 is
+# at most 24 x 17 frames x 64 KiB = 27 MB); larger replies go through the pipe.
+BULK_AREA_BYTES = 2 * (32 << 20)
 STATUS_NAMES = {-1: "unsolved", 0: "invalid", 1: "solved"}
 
 
@@ -83,6 +91,7 @@ class Rollouts:
 
 @dataclass
 class _Chunk:
+    order: int
     start: int
     stop: int
     failures: int = 0
@@ -98,17 +107,26 @@ class _WorkerProcess:
         serial = next(self._spawned)
         self.progress_path = workdir / f"progress-{slot}-{serial}.bin"
         self.log_path = workdir / f"worker-{slot}.log"
+        self.bulk_path = workdir / f"bulk-{slot}-{serial}.bin"
         np.zeros(2, np.int64).tofile(self.progress_path)
+        protocol.BulkArea.create(self.bulk_path, BULK_AREA_BYTES)
+        self.bulk = protocol.BulkArea(self.bulk_path, writable=False)
         self.progress = np.memmap(self.progress_path, dtype=np.int64, mode="r", shape=(2,))
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
         env["PYTHONUNBUFFERED"] = "1"
         self._log = open(self.log_path, "ab")
         self.process = subprocess.Popen(
-            [str(python), "-s", str(WORKER_SCRIPT), "--progress", str(self.progress_path)],
+            [str(python), "-s", str(WORKER_SCRIPT), "--progress", str(self.progress_path),
+             "--bulk-file", str(self.bulk_path)],
             stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log,
             bufsize=0, env=env, cwd=str(WORKER_SCRIPT.parent))
         # stdin buffered (whole writes), stdout raw (select() sees all unread bytes)
         self.stdin = io.BufferedWriter(self.process.stdin)
+        for pipe in (self.process.stdin, self.process.stdout):
+            try:
+                fcntl.fcntl(pipe.fileno(), fcntl.F_SETPIPE_SZ, PIPE_BYTES)
+            except (OSError, AttributeError):
+                pass  # not Linux, or over /proc/sys/fs/pipe-max-size: keep the default
         self.stdout = self.process.stdout
         self.pid = self.process.pid
 
@@ -119,7 +137,7 @@ class _WorkerProcess:
         protocol.write_message(self.stdin, header, arrays)
 
     def receive(self) -> tuple[dict, dict]:
-        return protocol.read_message(self.stdout)
+        return protocol.read_message(self.stdout, self.bulk)
 
     def position(self, request_id: int) -> Optional[int]:
         """Index (within its chunk) of the pair the worker was last simulating
@@ -151,11 +169,13 @@ class _WorkerProcess:
         self._close()
 
     def _close(self) -> None:
-        for stream in (self.stdin, self.stdout, self._log):
+        for stream in (self.stdin, self.stdout, self._log, self.bulk):
             try:
                 stream.close()
             except OSError:
                 pass
+        for path in (self.bulk_path, self.progress_path):
+            path.unlink(missing_ok=True)
         try:
             self.process.wait(timeout=5)
         except subprocess.TimeoutExpired:
@@ -168,6 +188,23 @@ def _shutdown(workers: dict, workdir: Path) -> None:
         worker.stop()
     workers.clear()
     shutil.rmtree(workdir, ignore_errors=True)
+
+
+def _make_workdir() -> Path:
+    """A private folder for progress files, logs and bulk arrays: in shared
+    memory where there is some, named by this process id so that folders left
+    by a killed process are found and removed by the next pool."""
+    base = Path("/dev/shm")
+    if not (base.is_dir() and os.access(base, os.W_OK)):
+        base = Path(tempfile.gettempdir())
+    for stale in base.glob("lfid-sim-*-*"):
+        try:
+            os.kill(int(stale.name.split("-")[2]), 0)
+        except ProcessLookupError:
+            shutil.rmtree(stale, ignore_errors=True)
+        except (ValueError, PermissionError, IndexError):
+            pass
+    return Path(tempfile.mkdtemp(prefix=f"lfid-sim-{os.getpid()}-", dir=base))
 
 
 def _default_num_workers() -> int:
@@ -205,7 +242,7 @@ class SimulatorPool:
         self._python = require_sim_python(self.venv) if require_record else venv_python(self.venv)
         if not self._python.exists():
             raise SimulatorError(f"No simulator interpreter at {self._python}; run `lfid setup`.")
-        self._workdir = Path(tempfile.mkdtemp(prefix="lfid-sim-"))
+        self._workdir = _make_workdir()
         self._workers: dict[int, _WorkerProcess] = {}  # slot -> worker
         self._request_id = 0
         self._known_tasks: Optional[frozenset] = None
@@ -422,96 +459,108 @@ class SimulatorPool:
     def _map(self, op: str, task_ids: list[str], actions: Optional[np.ndarray],
              extra: dict) -> list[dict]:
         """Run ``op`` over all pairs in order-preserving chunks; returns the
-        chunks' reply arrays in order."""
+        chunks' reply arrays in order.
+
+        Each worker has up to PIPELINE_DEPTH chunks queued, so it starts the
+        next chunk while this process still reads the previous answer.
+        """
         n = len(task_ids)
         if n == 0:
             return []
         self._ensure_workers()
         size = max(1, min(MAX_CHUNK[op], math.ceil(n / (self.num_workers * CHUNKS_PER_WORKER))))
-        pending = collections.deque(_Chunk(s, min(s + size, n)) for s in range(0, n, size))
-        order = {id(c): i for i, c in enumerate(pending)}
+        pending = collections.deque(_Chunk(i, s, min(s + size, n))
+                                    for i, s in enumerate(range(0, n, size)))
         results: list[Optional[dict]] = [None] * len(pending)
-        in_flight: dict[int, tuple[_Chunk, int, float]] = {}  # slot -> chunk, id, deadline
+        # slot -> queue of (chunk, request id) sent to that worker, oldest first;
+        # the oldest is the one being simulated, and its deadline is in `deadlines`.
+        queues: dict[int, collections.deque] = {slot: collections.deque() for slot in self._workers}
+        deadlines: dict[int, float] = {}
 
         def send(slot: int, chunk: _Chunk) -> None:
             request_id = self._next_id()
             header = dict(extra, op=op, id=request_id, task_ids=task_ids[chunk.start:chunk.stop])
             arrays = {} if actions is None else {"actions": actions[chunk.start:chunk.stop]}
-            in_flight[slot] = (chunk, request_id, time.monotonic() + self.timeout_s)
+            if not queues[slot]:
+                deadlines[slot] = time.monotonic() + self.timeout_s
+            queues[slot].append((chunk, request_id))
             try:
                 self._workers[slot].send(header, arrays)
             except OSError:
-                pass  # a dead worker: found by the select below as EOF
+                pass  # a dead worker: the select below sees its EOF
+
+        def describe(chunk: _Chunk, index: int) -> str:
+            return (f"task {task_ids[index]!r}"
+                    + ("" if actions is None else f" with action {actions[index].tolist()}"))
 
         def fail(slot: int, reason: str) -> None:
-            chunk, request_id, _ = in_flight.pop(slot)
+            chunk, request_id = queues[slot][0]
             worker = self._workers[slot]
             index = chunk.start + (worker.position(request_id) or 0)
             log = worker.log_tail()
             worker.kill()
+            # The chunk being simulated counts a failure; the others queued
+            # behind it go back untouched, all in their original order.
+            pending.extendleft(reversed([c for c, _ in queues[slot]]))
+            queues[slot].clear()
             chunk.failures += 1
             if chunk.failures == 1:
                 try:
                     self._handshake(self._spawn(slot))
-                    pending.appendleft(chunk)
                     return
                 except SimulatorError:
                     reason += ", and its replacement failed to start,"
             else:
                 reason += " twice"
-            self._abort(in_flight)
-            raise SimulatorError(
-                f"A simulator worker {reason} while simulating task {task_ids[index]!r}"
-                + ("" if actions is None else f" with action {actions[index].tolist()}")
-                + (f" (worker log: {log})" if log else "") + ".")
+            self._abort(queues)
+            raise SimulatorError(f"A simulator worker {reason} while simulating "
+                                 f"{describe(chunk, index)}"
+                                 + (f" (worker log: {log})" if log else "") + ".")
 
         try:
-            while pending or in_flight:
-                for slot in self._workers:
-                    if slot not in in_flight and pending:
+            while pending or any(queues.values()):
+                for slot, queue in queues.items():
+                    while pending and len(queue) < PIPELINE_DEPTH:
                         send(slot, pending.popleft())
-                now = time.monotonic()
-                wait = max(0.0, min(deadline for _, _, deadline in in_flight.values()) - now)
-                slots = list(in_flight)
-                readable, _, _ = select.select([self._workers[s] for s in slots], [], [], wait)
-                ready = {w.pid for w in readable}
-                for slot in slots:
-                    chunk, request_id, deadline = in_flight[slot]
+                busy = [slot for slot, queue in queues.items() if queue]
+                wait = max(0.0, min(deadlines[slot] for slot in busy) - time.monotonic())
+                readable, _, _ = select.select([self._workers[s] for s in busy], [], [], wait)
+                ready = {worker.pid for worker in readable}
+                for slot in busy:
                     worker = self._workers[slot]
-                    if worker.pid in ready:
-                        try:
-                            header, arrays = worker.receive()
-                        except protocol.ProtocolError:
-                            code = worker.process.poll()
-                            fail(slot, "died" if code is None else
-                                 f"died ({_describe_exit(code)})")
-                            continue
-                        if header.get("id") != request_id:
-                            continue  # a stale answer from an aborted call
-                        if not header.get("ok"):
-                            index = chunk.start + int(header.get("index", 0))
-                            in_flight.pop(slot)
-                            self._abort(in_flight)
-                            raise SimulatorError(
-                                f"PHYRE failed on task {task_ids[index]!r}"
-                                + ("" if actions is None else
-                                   f" with action {actions[index].tolist()}")
-                                + f": {header.get('error')}")
-                        in_flight.pop(slot)
-                        results[order[id(chunk)]] = arrays
-                    elif time.monotonic() >= deadline:
-                        fail(slot, f"hung (no answer within {self.timeout_s:g} s)")
+                    if worker.pid not in ready:
+                        if time.monotonic() >= deadlines[slot]:
+                            fail(slot, f"hung (no answer within {self.timeout_s:g} s)")
+                        continue
+                    try:
+                        header, arrays = worker.receive()
+                    except protocol.ProtocolError:
+                        code = worker.process.poll()
+                        fail(slot, "died" if code is None else f"died ({_describe_exit(code)})")
+                        continue
+                    chunk, request_id = queues[slot][0]
+                    if header.get("id") != request_id:
+                        continue  # a stale answer from an abandoned call
+                    if not header.get("ok"):
+                        index = chunk.start + int(header.get("index", 0))
+                        self._abort(queues)
+                        raise SimulatorError(
+                            f"PHYRE failed on {describe(chunk, index)}: {header.get('error')}")
+                    queues[slot].popleft()
+                    deadlines[slot] = time.monotonic() + self.timeout_s
+                    results[chunk.order] = arrays
         except KeyboardInterrupt:
-            self._abort(in_flight)
+            self._abort(queues)
             raise
         return results  # type: ignore[return-value]
 
-    def _abort(self, in_flight: dict) -> None:
-        """Kill workers that still owe an answer to an abandoned call; they are
+    def _abort(self, queues: dict) -> None:
+        """Kill workers that still owe answers to an abandoned call; they are
         restarted on the next request."""
-        for slot in list(in_flight):
-            self._workers[slot].kill()
-            in_flight.pop(slot)
+        for slot, queue in queues.items():
+            if queue:
+                self._workers[slot].kill()
+                queue.clear()
 
 
 def _describe_exit(code: int) -> str:

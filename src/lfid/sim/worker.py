@@ -10,7 +10,7 @@ to stderr instead, so it cannot corrupt the protocol. Before each simulated pair
 it writes (request id, pair index) into a small shared file, so that when the
 worker dies the pool knows which pair it was simulating.
 
-Usage: python worker.py --progress FILE
+Usage: python worker.py --progress FILE [--bulk-file FILE]
 """
 
 import argparse
@@ -135,10 +135,8 @@ class Worker(object):
                     images = images[:int(max_frames)]
                 pieces.append(images.astype(np.uint8, copy=False))
                 lengths[i] = len(images)
-        if pieces:
-            frames = np.concatenate(pieces)
-        else:
-            frames = np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        # Pieces are joined on the wire: no concatenation copy here.
+        frames = pieces or np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
         return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
 
 
@@ -156,6 +154,8 @@ def _die_with_parent():
 def main():
     parser = argparse.ArgumentParser()
     parser.add_argument("--progress", required=True)
+    parser.add_argument("--bulk-file", default=None,
+                        help="shared-memory file for large reply arrays (see protocol.py)")
     args = parser.parse_args()
 
     _die_with_parent()
@@ -171,6 +171,7 @@ def main():
     phyre = phyre_module
 
     progress = np.memmap(args.progress, dtype=np.int64, mode="r+", shape=(2,))
+    bulk = protocol.BulkArea(args.bulk_file, writable=True) if args.bulk_file else None
     worker = Worker(progress)
     while True:
         try:
@@ -193,7 +194,7 @@ def main():
                      "error": "%s: %s" % (type(error).__name__, error),
                      "index": int(progress[1]), "traceback": traceback.format_exc()}
             reply_arrays = {}
-        protocol.write_message(protocol_out, reply, reply_arrays)
+        protocol.write_message(protocol_out, reply, reply_arrays, bulk=bulk)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,114 @@
+"""Simulator throughput: a plain phyre loop against SimulatorPool with 1 and 2
+workers, on the same ~2,000 (task, action) pairs, measured in one run.
+
+Prints simulations per second for statuses (no images) and rollouts (frames
+every 60 steps) and the ratios pool/plain. Each figure is the best of
+``--repeats`` timed passes after one untimed warm-up pass (which loads the
+tasks in every process, as phyre's own initialisation does for the loop).
+The pool is called with ``--batch`` pairs at a time and each answer is let go
+before the next call, as a consumer such as the dataset builder does (and as
+the plain loop drops each rollout's images): holding all 2,000 rollouts
+(1.7 GB of frames) at once makes the kernel find fresh memory for every chunk.
+
+Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import time
+from pathlib import Path
+
+import numpy as np
+
+from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.sim.environment import require_sim_python
+from lfid.sim.pool import SimulatorPool
+from lfid.tasks import get_fold, group_by_template, standard_actions
+
+LOOP = Path(__file__).with_name("phyre_loop.py")
+
+
+def pairs(num_tasks: int, num_actions: int, cache_dir: Path):
+    """``num_tasks`` test tasks of fold 0, spread over all templates, each with
+    the first ``num_actions`` standard actions."""
+    groups = group_by_template(get_fold("ball_within_template", 0, cache_dir).test)
+    tasks = [ids[k] for k in range(100) for ids in groups.values() if k < len(ids)][:num_tasks]
+    actions = standard_actions(num_actions)
+    return [t for t in tasks for _ in actions], np.tile(actions, (len(tasks), 1))
+
+
+def best_of(repeats: int, work) -> float:
+    work()  # warm-up: every worker loads its tasks
+    best = float("inf")
+    for _ in range(repeats):
+        started = time.perf_counter()
+        work()
+        best = min(best, time.perf_counter() - started)
+    return best
+
+
+def fresh_memory_rates(megabytes: int = 20, copies: int = 40) -> tuple[float, float]:
+    """GB/s of copying ``megabytes`` into new arrays that are kept (fresh pages
+    every time) and into new arrays that are freed at once (reused pages): the
+    cost a consumer of rollouts pays for memory it has not touched before."""
+    source = np.ones(megabytes << 20, np.uint8)
+    kept = []
+    started = time.perf_counter()
+    for _ in range(copies):
+        kept.append(source.copy())
+    fresh = copies * source.nbytes / 1e9 / (time.perf_counter() - started)
+    kept.clear()
+    started = time.perf_counter()
+    for _ in range(copies):
+        copy = source.copy()
+        del copy
+    reused = copies * source.nbytes / 1e9 / (time.perf_counter() - started)
+    return fresh, reused
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--tasks", type=int, default=20)
+    parser.add_argument("--actions", type=int, default=100)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--batch", type=int, default=200)
+    args = parser.parse_args()
+    cache_dir, venv = default_cache_dir(), default_sim_venv()
+    task_ids, actions = pairs(args.tasks, args.actions, cache_dir)
+    n = len(task_ids)
+
+    request = json.dumps({"task_ids": task_ids, "actions": actions.tolist(),
+                          "repeats": args.repeats})
+    plain = json.loads(subprocess.run([str(require_sim_python(venv)), str(LOOP)], input=request,
+                                      capture_output=True, text=True, check=True).stdout)
+    rows = {"plain phyre loop": (plain["statuses_s"], plain["rollouts_s"])}
+    for workers in (1, 2):
+        with SimulatorPool(num_workers=workers, venv=venv, cache_dir=cache_dir) as pool:
+            def run(method, **kwargs):
+                for k in range(0, n, args.batch):
+                    method(task_ids[k:k + args.batch], actions[k:k + args.batch], **kwargs)
+
+            rows[f"pool, {workers} worker{'s' * (workers > 1)}"] = (
+                best_of(args.repeats, lambda: run(pool.statuses)),
+                best_of(args.repeats, lambda: run(pool.rollouts, stride=60)))
+
+    with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as pool:
+        rollout_sample = pool.rollouts(task_ids[:200], actions[:200])
+    base_status, base_rollout = rows["plain phyre loop"]
+    print(f"{n} pairs ({args.tasks} tasks x {args.actions} standard actions), "
+          f"best of {args.repeats}, pool calls of {args.batch} pairs")
+    print(f"{'':18} {'statuses/s':>11} {'ratio':>6} {'rollouts/s':>11} {'ratio':>6}")
+    for name, (status_s, rollout_s) in rows.items():
+        print(f"{name:18} {n / status_s:11.0f} {base_status / status_s:6.2f} "
+              f"{n / rollout_s:11.0f} {base_rollout / rollout_s:6.2f}")
+    fresh, reused = fresh_memory_rates()
+    frames_mb = sum(len(f) for f in rollout_sample.frames) * 256 * 256 / 1e6
+    print(f"rollout frames: {frames_mb / len(rollout_sample.frames):.2f} MB per pair; copying "
+          f"into fresh memory {fresh:.2f} GB/s, into reused memory {reused:.2f} GB/s")
+
+
+if __name__ == "__main__":
+    main()
