@@ -3,7 +3,8 @@ Python 3.9 (never through lfid's worker). Reads a JSON request on stdin, writes
 an .npz file of answers.
 
 Request: {"out": path, "task_ids": [...], "actions": [[x, y, r], ...],
-          "stride": 60, "standard_actions": 0, "folds": [[setup, fold], ...]}
+          "stride": 60, "standard_actions": 0, "folds": [[setup, fold], ...],
+          "evaluator_runs": [{"task_ids": [...], "log": [[task_index, status], ...]}, ...]}
 """
 
 import json
@@ -48,6 +49,15 @@ def main():
         train, dev, test = phyre.get_fold(eval_setup, fold)
         for name, ids in (("train", train), ("dev", dev), ("test", test)):
             out["fold:%s:%d:%s" % (eval_setup, fold, name)] = np.array(ids)
+    runs = request.get("evaluator_runs", [])
+    if runs:
+        values = []
+        for run in runs:
+            evaluator = phyre.Evaluator(tuple(run["task_ids"]))
+            for task_index, status in run["log"]:
+                evaluator.maybe_log_attempt(task_index, status)
+            values.append(evaluator.get_auccess())
+        out["auccess"] = np.array(values)
     np.savez(request["out"], **out)
 
 

@@ -75,6 +75,56 @@ def cmd_showcase(args: argparse.Namespace) -> None:
           f"({statuses.size / seconds:.0f}/s on {pool.num_workers} workers)")
 
 
+def _subset(fold_split, per_template: Optional[int]) -> Optional[tuple]:
+    """The first ``per_template`` tasks of each template (a CPU-scale subset)."""
+    from lfid.tasks import group_by_template
+
+    if per_template is None:
+        return None
+    return tuple(t for ids in group_by_template(fold_split).values() for t in ids[:per_template])
+
+
+def _make_scorer(args: argparse.Namespace, cache_dir: Path):
+    from lfid.evaluate import RandomScorer
+
+    if args.scorer == "random":
+        return RandomScorer(seed=args.seed)
+    raise LfidError(f"Unknown scorer {args.scorer!r}.")
+
+
+def cmd_evaluate(args: argparse.Namespace) -> None:
+    from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
+    from lfid.sim.pool import SimulatorPool
+    from lfid.tasks import get_fold
+
+    cache_dir = args.cache_dir or default_cache_dir()
+    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+        split = get_fold(args.eval_setup, args.fold, cache_dir, pool).split(args.split)
+        config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
+                            candidates=args.candidates,
+                            tasks=_subset(split, args.tasks_per_template),
+                            shard=parse_shard(args.shard))
+        scorer = _make_scorer(args, cache_dir)
+        index, count = config.shard
+        out = args.out or (default_cache_dir().parent / "evaluations" /
+                           f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
+                           + (f"-{len(config.tasks)}tasks" if config.tasks else "")
+                           + (f"-shard{index}of{count}" if count > 1 else ""))
+        results = evaluate(scorer, config, pool, cache_dir, out, progress=not args.quiet)
+    print(summary_table(results))
+    print(f"results: {Path(out) / 'results.json'}")
+
+
+def cmd_merge(args: argparse.Namespace) -> None:
+    from lfid.evaluate import RESULTS_NAME, merge_results, summary_table
+    from lfid.files import write_json_atomic
+
+    results = merge_results(args.shards)
+    write_json_atomic(args.out / RESULTS_NAME, results, indent=1)
+    print(summary_table(results))
+    print(f"results: {args.out / RESULTS_NAME}")
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lfid", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -93,6 +143,32 @@ def build_parser() -> argparse.ArgumentParser:
     showcase.add_argument("--actions", type=_positive_int, default=200)
     _add_pool_args(showcase)
     showcase.set_defaults(run=cmd_showcase)
+
+    evaluate = commands.add_parser("evaluate", help="AUCCESS of a scorer with the official protocol")
+    evaluate.add_argument("--scorer", default="random", choices=("random",),
+                          help="random: PHYRE's RAND baseline")
+    evaluate.add_argument("--eval-setup", default="ball_within_template",
+                          choices=("ball_within_template", "ball_cross_template"))
+    evaluate.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
+    evaluate.add_argument("--split", default="test", choices=("train", "dev", "test"))
+    evaluate.add_argument("--candidates", type=_positive_int, default=10_000,
+                          help="first K standard actions scored per task (default 10000)")
+    evaluate.add_argument("--tasks-per-template", type=_positive_int, default=None,
+                          help="evaluate only the first N tasks of each template (CPU scale)")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of the random scorer")
+    evaluate.add_argument("--shard", default=None,
+                          help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
+                               "under torchrun, else all)")
+    evaluate.add_argument("--out", type=Path, default=None,
+                          help="output folder (default: $LFID_HOME/evaluations/...)")
+    evaluate.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_pool_args(evaluate)
+    evaluate.set_defaults(run=cmd_evaluate)
+
+    merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
+    merge.add_argument("out", type=Path, help="folder for the merged results.json")
+    merge.add_argument("shards", type=Path, nargs="+", help="the shards' results.json files")
+    merge.set_defaults(run=cmd_merge)
     return parser
 
 

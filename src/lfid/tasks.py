@@ -8,9 +8,6 @@ the same random stream phyre's 100k cache uses; a test pins it to phyre's own.
 
 from __future__ import annotations
 
-import json
-import os
-import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Iterable, Optional
@@ -18,6 +15,7 @@ from typing import TYPE_CHECKING, Iterable, Optional
 import numpy as np
 
 from lfid.errors import LfidError
+from lfid.files import read_json, write_json_atomic
 
 if TYPE_CHECKING:
     from lfid.sim.pool import SimulatorPool
@@ -74,21 +72,6 @@ def check_eval_setup(eval_setup: str, fold: int) -> None:
         raise LfidError(f"Fold must be an integer from {FOLDS[0]} to {FOLDS[-1]}, got {fold!r}.")
 
 
-def _write_json_atomic(path: Path, payload: dict) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=path.name + ".", suffix=".tmp")
-    with os.fdopen(fd, "w") as stream:
-        json.dump(payload, stream)
-    os.replace(tmp, path)
-
-
-def _read_json(path: Path) -> Optional[dict]:
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
-
-
 def _with_pool(pool: Optional["SimulatorPool"], cache_dir: Path, work):
     if pool is not None:
         return work(pool)
@@ -105,11 +88,11 @@ def get_fold(eval_setup: str, fold: int, cache_dir: Path,
     one-worker pool is started where none is given)."""
     check_eval_setup(eval_setup, fold)
     path = Path(cache_dir) / "folds" / f"{eval_setup}-{int(fold)}.json"
-    cached = _read_json(path)
+    cached = read_json(path)
     if cached is None:
         splits = _with_pool(pool, cache_dir, lambda p: p.phyre_fold(eval_setup, int(fold)))
         cached = {"eval_setup": eval_setup, "fold": int(fold), **splits}
-        _write_json_atomic(path, cached)
+        write_json_atomic(path, cached)
     return Fold(eval_setup, int(fold), tuple(cached["train"]), tuple(cached["dev"]),
                 tuple(cached["test"]))
 

@@ -9,7 +9,6 @@ record matches the wanted requirements is left alone.
 
 from __future__ import annotations
 
-import json
 import os
 import shutil
 import subprocess
@@ -19,6 +18,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from lfid.errors import LfidError
+from lfid.files import read_json, write_json_atomic
 
 SIM_PYTHON_VERSION = (3, 9)
 SIM_REQUIREMENTS = ("phyre==0.2.2", "numpy<1.24")
@@ -108,11 +108,7 @@ def venv_python(venv: Path) -> Path:
 
 def load_record(venv: Path) -> Optional[dict]:
     """The record ``setup_sim_env`` wrote, or None where there is none."""
-    path = Path(venv) / RECORD_NAME
-    try:
-        return json.loads(path.read_text())
-    except (OSError, ValueError):
-        return None
+    return read_json(Path(venv) / RECORD_NAME)
 
 
 def require_sim_python(venv: Path) -> Path:
@@ -166,9 +162,7 @@ def setup_sim_env(venv: Path, force: bool = False,
         "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
         "main_python": "%d.%d.%d" % sys.version_info[:3],
     }
-    tmp = venv / (RECORD_NAME + ".tmp")
-    tmp.write_text(json.dumps(record, indent=2) + "\n")
-    tmp.replace(venv / RECORD_NAME)
+    write_json_atomic(venv / RECORD_NAME, record, indent=2)
     log(f"simulator environment ready: phyre {record['phyre']}, numpy {record['numpy']}, "
         f"Python {record['python']}; one action simulated (status {status})")
     return record

@@ -1,0 +1,387 @@
+"""The AUCCESS protocol every peer uses, through the simulator pool.
+
+For each test task: score the first K standard actions, walk them in
+descending score order (ties: lower candidate index first), simulate each,
+skip invalid ones (they cost no attempt), and stop at the first success or
+after 100 valid attempts. A scorer only maps (task, candidates) to scores and
+declares what it needs to see (nothing, first frames, or rollouts); the
+evaluator fetches exactly that, so only the attempted actions are simulated
+unless the scorer itself needs rollouts.
+
+Attempts are made in rounds across all unfinished tasks, so every pool call
+holds hundreds of pairs and keeps the workers busy. A task's record is
+appended to ``progress.jsonl`` in the output folder as soon as it finishes;
+an interrupted evaluation started again with the same configuration skips
+those tasks. ``--shard i/N`` (or RANK/WORLD_SIZE under torchrun) evaluates
+every N-th task; ``merge_results`` joins the shards.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import subprocess
+import time
+import zlib
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Optional, Protocol, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+import lfid
+from lfid.errors import LfidError
+from lfid.files import write_json_atomic
+from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
+from lfid.sim.pool import SimulatorPool
+from lfid.tasks import check_eval_setup, get_fold, standard_actions, template_of
+
+NEEDS_NOTHING, NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS = "nothing", "first_frames", "rollouts"
+RESULTS_NAME, PROGRESS_NAME = "results.json", "progress.jsonl"
+
+
+class Scorer(Protocol):
+    """Scores candidate actions of tasks; higher means 'try earlier'.
+
+    ``needs`` says what ``score`` is given as ``inputs``: NEEDS_NOTHING (None),
+    NEEDS_FIRST_FRAMES (a FirstFrames of the pairs) or NEEDS_ROLLOUTS (a
+    Rollouts of the pairs at stride 60).
+    """
+
+    name: str
+    needs: str
+
+    def describe(self) -> dict:
+        """JSON-able configuration, stored in results.json."""
+
+    def score(self, task_ids: Sequence[str], candidate_indices: np.ndarray,
+              actions: np.ndarray, inputs) -> np.ndarray:
+        """float (N,) scores of pairs (task_ids[i], actions[i]);
+        candidate_indices[i] is the action's index in the standard list."""
+
+
+@dataclass
+class RandomScorer:
+    """PHYRE's RAND baseline: the candidates in a random order, seeded per
+    (seed, task), so the order of a task is the same however tasks are sharded."""
+
+    seed: int = 0
+    name: str = "random"
+    needs: str = NEEDS_NOTHING
+
+    def describe(self) -> dict:
+        return {"name": self.name, "seed": self.seed}
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        scores = np.empty(len(task_ids))
+        for task_id in dict.fromkeys(task_ids):
+            rows = np.flatnonzero(np.asarray(task_ids) == task_id)
+            rng = np.random.default_rng([self.seed, zlib.crc32(task_id.encode())])
+            scores[rows] = rng.random(int(candidate_indices[rows].max()) + 1)[candidate_indices[rows]]
+        return scores
+
+
+@dataclass
+class MemorizeScorer:
+    """PHYRE's memorisation baseline (MEM): every task ranks the candidates by
+    their solve rate on the training tasks, the same order for all tasks.
+
+    solve_rates: float (K,), the share of training tasks candidate k solves.
+    """
+
+    solve_rates: np.ndarray
+    source: dict = field(default_factory=dict)
+    name: str = "mem"
+    needs: str = NEEDS_NOTHING
+
+    def describe(self) -> dict:
+        return {"name": self.name, "actions": int(len(self.solve_rates)), **self.source}
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        if int(candidate_indices.max()) >= len(self.solve_rates):
+            raise LfidError(
+                f"The memorisation baseline knows {len(self.solve_rates)} actions but "
+                f"{int(candidate_indices.max()) + 1} candidates were asked for; use "
+                f"--candidates {len(self.solve_rates)} or a larger status cache.")
+        return self.solve_rates[candidate_indices].astype(np.float64)
+
+
+@dataclass(frozen=True)
+class EvalConfig:
+    """What an evaluation runs on. Validated on creation.
+
+    tasks: a subset of the split's tasks (CPU-scale runs); None means all.
+    shard: (index, count): evaluate every count-th task from index.
+    lookahead: most candidates of one task simulated per round once few
+        tasks remain (simulations past a task's stopping point are wasted,
+        but rounds of a handful of pairs would leave workers idle).
+    """
+
+    eval_setup: str = "ball_within_template"
+    fold: int = 0
+    split: str = "test"
+    candidates: int = 10_000
+    tasks: Optional[tuple] = None
+    shard: tuple = (0, 1)
+    lookahead: int = 4
+
+    def __post_init__(self):
+        check_eval_setup(self.eval_setup, self.fold)
+        if self.split not in ("train", "dev", "test"):
+            raise LfidError(f"Unknown split {self.split!r}; choose train, dev or test.")
+        if not isinstance(self.candidates, int) or not 1 <= self.candidates <= 100_000:
+            raise LfidError(f"candidates must be an integer from 1 to 100000, got {self.candidates!r}.")
+        index, count = self.shard
+        if not (isinstance(index, int) and isinstance(count, int) and 0 <= index < count):
+            raise LfidError(f"shard must be i/N with 0 <= i < N, got {index}/{count}.")
+        if not isinstance(self.lookahead, int) or self.lookahead < 1:
+            raise LfidError(f"lookahead must be a positive integer, got {self.lookahead!r}.")
+
+    def fingerprint(self, scorer: Scorer) -> str:
+        payload = json.dumps({"config": asdict(self), "scorer": scorer.describe()}, sort_keys=True,
+                             default=list)
+        return hashlib.sha256(payload.encode()).hexdigest()[:16]
+
+
+def parse_shard(text: Optional[str]) -> tuple:
+    """'i/N' -> (i, N); None -> RANK/WORLD_SIZE where torchrun set them, else (0, 1)."""
+    if text is None:
+        world = int(os.environ.get("WORLD_SIZE", "1"))
+        return (int(os.environ.get("RANK", "0")), world) if world > 1 else (0, 1)
+    try:
+        index, count = (int(part) for part in text.split("/"))
+    except ValueError:
+        raise LfidError(f"--shard must look like i/N (for example 0/4), got {text!r}.") from None
+    return index, count
+
+
+def code_version() -> dict:
+    """lfid's version and, in a git checkout, the commit."""
+    version = {"lfid": lfid.__version__}
+    try:
+        root = Path(__file__).resolve().parents[2]
+        version["git"] = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"],
+                                        capture_output=True, text=True, timeout=10,
+                                        check=True).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        version["git"] = None
+    return version
+
+
+def select_tasks(config: EvalConfig, cache_dir: Path, pool: SimulatorPool) -> list:
+    """The tasks this shard evaluates, sorted."""
+    split = get_fold(config.eval_setup, config.fold, cache_dir, pool).split(config.split)
+    if config.tasks is not None:
+        unknown = sorted(set(config.tasks) - set(split))
+        if unknown:
+            raise LfidError(f"Task {unknown[0]!r} is not in the {config.split} split of "
+                            f"{config.eval_setup} fold {config.fold}; pick tasks from that split.")
+        split = tuple(t for t in split if t in set(config.tasks))
+    index, count = config.shard
+    return sorted(split)[index::count]
+
+
+def _fetch_inputs(pool: SimulatorPool, needs: str, task_ids, actions):
+    if needs == NEEDS_NOTHING:
+        return None
+    if needs == NEEDS_FIRST_FRAMES:
+        return pool.first_frames(task_ids, actions)
+    if needs == NEEDS_ROLLOUTS:
+        return pool.rollouts(task_ids, actions, stride=60)
+    raise LfidError(f"A scorer needs {needs!r}; known needs: nothing, first_frames, rollouts.")
+
+
+def rank_candidates(scores: np.ndarray) -> np.ndarray:
+    """Candidate indices in descending score order; ties by lower index."""
+    scores = np.asarray(scores, dtype=np.float64)
+    if not np.isfinite(scores).all():
+        raise LfidError("A scorer returned NaN or infinite scores; check the model.")
+    return np.lexsort((np.arange(len(scores)), -scores))
+
+
+def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
+                pool: SimulatorPool, chunk: int = 2048, progress: bool = True) -> dict:
+    """{task: int (K,) candidate order} from the scorer, in chunks of pairs."""
+    k = len(candidates)
+    orders = {}
+    for task_id in tqdm(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
+        scores = np.empty(k)
+        for start in range(0, k, chunk):
+            indices = np.arange(start, min(start + chunk, k))
+            task_ids = [task_id] * len(indices)
+            inputs = _fetch_inputs(pool, scorer.needs, task_ids, candidates[indices])
+            chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
+            if chunk_scores.shape != (len(indices),):
+                raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
+                                f"{chunk_scores.shape} for {len(indices)} pairs.")
+            scores[indices] = chunk_scores
+        orders[task_id] = rank_candidates(scores)
+    return orders
+
+
+@dataclass
+class _TaskState:
+    order: np.ndarray
+    position: int = 0
+    attempts: int = 0
+    simulations: int = 0
+    solved: bool = False
+    done: bool = False
+
+
+def attempt_tasks(orders: dict, candidates: np.ndarray, pool: SimulatorPool,
+                  lookahead: int, on_finished, progress: bool = True) -> None:
+    """Walk each task's order, simulating in rounds across tasks, and call
+    ``on_finished(task_id, TaskRecord, simulations)`` as each task ends."""
+    states = {task_id: _TaskState(order) for task_id, order in orders.items()}
+    # One candidate per task per round while many tasks are open; more when
+    # few are, so that a round still gives every worker a chunk.
+    target = 64 * pool.num_workers
+    with tqdm(total=len(states), desc="attempting", unit="task", disable=not progress) as bar:
+        while True:
+            active = [t for t, s in states.items() if not s.done]
+            if not active:
+                return
+            per_task = int(min(lookahead, max(1, -(-target // len(active)))))
+            pair_tasks, pair_indices, owners = [], [], []
+            for task_id in active:
+                state = states[task_id]
+                take = state.order[state.position:state.position + per_task]
+                pair_tasks += [task_id] * len(take)
+                pair_indices.append(take)
+                owners.append((task_id, len(take)))
+            indices = np.concatenate(pair_indices)
+            statuses = pool.statuses(pair_tasks, candidates[indices])
+            offset = 0
+            for task_id, count in owners:
+                state = states[task_id]
+                for status in statuses[offset:offset + count]:
+                    state.simulations += 1
+                    state.position += 1
+                    if status != 0:
+                        state.attempts += 1
+                        state.solved = bool(status == 1)
+                    if state.solved or state.attempts == MAX_ATTEMPTS:
+                        state.done = True
+                        break
+                offset += count
+                if state.position == len(state.order):
+                    state.done = True
+                if state.done:
+                    on_finished(task_id, TaskRecord(state.attempts, state.solved), state.simulations)
+                    bar.update()
+
+
+def _read_progress(path: Path, fingerprint: str) -> dict:
+    """Finished tasks of an earlier run with the same configuration."""
+    if not path.exists():
+        return {}
+    lines = path.read_text().splitlines()
+    if not lines or json.loads(lines[0]).get("fingerprint") != fingerprint:
+        raise LfidError(f"{path.parent} holds an evaluation with another configuration; "
+                        f"choose another --out folder or delete that one.")
+    done = {}
+    for line in lines[1:]:
+        try:
+            row = json.loads(line)
+        except ValueError:
+            break  # a line cut by an interruption: that task is redone
+        done[row["task"]] = row
+    return done
+
+
+def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir: Path,
+             out_dir: Path, progress: bool = True) -> dict:
+    """Run the protocol for this shard's tasks; write and return results.json's content."""
+    started = time.perf_counter()
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fingerprint = config.fingerprint(scorer)
+    progress_path = out_dir / PROGRESS_NAME
+    done = _read_progress(progress_path, fingerprint)
+    if not progress_path.exists():
+        progress_path.write_text(json.dumps({"fingerprint": fingerprint}) + "\n")
+
+    tasks = select_tasks(config, cache_dir, pool)
+    candidates = standard_actions(config.candidates)
+    todo = [t for t in tasks if t not in done]
+    orders = score_tasks(scorer, todo, candidates, pool, progress=progress)
+
+    with open(progress_path, "a") as log:
+        def finished(task_id, record, simulations):
+            row = {"task": task_id, **record.to_json(), "simulations": simulations}
+            done[task_id] = row
+            log.write(json.dumps(row) + "\n")
+            log.flush()
+
+        attempt_tasks(orders, candidates, pool, config.lookahead, finished, progress=progress)
+
+    results = build_results(config, scorer.describe(), {t: done[t] for t in tasks},
+                            seconds=time.perf_counter() - started)
+    write_json_atomic(out_dir / RESULTS_NAME, results, indent=1)
+    return results
+
+
+def build_results(config: EvalConfig, scorer: dict, rows: dict, seconds: float) -> dict:
+    """results.json's content from per-task rows {task: {attempts, solved, simulations}}."""
+    records = {t: TaskRecord.from_json(r) for t, r in sorted(rows.items())}
+    if not records:
+        raise LfidError("No task was evaluated; check the task selection and shard.")
+    simulations = sum(int(r.get("simulations", 0)) for r in rows.values())
+    return {
+        "auccess": auccess(records.values()),
+        "eval_setup": config.eval_setup,
+        "fold": config.fold,
+        "split": config.split,
+        "candidates": config.candidates,
+        "scorer": scorer,
+        "num_tasks": len(records),
+        "solved": sum(r.solved for r in records.values()),
+        "simulations": simulations,
+        "simulations_per_task": simulations / len(records),
+        "seconds": round(seconds, 2),
+        "per_template": auccess_by_group(records, template_of),
+        "tasks": {t: dict(records[t].to_json(), simulations=int(rows[t].get("simulations", 0)))
+                  for t in records},
+        "config": asdict(config),
+        "code_version": code_version(),
+    }
+
+
+def merge_results(paths: Sequence[Path]) -> dict:
+    """Join shard results of one evaluation into one results dict."""
+    shards = [json.loads(Path(p).read_text()) for p in paths]
+    if not shards:
+        raise LfidError("Nothing to merge; pass the shards' results.json files.")
+    first = shards[0]
+    keys = ("eval_setup", "fold", "split", "candidates", "scorer")
+    for path, shard in zip(paths, shards):
+        if any(shard[k] != first[k] for k in keys):
+            raise LfidError(f"{path} is from another evaluation than {paths[0]} "
+                            f"(differs in {[k for k in keys if shard[k] != first[k]]}).")
+    counts = {tuple(s["config"]["shard"])[1] for s in shards}
+    indices = sorted(tuple(s["config"]["shard"])[0] for s in shards)
+    if len(counts) != 1 or indices != list(range(counts.pop())):
+        raise LfidError("The shards do not cover every index 0..N-1 exactly once.")
+    rows = {}
+    for shard in shards:
+        rows.update(shard["tasks"])
+    config_fields = dict(first["config"], shard=(0, 1), tasks=first["config"]["tasks"])
+    if config_fields["tasks"] is not None:
+        config_fields["tasks"] = tuple(config_fields["tasks"])
+    config = EvalConfig(**config_fields)
+    return build_results(config, first["scorer"], rows, seconds=sum(s["seconds"] for s in shards))
+
+
+def summary_table(results: dict) -> str:
+    """A short text summary: overall AUCCESS and per template."""
+    lines = [f"{results['scorer']['name']} on {results['eval_setup']} fold {results['fold']} "
+             f"({results['split']}, {results['num_tasks']} tasks, {results['candidates']} "
+             f"candidates): AUCCESS {results['auccess']:.2f}",
+             f"solved {results['solved']}/{results['num_tasks']}, "
+             f"{results['simulations_per_task']:.1f} simulations per task, {results['seconds']:.0f} s",
+             f"{'template':>8} {'AUCCESS':>8}"]
+    lines += [f"{t:>8} {v:8.2f}" for t, v in results["per_template"].items()]
+    return "\n".join(lines)

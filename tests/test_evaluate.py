@@ -1,0 +1,146 @@
+"""The AUCCESS protocol on a handful of real tasks."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from lfid.errors import LfidError
+from lfid.evaluate import (NEEDS_FIRST_FRAMES, EvalConfig, RandomScorer, evaluate, merge_results,
+                           rank_candidates)
+from lfid.tasks import standard_actions
+
+CANDIDATES = 300
+
+
+@pytest.fixture(scope="module")
+def tasks(fold0):
+    return tuple(next(t for t in fold0.test if t.startswith(p)) for p in ("00000", "00002", "00013", "00022"))
+
+
+@pytest.fixture(scope="module")
+def truth(pool, tasks):
+    """Status of every candidate of every task, straight from the pool."""
+    actions = standard_actions(CANDIDATES)
+    return {t: pool.statuses([t] * CANDIDATES, actions) for t in tasks}
+
+
+class KnownStatusScorer:
+    """Ranks invalid candidates first, then solving ones, then the rest."""
+
+    name, needs = "known", "nothing"
+
+    def __init__(self, truth):
+        self.truth = truth
+
+    def describe(self):
+        return {"name": self.name}
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        statuses = np.array([self.truth[t][i] for t, i in zip(task_ids, candidate_indices)])
+        return np.select([statuses == 0, statuses == 1], [3.0, 2.0], 0.0)
+
+
+def _config(tasks, **kwargs):
+    return EvalConfig(candidates=CANDIDATES, tasks=tasks, **kwargs)
+
+
+def test_a_scorer_that_knows_the_answer_solves_at_the_first_attempt(pool, cache_dir, tmp_path,
+                                                                    tasks, truth):
+    results = evaluate(KnownStatusScorer(truth), _config(tasks), pool, cache_dir, tmp_path,
+                       progress=False)
+    for task_id in tasks:
+        row = results["tasks"][task_id]
+        statuses = truth[task_id]
+        if (statuses == 1).any():
+            # The invalid candidates ranked before it cost no attempt.
+            assert row == {"attempts": 1, "solved": True,
+                           "simulations": int((statuses == 0).sum()) + 1}
+        else:
+            assert row["attempts"] == min(100, int((statuses != 0).sum())) and not row["solved"]
+    solvable = sum(bool((truth[t] == 1).any()) for t in tasks)
+    assert 0 < solvable < len(tasks), "the sample should hold solvable and unsolvable tasks"
+    assert results["auccess"] == pytest.approx(100 * solvable / len(tasks))
+    on_disk = json.loads((tmp_path / "results.json").read_text())
+    assert on_disk["auccess"] == results["auccess"]
+    for key in ("eval_setup", "fold", "candidates", "scorer", "tasks", "per_template", "config",
+                "code_version"):
+        assert key in on_disk
+
+
+def test_random_is_deterministic_and_the_seed_matters(pool, cache_dir, tmp_path, tasks):
+    runs = [evaluate(RandomScorer(seed=seed), _config(tasks), pool, cache_dir, tmp_path / str(i),
+                     progress=False) for i, seed in enumerate((0, 0, 1))]
+    assert runs[0]["tasks"] == runs[1]["tasks"]
+    assert runs[0]["tasks"] != runs[2]["tasks"]
+
+
+def test_shards_merge_to_the_unsharded_result(pool, cache_dir, tmp_path, tasks):
+    whole = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path / "whole",
+                     progress=False)
+    shards = [evaluate(RandomScorer(), _config(tasks, shard=(i, 3)), pool, cache_dir,
+                       tmp_path / f"shard{i}", progress=False) for i in range(3)]
+    assert sorted(t for s in shards for t in s["tasks"]) == sorted(tasks)
+    merged = merge_results([tmp_path / f"shard{i}" / "results.json" for i in range(3)])
+    assert merged["tasks"] == whole["tasks"]
+    assert merged["auccess"] == pytest.approx(whole["auccess"])
+    with pytest.raises(LfidError, match="cover every index"):
+        merge_results([tmp_path / "shard0" / "results.json"])
+
+
+def test_an_interrupted_evaluation_resumes(pool, cache_dir, tmp_path, tasks):
+    whole = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    progress = tmp_path / "progress.jsonl"
+    lines = progress.read_text().splitlines()
+    progress.write_text("\n".join(lines[:3]) + '\n{"task": "000')  # 2 tasks done, 1 line cut
+    resumed = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    assert resumed["tasks"] == whole["tasks"]
+    with pytest.raises(LfidError, match="another configuration"):
+        evaluate(RandomScorer(seed=5), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+
+
+def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_path, tasks):
+    class BallSize:
+        name, needs = "ball-size", NEEDS_FIRST_FRAMES
+        seen = 0
+
+        def describe(self):
+            return {"name": self.name}
+
+        def score(self, task_ids, candidate_indices, actions, inputs):
+            assert inputs.frames.shape == (len(task_ids), 256, 256)
+            self.seen += len(task_ids)
+            return (inputs.frames == 1).sum(axis=(1, 2)).astype(float)  # red pixels
+
+    scorer = BallSize()
+    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path, progress=False)
+    assert scorer.seen == 2 * CANDIDATES
+    # Only attempted actions were simulated: at most 100 valid attempts plus the
+    # invalid ones, plus a round's lookahead.
+    for row in results["tasks"].values():
+        assert row["simulations"] <= CANDIDATES
+
+
+def test_ranking_breaks_ties_by_index():
+    np.testing.assert_array_equal(rank_candidates(np.array([0.5, 1.0, 0.5, 1.0])), [1, 3, 0, 2])
+    with pytest.raises(LfidError, match="NaN"):
+        rank_candidates(np.array([0.1, np.nan]))
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"candidates": 0}, "candidates must be"),
+    ({"shard": (3, 3)}, "shard must be"),
+    ({"split": "validation"}, "Unknown split"),
+    ({"fold": 11}, "Fold must be"),
+])
+def test_bad_configs_fail_clearly(kwargs, message):
+    with pytest.raises(LfidError, match=message):
+        EvalConfig(**kwargs)
+
+
+def test_tasks_outside_the_split_are_refused(pool, cache_dir, tmp_path, fold0):
+    with pytest.raises(LfidError, match="is not in the test split"):
+        evaluate(RandomScorer(), EvalConfig(candidates=10, tasks=(fold0.train[0],)), pool,
+                 cache_dir, tmp_path, progress=False)
