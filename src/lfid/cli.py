@@ -84,11 +84,81 @@ def _subset(fold_split, per_template: Optional[int]) -> Optional[tuple]:
     return tuple(t for ids in group_by_template(fold_split).values() for t in ids[:per_template])
 
 
-def _make_scorer(args: argparse.Namespace, cache_dir: Path):
-    from lfid.evaluate import RandomScorer
+def _add_task_args(parser: argparse.ArgumentParser, default_split: str) -> None:
+    parser.add_argument("--eval-setup", default="ball_within_template",
+                        choices=("ball_within_template", "ball_cross_template"))
+    parser.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
+    parser.add_argument("--split", default=default_split,
+                        choices=("train", "dev", "test", "train+dev", "all"),
+                        help=f"which tasks of the fold (default {default_split}; all: 2500 tasks)")
+    parser.add_argument("--templates", default=None,
+                        help="comma-separated templates to keep, e.g. 00000,00013")
+    parser.add_argument("--task-ids", default=None,
+                        help="comma-separated task ids (instead of a fold's split)")
+    parser.add_argument("--tasks-per-template", type=_positive_int, default=None,
+                        help="keep only the first N tasks of each template (CPU scale)")
+
+
+def _select_tasks(args: argparse.Namespace, cache_dir: Path, pool) -> list:
+    from lfid.tasks import all_task_ids, get_fold
+
+    if args.task_ids:
+        tasks = sorted(set(args.task_ids.split(",")))
+        pool.templates(tasks)  # validates the ids
+    elif args.split == "all":
+        tasks = list(all_task_ids(cache_dir, pool))
+    else:
+        tasks = list(get_fold(args.eval_setup, args.fold, cache_dir, pool).split(args.split))
+    if args.templates:
+        keep = set(args.templates.split(","))
+        tasks = [t for t in tasks if t.split(":")[0] in keep]
+    subset = _subset(tasks, args.tasks_per_template)
+    tasks = list(subset) if subset is not None else tasks
+    if not tasks:
+        raise LfidError("The task selection is empty; check --split, --templates and --task-ids.")
+    return tasks
+
+
+def cmd_cache_build(args: argparse.Namespace) -> None:
+    from lfid.data.cache import StatusCache, build_status_cache, describe_cache
+    from lfid.evaluate import parse_shard
+    from lfid.sim.pool import SimulatorPool
+
+    cache_dir = args.cache_dir or default_cache_dir()
+    root = args.out or cache_dir / "status"
+    shard = parse_shard(args.shard)
+    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+        tasks = _select_tasks(args, cache_dir, pool)
+        cache = StatusCache(root, args.actions, create=True,
+                            phyre_version=pool.versions()["phyre"])
+        record = build_status_cache(cache, tasks, pool, shard=shard,
+                                    use_official=not args.no_official, progress=not args.quiet)
+    print(f"{len(record['built'])} tasks built ({record['source']}), "
+          f"{len(record['tasks']) - len(record['built'])} already there, {record['seconds']} s"
+          + (f", {record['simulations_per_second']:.0f} simulations/s"
+             if record["simulations_per_second"] else ""))
+    print(describe_cache(cache, record["tasks"]))
+
+
+def cmd_cache_info(args: argparse.Namespace) -> None:
+    from lfid.data.cache import StatusCache, describe_cache
+
+    root = args.out or (args.cache_dir or default_cache_dir()) / "status"
+    print(describe_cache(StatusCache(root, args.actions)))
+
+
+def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
+    from lfid.evaluate import MemorizeScorer, RandomScorer
 
     if args.scorer == "random":
         return RandomScorer(seed=args.seed)
+    if args.scorer == "mem":
+        from lfid.data.cache import StatusCache
+
+        cache = StatusCache(args.status_cache or cache_dir / "status", args.candidates)
+        train = fold.train_and_dev
+        return MemorizeScorer.from_statuses(train, cache.matrix(train), test_tasks,
+                                            source={"status_cache": str(cache.folder)})
     raise LfidError(f"Unknown scorer {args.scorer!r}.")
 
 
@@ -99,12 +169,13 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
-        split = get_fold(args.eval_setup, args.fold, cache_dir, pool).split(args.split)
+        fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
+        split = fold.split(args.split)
         config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
                             candidates=args.candidates,
                             tasks=_subset(split, args.tasks_per_template),
                             shard=parse_shard(args.shard))
-        scorer = _make_scorer(args, cache_dir)
+        scorer = _make_scorer(args, cache_dir, fold, config.tasks or split)
         index, count = config.shard
         out = args.out or (default_cache_dir().parent / "evaluations" /
                            f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
@@ -145,8 +216,12 @@ def build_parser() -> argparse.ArgumentParser:
     showcase.set_defaults(run=cmd_showcase)
 
     evaluate = commands.add_parser("evaluate", help="AUCCESS of a scorer with the official protocol")
-    evaluate.add_argument("--scorer", default="random", choices=("random",),
-                          help="random: PHYRE's RAND baseline")
+    evaluate.add_argument("--scorer", default="random", choices=("random", "mem"),
+                          help="random: PHYRE's RAND baseline; mem: PHYRE's memorisation "
+                               "baseline (needs a status cache of the fold's train+dev tasks "
+                               "with --candidates actions)")
+    evaluate.add_argument("--status-cache", type=Path, default=None,
+                          help="status cache root for mem (default: $LFID_HOME/cache/status)")
     evaluate.add_argument("--eval-setup", default="ball_within_template",
                           choices=("ball_within_template", "ball_cross_template"))
     evaluate.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
@@ -164,6 +239,26 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_pool_args(evaluate)
     evaluate.set_defaults(run=cmd_evaluate)
+
+    cache = commands.add_parser("cache", help="the status cache").add_subparsers(
+        dest="cache_command", required=True, metavar="ACTION")
+    cache_build = cache.add_parser("build", help="statuses of the first N standard actions per task")
+    _add_task_args(cache_build, default_split="train+dev")
+    cache_build.add_argument("--actions", type=_positive_int, default=1000,
+                             help="N, the first standard actions per task (up to 100000)")
+    cache_build.add_argument("--shard", default=None, help="i/N: build every N-th task from i")
+    cache_build.add_argument("--out", type=Path, default=None,
+                             help="cache root (default: $LFID_HOME/cache/status)")
+    cache_build.add_argument("--no-official", action="store_true",
+                             help="simulate even where phyre's own 100k cache is on disk")
+    cache_build.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_pool_args(cache_build)
+    cache_build.set_defaults(run=cmd_cache_build)
+    cache_info = cache.add_parser("info", help="what a status cache holds, per template")
+    cache_info.add_argument("--actions", type=_positive_int, default=1000)
+    cache_info.add_argument("--out", type=Path, default=None, help="cache root")
+    cache_info.add_argument("--cache-dir", type=Path, default=None)
+    cache_info.set_defaults(run=cmd_cache_info)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
     merge.add_argument("out", type=Path, help="folder for the merged results.json")

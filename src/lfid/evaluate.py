@@ -83,29 +83,58 @@ class RandomScorer:
         return scores
 
 
+def memorize_scores(statuses: np.ndarray) -> np.ndarray:
+    """PHYRE's MEM score of each action from training statuses int8 (T, K):
+    solved / (solved + unsolved + 1), so that invalid-everywhere actions and
+    rarely valid ones rank low."""
+    solved = (statuses > 0).sum(axis=0)
+    unsolved = (statuses < 0).sum(axis=0)
+    return solved / (solved + unsolved + 1.0)
+
+
 @dataclass
 class MemorizeScorer:
-    """PHYRE's memorisation baseline (MEM): every task ranks the candidates by
-    their solve rate on the training tasks, the same order for all tasks.
+    """PHYRE's memorisation baseline (MEM): candidates ranked by their
+    ``memorize_scores`` on the training tasks; the same order for every task,
+    or, as PHYRE does when every test template is a training template (the
+    within-template setup), one order per template from that template's
+    training tasks.
 
-    solve_rates: float (K,), the share of training tasks candidate k solves.
+    scores: template -> float (K,); the key "*" serves every other template.
     """
 
-    solve_rates: np.ndarray
+    scores: dict
     source: dict = field(default_factory=dict)
     name: str = "mem"
     needs: str = NEEDS_NOTHING
 
+    @classmethod
+    def from_statuses(cls, train_task_ids: Sequence[str], train_statuses: np.ndarray,
+                      test_task_ids: Sequence[str], source: Optional[dict] = None
+                      ) -> "MemorizeScorer":
+        """train_statuses: int8 (len(train_task_ids), K) from the status cache."""
+        train_templates = np.array([template_of(t) for t in train_task_ids])
+        test_templates = {template_of(t) for t in test_task_ids}
+        scores = {"*": memorize_scores(train_statuses)}
+        template_aware = test_templates <= set(train_templates)
+        if template_aware:
+            for template in sorted(test_templates):
+                scores[template] = memorize_scores(train_statuses[train_templates == template])
+        info = {"train_tasks": len(train_task_ids), "template_aware": template_aware}
+        return cls(scores=scores, source={**info, **(source or {})})
+
     def describe(self) -> dict:
-        return {"name": self.name, "actions": int(len(self.solve_rates)), **self.source}
+        return {"name": self.name, "actions": int(len(self.scores["*"])), **self.source}
 
     def score(self, task_ids, candidate_indices, actions, inputs):
-        if int(candidate_indices.max()) >= len(self.solve_rates):
+        known = len(self.scores["*"])
+        if int(candidate_indices.max()) >= known:
             raise LfidError(
-                f"The memorisation baseline knows {len(self.solve_rates)} actions but "
+                f"The memorisation baseline knows the first {known} actions but "
                 f"{int(candidate_indices.max()) + 1} candidates were asked for; use "
-                f"--candidates {len(self.solve_rates)} or a larger status cache.")
-        return self.solve_rates[candidate_indices].astype(np.float64)
+                f"--candidates {known} or a status cache of more actions.")
+        rows = [self.scores.get(template_of(t), self.scores["*"]) for t in task_ids]
+        return np.array([row[i] for row, i in zip(rows, candidate_indices)], dtype=np.float64)
 
 
 @dataclass(frozen=True)

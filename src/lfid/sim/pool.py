@@ -332,6 +332,15 @@ class SimulatorPool:
         _, arrays = self._single({"op": "standard_actions", "count": int(count), "seed": seed})
         return arrays["actions"]
 
+    def phyre_official_cache(self, folder: Path, task_ids: Sequence[str],
+                             count: int) -> tuple[np.ndarray, np.ndarray]:
+        """From phyre's 100k simulation cache in ``folder`` (never downloaded):
+        (float32 (count, 3) action prefix, int8 (len(task_ids), count) statuses)."""
+        task_ids = self._check_task_ids(task_ids)
+        _, arrays = self._single({"op": "official_cache", "folder": str(folder),
+                                  "task_ids": task_ids, "count": int(count)})
+        return arrays["actions"], arrays["statuses"]
+
     def verify_one_action(self) -> int:
         """Simulate one valid action on one task; returns its status (setup's check)."""
         from lfid.tasks import standard_actions

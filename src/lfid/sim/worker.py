@@ -77,6 +77,19 @@ class Worker(object):
         actions = [self._mapper.sample(rng=rng) for _ in range(int(header["count"]))]
         return {}, {"actions": np.asarray(actions, dtype=np.float32).reshape(-1, 3)}
 
+    def op_official_cache(self, request_id, header, arrays):
+        """Statuses of the first ``count`` actions from phyre's own 100k cache
+        file (never downloaded here): its action prefix and the tasks' rows."""
+        cache = phyre.simulation_cache.SimulationCache(header["folder"])
+        count = int(header["count"])
+        missing = sorted(set(header["task_ids"]) - set(cache.task_ids))
+        if missing:
+            raise KeyError("task %s is not in phyre's cache at %s" % (missing[0], header["folder"]))
+        statuses = np.stack([np.asarray(cache.load_simulation_states(t))[:count]
+                             for t in header["task_ids"]]).astype(np.int8)
+        return {}, {"actions": np.asarray(cache.action_array[:count], np.float32),
+                    "statuses": statuses}
+
     def op_initial_scenes(self, request_id, header, arrays):
         scenes = np.zeros((len(header["task_ids"]), SCENE_SIZE, SCENE_SIZE), np.uint8)
         for i, task_id in enumerate(header["task_ids"]):

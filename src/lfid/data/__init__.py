@@ -1,0 +1,1 @@
+"""From the simulator to training data: the status cache, sample datasets, torch datasets."""

@@ -1,0 +1,213 @@
+"""The status cache: the status of the first N standard actions of each task.
+
+One int8 ``.npy`` file per task (-1 unsolved, 0 invalid, 1 solved), written to
+a temporary name and renamed into place, so a file that exists is complete.
+That makes a build resumable at any moment (a killed build leaves finished
+tasks behind and redoes the one it was on), shardable without a merge step
+(``--shard i/N`` takes every N-th task; shards write disjoint files into the
+same folder), and reusable across eval setups and folds (a task's statuses do
+not depend on the fold it is in).
+
+Layout::
+
+    <root>/actions-<N>/manifest.json     N, the action list's sha256, phyre version
+    <root>/actions-<N>/tasks/00000-001.npy
+    <root>/actions-<N>/builds/*.json     one record per build: tasks, source, time
+
+Where phyre's official 100k cache file is on disk (phyre's cache folder), it is
+read instead of simulating, after a sample of its statuses is checked against
+the simulator. It is never downloaded here.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import time
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+from tqdm.auto import tqdm
+
+from lfid.errors import LfidError
+from lfid.files import read_json, write_json_atomic
+from lfid.sim.pool import SimulatorPool
+from lfid.tasks import group_by_template, standard_actions
+
+FORMAT = 1
+OFFICIAL_ACTIONS = 100_000
+OFFICIAL_FILE = "simulation_cache.gz"
+# How many pairs one pool call should hold: enough to keep every worker busy.
+PAIRS_PER_CALL = 8192
+
+
+def actions_sha256(actions: np.ndarray) -> str:
+    return hashlib.sha256(np.ascontiguousarray(actions, np.float32).tobytes()).hexdigest()
+
+
+def official_cache_folder() -> Path:
+    """Where phyre keeps its downloaded 100k ball cache (phyre's own rule)."""
+    root = Path(os.environ.get("XDG_CACHE_HOME", Path.home() / ".cache"))
+    root = Path(os.environ.get("PHYRE_CACHE_DIR", root / "phyre"))
+    return root / "offline_simulation" / str(OFFICIAL_ACTIONS) / "ball"
+
+
+class StatusCache:
+    """Statuses of the first ``num_actions`` standard actions, per task.
+
+    Args:
+        root: the cache root; this cache lives in ``root/actions-<N>``.
+        num_actions: N, 1..100000.
+        create: make the folder and manifest where they do not exist.
+    """
+
+    def __init__(self, root: Path, num_actions: int, create: bool = False,
+                 phyre_version: Optional[str] = None):
+        if not isinstance(num_actions, int) or not 1 <= num_actions <= OFFICIAL_ACTIONS:
+            raise LfidError(f"The number of actions must be from 1 to {OFFICIAL_ACTIONS}, "
+                            f"got {num_actions!r}.")
+        self.num_actions = num_actions
+        self.folder = Path(root) / f"actions-{num_actions}"
+        self.tasks_dir = self.folder / "tasks"
+        manifest_path = self.folder / "manifest.json"
+        expected = {"format": FORMAT, "num_actions": num_actions,
+                    "action_sha256": actions_sha256(standard_actions(num_actions))}
+        manifest = read_json(manifest_path)
+        if manifest is None:
+            if not create:
+                raise LfidError(f"There is no status cache of {num_actions} actions in {root}; "
+                                f"build one with `lfid cache build --actions {num_actions}`.")
+            self.tasks_dir.mkdir(parents=True, exist_ok=True)
+            manifest = dict(expected, phyre=phyre_version)
+            write_json_atomic(manifest_path, manifest, indent=1)
+        for key, value in expected.items():
+            if manifest.get(key) != value:
+                raise LfidError(f"The status cache at {self.folder} was made with another "
+                                f"{key} ({manifest.get(key)!r}, expected {value!r}); "
+                                f"delete it or choose another cache folder.")
+        self.manifest = manifest
+
+    def _path(self, task_id: str) -> Path:
+        return self.tasks_dir / (task_id.replace(":", "-") + ".npy")
+
+    def has(self, task_id: str) -> bool:
+        return self._path(task_id).exists()
+
+    def task_ids(self) -> list:
+        """Sorted ids of the tasks whose statuses are stored."""
+        return sorted(p.stem.replace("-", ":") for p in self.tasks_dir.glob("*.npy"))
+
+    def missing(self, task_ids: Sequence[str]) -> list:
+        return [t for t in task_ids if not self.has(t)]
+
+    def statuses(self, task_id: str) -> np.ndarray:
+        """int8 (N,) statuses of ``task_id``'s first N standard actions."""
+        path = self._path(task_id)
+        try:
+            row = np.load(path, allow_pickle=False)
+        except FileNotFoundError:
+            raise LfidError(f"Task {task_id} is not in the status cache at {self.folder}; "
+                            f"build it with `lfid cache build`.") from None
+        except (OSError, ValueError) as error:
+            raise LfidError(f"The status file {path} is unreadable ({error}); delete it and "
+                            f"run `lfid cache build` again.") from None
+        if row.dtype != np.int8 or row.shape != (self.num_actions,) or not np.isin(row, (-1, 0, 1)).all():
+            raise LfidError(f"The status file {path} holds {row.dtype} {row.shape} data, not "
+                            f"{self.num_actions} statuses; delete it and build again.")
+        return row
+
+    def matrix(self, task_ids: Sequence[str]) -> np.ndarray:
+        """int8 (T, N) statuses, one row per task."""
+        missing = self.missing(task_ids)
+        if missing:
+            raise LfidError(f"{len(missing)} of {len(task_ids)} tasks (first: {missing[0]}) are "
+                            f"not in the status cache at {self.folder}; build them with "
+                            f"`lfid cache build`.")
+        return np.stack([self.statuses(t) for t in task_ids]) if task_ids else \
+            np.zeros((0, self.num_actions), np.int8)
+
+    def write(self, task_id: str, statuses: np.ndarray) -> None:
+        statuses = np.asarray(statuses)
+        if statuses.shape != (self.num_actions,):
+            raise ValueError(f"expected {self.num_actions} statuses, got {statuses.shape}")
+        path = self._path(task_id)
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
+        np.save(tmp, statuses.astype(np.int8))
+        os.replace(tmp, path)
+
+
+def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: SimulatorPool,
+                       shard: tuple = (0, 1), use_official: bool = True,
+                       verify_sample: int = 200, progress: bool = True) -> dict:
+    """Fill ``cache`` for this shard's part of ``task_ids`` (every shard[1]-th
+    task from shard[0]); returns the build record (also written to builds/)."""
+    index, count = shard
+    mine = sorted(task_ids)[index::count]
+    todo = cache.missing(mine)
+    started = time.perf_counter()
+    record = {"shard": [index, count], "tasks": mine, "built": todo, "source": "simulated",
+              "phyre": pool.versions()["phyre"]}
+    official = official_cache_folder()
+    if todo and use_official and (official / OFFICIAL_FILE).exists():
+        _copy_official(cache, todo, pool, official, verify_sample)
+        record["source"] = f"phyre's cache at {official}, {verify_sample} statuses verified"
+    elif todo:
+        _simulate(cache, todo, pool, progress)
+    record["seconds"] = round(time.perf_counter() - started, 2)
+    record["simulations_per_second"] = (
+        round(len(todo) * cache.num_actions / record["seconds"], 1)
+        if todo and record["source"] == "simulated" and record["seconds"] > 0 else None)
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    write_json_atomic(cache.folder / "builds" / f"{stamp}-shard-{index}-of-{count}.json", record,
+                      indent=1)
+    return record
+
+
+def _simulate(cache: StatusCache, todo: list, pool: SimulatorPool, progress: bool) -> None:
+    actions = standard_actions(cache.num_actions)
+    per_call = max(1, PAIRS_PER_CALL // cache.num_actions)
+    with tqdm(total=len(todo), desc=f"status cache ({cache.num_actions} actions)", unit="task",
+              disable=not progress) as bar:
+        for start in range(0, len(todo), per_call):
+            batch = todo[start:start + per_call]
+            statuses = pool.statuses([t for t in batch for _ in range(len(actions))],
+                                     np.tile(actions, (len(batch), 1)))
+            for row, task_id in enumerate(batch):
+                cache.write(task_id, statuses[row * len(actions):(row + 1) * len(actions)])
+            bar.update(len(batch))
+
+
+def _copy_official(cache: StatusCache, todo: list, pool: SimulatorPool, folder: Path,
+                   verify_sample: int) -> None:
+    official_actions, statuses = pool.phyre_official_cache(folder, todo, cache.num_actions)
+    if not np.array_equal(official_actions, standard_actions(cache.num_actions)):
+        raise LfidError(f"phyre's cache at {folder} does not use the standard action list; "
+                        f"move it away or pass --no-official to simulate instead.")
+    rng = np.random.default_rng(0)
+    rows = rng.integers(0, len(todo), verify_sample)
+    cols = rng.integers(0, cache.num_actions, verify_sample)
+    simulated = pool.statuses([todo[r] for r in rows], official_actions[cols])
+    wrong = np.flatnonzero(simulated != statuses[rows, cols])
+    if len(wrong):
+        r, c = rows[wrong[0]], cols[wrong[0]]
+        raise LfidError(f"phyre's cache at {folder} disagrees with the simulator on "
+                        f"{len(wrong)} of {verify_sample} sampled statuses (first: task "
+                        f"{todo[r]}, action {c}); move it away or pass --no-official.")
+    for task_id, row in zip(todo, statuses):
+        cache.write(task_id, row)
+
+
+def describe_cache(cache: StatusCache, task_ids: Optional[Sequence[str]] = None) -> str:
+    """Per-template counts: tasks stored, valid and solved shares."""
+    task_ids = cache.task_ids() if task_ids is None else [t for t in task_ids if cache.has(t)]
+    lines = [f"status cache {cache.folder}: {len(task_ids)} tasks x {cache.num_actions} actions",
+             f"{'template':>8} {'tasks':>5} {'valid %':>8} {'solved % of valid':>18} "
+             f"{'tasks with a solution':>22}"]
+    for template, ids in group_by_template(task_ids).items():
+        block = cache.matrix(ids)
+        valid = int((block != 0).sum())
+        lines.append(f"{template:>8} {len(ids):>5} {100 * valid / block.size:8.1f} "
+                     f"{100 * (block == 1).sum() / max(valid, 1):18.2f} "
+                     f"{int((block == 1).any(axis=1).sum()):>22}")
+    return "\n".join(lines)
