@@ -4,7 +4,8 @@ an .npz file of answers.
 
 Request: {"out": path, "task_ids": [...], "actions": [[x, y, r], ...],
           "stride": 60, "standard_actions": 0, "folds": [[setup, fold], ...],
-          "evaluator_runs": [{"task_ids": [...], "log": [[task_index, status], ...]}, ...]}
+          "evaluator_runs": [{"task_ids": [...], "log": [[task_index, status], ...]}, ...],
+          "palette": true, "official_cache": {"folder", "task_ids", "count", "corrupt"}}
 """
 
 import json
@@ -49,6 +50,25 @@ def main():
         train, dev, test = phyre.get_fold(eval_setup, fold)
         for name, ids in (("train", train), ("dev", dev), ("test", test)):
             out["fold:%s:%d:%s" % (eval_setup, fold, name)] = np.array(ids)
+    if request.get("palette"):
+        out["palette"] = np.asarray(phyre.vis.WAD_COLORS)
+    if request.get("official_cache"):
+        # Write a file in the format of phyre's own 100k cache, from real statuses.
+        import joblib
+
+        spec = request["official_cache"]
+        rng = np.random.RandomState(42)
+        mapper = phyre.action_mappers.SingleBallActionMapper()
+        actions = np.array([mapper.sample(rng=rng) for _ in range(spec["count"])], np.float32)
+        simulator = phyre.initialize_simulator(spec["task_ids"], "ball")
+        statuses = {}
+        for i, task_id in enumerate(spec["task_ids"]):
+            statuses[task_id] = np.array([int(simulator.simulate_action(
+                i, a, need_images=False).status) for a in actions], np.int8)
+            if spec.get("corrupt"):
+                statuses[task_id] = -statuses[task_id]
+        joblib.dump({"actions": actions, "statuses_per_task": statuses},
+                    spec["folder"] + "/simulation_cache.gz")
     runs = request.get("evaluator_runs", [])
     if runs:
         values = []

@@ -147,6 +147,45 @@ def cmd_cache_info(args: argparse.Namespace) -> None:
     print(describe_cache(StatusCache(root, args.actions)))
 
 
+def cmd_data_build(args: argparse.Namespace) -> None:
+    from dataclasses import replace
+
+    from lfid.data.build import balance_table, build_dataset, preset
+    from lfid.data.cache import StatusCache
+    from lfid.evaluate import parse_shard
+    from lfid.sim.pool import SimulatorPool
+
+    cache_dir = args.cache_dir or default_cache_dir()
+    overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
+                                   ("resolution", args.resolution), ("frames", args.frames),
+                                   ("num_actions", args.actions), ("seed", args.seed))
+                 if v is not None}
+    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+        tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
+            args.tasks_per_template or args.templates or args.task_ids) else None
+        config = preset(args.preset, eval_setup=args.eval_setup, fold=args.fold,
+                        split=args.split, tasks=tasks, **overrides)
+        status_cache = StatusCache(args.status_cache or cache_dir / "status", config.num_actions)
+        out = args.out or (cache_dir.parent / "datasets" /
+                           f"{args.preset}-{config.eval_setup}-{config.fold}-{config.split}"
+                           + (f"-{len(tasks)}tasks" if tasks else ""))
+        manifest = build_dataset(replace(config), out, status_cache, pool, cache_dir,
+                                 shard=parse_shard(args.shard), progress=not args.quiet)
+    if manifest is None:
+        print(f"this shard is done; the dataset at {out} is complete when every shard is")
+        return
+    print(balance_table(manifest))
+    print(f"dataset: {out}")
+
+
+def cmd_data_show(args: argparse.Namespace) -> None:
+    from lfid.data.show import write_sample_grid
+
+    path = write_sample_grid(args.dataset, args.out or Path(args.dataset) / "samples.png",
+                             rows=args.rows, seed=args.seed)
+    print(f"sample grid: {path}")
+
+
 def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
     from lfid.evaluate import MemorizeScorer, RandomScorer
 
@@ -259,6 +298,33 @@ def build_parser() -> argparse.ArgumentParser:
     cache_info.add_argument("--out", type=Path, default=None, help="cache root")
     cache_info.add_argument("--cache-dir", type=Path, default=None)
     cache_info.set_defaults(run=cmd_cache_info)
+
+    data = commands.add_parser("data", help="sample datasets").add_subparsers(
+        dest="data_command", required=True, metavar="ACTION")
+    data_build = data.add_parser("build", help="frames of chosen solved/unsolved actions per task")
+    data_build.add_argument("--preset", default="cpu",
+                            choices=("cpu", "paper-lfi", "paper-lfd", "rpin"))
+    _add_task_args(data_build, default_split="train")
+    data_build.add_argument("--positives", type=int, default=None, help="solved actions per task")
+    data_build.add_argument("--negatives", type=int, default=None, help="unsolved actions per task")
+    data_build.add_argument("--resolution", type=int, default=None, help="pixels per side")
+    data_build.add_argument("--frames", type=int, default=None,
+                            help="frames per sample at 1 s intervals (1 = first frame only)")
+    data_build.add_argument("--actions", type=int, default=None,
+                            help="choose among the first N standard actions (the status cache's N)")
+    data_build.add_argument("--seed", type=int, default=None)
+    data_build.add_argument("--status-cache", type=Path, default=None, help="status cache root")
+    data_build.add_argument("--shard", default=None, help="i/N: build every N-th shard from i")
+    data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
+    data_build.add_argument("--quiet", action="store_true", help="no progress bar")
+    _add_pool_args(data_build)
+    data_build.set_defaults(run=cmd_data_build)
+    data_show = data.add_parser("show", help="a PNG grid of samples")
+    data_show.add_argument("dataset", type=Path)
+    data_show.add_argument("--out", type=Path, default=None, help="PNG path")
+    data_show.add_argument("--rows", type=_positive_int, default=8)
+    data_show.add_argument("--seed", type=int, default=0)
+    data_show.set_defaults(run=cmd_data_show)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
     merge.add_argument("out", type=Path, help="folder for the merged results.json")

@@ -96,7 +96,7 @@ class StatusCache:
 
     def task_ids(self) -> list:
         """Sorted ids of the tasks whose statuses are stored."""
-        return sorted(p.stem.replace("-", ":") for p in self.tasks_dir.glob("*.npy"))
+        return sorted(p.stem.replace("-", ":") for p in self.tasks_dir.glob("[0-9]*.npy"))
 
     def missing(self, task_ids: Sequence[str]) -> list:
         return [t for t in task_ids if not self.has(t)]
@@ -132,8 +132,9 @@ class StatusCache:
         if statuses.shape != (self.num_actions,):
             raise ValueError(f"expected {self.num_actions} statuses, got {statuses.shape}")
         path = self._path(task_id)
-        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.npy")
-        np.save(tmp, statuses.astype(np.int8))
+        tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp")  # not *.npy: never listed
+        with open(tmp, "wb") as stream:
+            np.save(stream, statuses.astype(np.int8))
         os.replace(tmp, path)
 
 

@@ -1,0 +1,185 @@
+"""Torch datasets over built sample datasets (``lfid data build``).
+
+The dataset reads memory-mapped shards; it never calls the simulator (the
+peers' loaders re-simulated every sample in ``__getitem__``, every epoch).
+Colour indices become RGB floats in [0, 1] by one vectorised palette lookup
+per batch (``__getitems__``, which torch's DataLoader uses when present).
+
+Modes:
+    image: x float32 (3, R, R), the first frame with the red ball (LfI).
+    clip:  x float32 (T, 3, R, R), the first T frames at 1 s intervals (LfD).
+Labels are float32 scalars, 1.0 = solved.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Iterator, Optional, Sequence
+
+import numpy as np
+import torch
+from torch.utils.data import Dataset, Sampler
+
+from lfid.data.build import ARRAYS
+from lfid.data.render import PALETTE
+from lfid.errors import LfidError
+from lfid.files import read_json, sha256_file
+
+MODES = ("image", "clip")
+_PALETTE_FLOAT = torch.from_numpy(PALETTE.astype(np.float32) / 255.0)  # (8, 3)
+
+
+def load_manifest(root: Path) -> dict:
+    manifest = read_json(Path(root) / "manifest.json")
+    if manifest is None:
+        raise LfidError(f"{root} holds no complete dataset (no manifest.json); build it with "
+                        f"`lfid data build`, or finish an interrupted build by running it again.")
+    return manifest
+
+
+def _open_shard(folder: Path, verify: bool) -> dict:
+    meta = read_json(folder / "meta.json")
+    if meta is None:
+        raise LfidError(f"{folder / 'meta.json'} is missing or unreadable; delete {folder} and "
+                        f"run `lfid data build` again.")
+    arrays = {}
+    for name in ARRAYS:
+        path = folder / f"{name}.npy"
+        if verify and (not path.exists() or sha256_file(path) != meta["sha256"][name]):
+            raise LfidError(f"{path} is missing or corrupt (its sha256 differs from meta.json); "
+                            f"delete {folder} and run `lfid data build` again.")
+        try:
+            arrays[name] = np.load(path, mmap_mode="r", allow_pickle=False)
+        except (OSError, ValueError) as error:
+            raise LfidError(f"{path} is unreadable ({error}); delete {folder} and run "
+                            f"`lfid data build` again.") from None
+        if len(arrays[name]) != meta["samples"]:
+            raise LfidError(f"{path} holds {len(arrays[name])} samples, meta.json says "
+                            f"{meta['samples']}; delete {folder} and build again.")
+    return arrays
+
+
+class PhyreSamples(Dataset):
+    """Samples of a built dataset as tensors.
+
+    Args:
+        root: the dataset folder.
+        mode: "image" or "clip".
+        num_frames: T for clip mode (1, 2, 4, 8, ... up to the frames stored).
+        augment: mirror scenes left-right with probability 1/2 (gravity is
+            vertical, so a mirrored scene obeys the same physics and keeps its
+            outcome); seeded per (seed, epoch, index), so runs repeat.
+        verify: check every shard file's sha256 on opening.
+    """
+
+    def __init__(self, root: Path, mode: str = "image", num_frames: int = 1,
+                 augment: bool = False, seed: int = 0, verify: bool = True):
+        if mode not in MODES:
+            raise LfidError(f"Unknown dataset mode {mode!r}; choose image or clip.")
+        self.root = Path(root)
+        self.manifest = load_manifest(self.root)
+        stored = self.manifest["config"]["frames"]
+        if mode == "clip" and not 1 <= num_frames <= stored:
+            raise LfidError(f"num_frames must be from 1 to {stored} (frames stored in "
+                            f"{self.root}), got {num_frames}.")
+        self.mode, self.num_frames = mode, (num_frames if mode == "clip" else 1)
+        self.augment, self.seed, self.epoch = augment, seed, 0
+        shards = [_open_shard(self.root / s["name"], verify) for s in self.manifest["shards"]]
+        self._frames = [s["frames"] for s in shards]
+        sizes = np.array([len(f) for f in self._frames])
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)])
+        self.labels = np.concatenate([s["labels"] for s in shards]).astype(np.float32)
+        self.actions = np.concatenate([s["actions"] for s in shards])
+        self.task_index = np.concatenate([s["task_index"] for s in shards])
+        self.action_index = np.concatenate([s["action_index"] for s in shards])
+        self.resolution = self.manifest["config"]["resolution"]
+
+    def __len__(self) -> int:
+        return int(self._offsets[-1])
+
+    def set_epoch(self, epoch: int) -> None:
+        """Changes the augmentation draw (call once per epoch)."""
+        self.epoch = int(epoch)
+
+    def task_id(self, index: int) -> str:
+        return self.manifest["tasks"][int(self.task_index[index])]
+
+    def colour_frames(self, indices: Sequence[int]) -> np.ndarray:
+        """uint8 (B, T, R, R) colour indices of the samples (T = num_frames)."""
+        indices = np.asarray(indices, dtype=np.int64)
+        if indices.size and (indices.min() < 0 or indices.max() >= len(self)):
+            raise IndexError(f"sample index out of range [0, {len(self)})")
+        shard_of = np.searchsorted(self._offsets, indices, side="right") - 1
+        out = np.empty((len(indices), self.num_frames, self.resolution, self.resolution), np.uint8)
+        for shard in np.unique(shard_of):
+            rows = np.flatnonzero(shard_of == shard)
+            local = indices[rows] - self._offsets[shard]
+            order = np.argsort(local)  # sorted reads from the memory map
+            out[rows[order]] = self._frames[shard][local[order], :self.num_frames]
+        return out
+
+    def __getitems__(self, indices: Sequence[int]) -> tuple:
+        frames = torch.from_numpy(self.colour_frames(indices))
+        if self.augment:
+            flips = self._flips(indices)
+            frames[flips] = frames[flips].flip(-1)
+        rgb = _PALETTE_FLOAT[frames.long()]                  # (B, T, R, R, 3)
+        x = rgb.permute(0, 1, 4, 2, 3).contiguous()          # (B, T, 3, R, R)
+        if self.mode == "image":
+            x = x[:, 0]
+        return x, torch.from_numpy(self.labels[np.asarray(indices, dtype=np.int64)])
+
+    def __getitem__(self, index: int) -> tuple:
+        x, y = self.__getitems__([index])
+        return x[0], y[0]
+
+    def _flips(self, indices: Sequence[int]) -> torch.Tensor:
+        draws = [np.random.default_rng([self.seed, self.epoch, int(i)]).random() < 0.5
+                 for i in indices]
+        return torch.tensor(draws, dtype=torch.bool)
+
+
+def collate_batch(batch):
+    """Collate for DataLoader: ``__getitems__`` already returns (x, y) batches."""
+    return batch
+
+
+class BalancedSampler(Sampler):
+    """Epochs of ``len(labels)`` indices, half solved and half unsolved:
+    positives are drawn with replacement where they are scarce, negatives
+    without replacement where there are enough. Seeded by (seed, epoch);
+    ``rank``/``world_size`` give each DDP process a disjoint slice.
+    """
+
+    def __init__(self, labels: np.ndarray, seed: int = 0, rank: int = 0, world_size: int = 1,
+                 num_samples: Optional[int] = None):
+        labels = np.asarray(labels)
+        self.positives = np.flatnonzero(labels > 0.5)
+        self.negatives = np.flatnonzero(labels <= 0.5)
+        if len(self.positives) == 0 or len(self.negatives) == 0:
+            raise LfidError("A balanced sampler needs both solved and unsolved samples; this "
+                            "dataset has only one class (build it with more tasks or actions).")
+        self.seed, self.rank, self.world_size, self.epoch = seed, rank, world_size, 0
+        self.num_samples = int(num_samples or len(labels))
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = int(epoch)
+
+    def epoch_indices(self) -> np.ndarray:
+        rng = np.random.default_rng([self.seed, self.epoch])
+        half = self.num_samples // 2
+        parts = []
+        for pool, count in ((self.positives, half), (self.negatives, self.num_samples - half)):
+            parts.append(rng.choice(pool, size=count, replace=count > len(pool)))
+        indices = np.concatenate(parts)
+        rng.shuffle(indices)
+        return indices
+
+    def __iter__(self) -> Iterator[int]:
+        indices = self.epoch_indices()
+        per_rank = len(indices) // self.world_size
+        mine = indices[self.rank * per_rank:(self.rank + 1) * per_rank]
+        return iter(mine.tolist())
+
+    def __len__(self) -> int:
+        return self.num_samples // self.world_size

@@ -1,0 +1,66 @@
+"""PHYRE frames: colour indices, the palette, and downsampling that keeps
+every object visible.
+
+Frames are uint8 colour indices (row 0 = bottom of the scene). Nearest-
+neighbour resizing drops thin bars and small balls (a 2-px radius ball is 1
+px wide at 64 px); here each output pixel takes, among the input pixels of its
+block, the colour of highest priority: the red action ball first, then the
+other bodies (see PRIORITY), and background last. An object then
+vanishes only where a higher-priority object shares every block with it.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+SCENE_SIZE = 256
+# phyre.vis.WAD_COLORS (pinned by a test): white, red, green, blue, purple,
+# gray, black, light red.
+PALETTE = np.array([
+    [255, 255, 255], [243, 79, 70], [107, 206, 187], [24, 119, 242],
+    [75, 74, 164], [185, 202, 210], [0, 0, 0], [252, 223, 227],
+], dtype=np.uint8)
+COLOUR_NAMES = ("white", "red", "green", "blue", "purple", "gray", "black", "light red")
+# Which colour wins a block, highest first: red ball, green goal, blue and gray
+# dynamic bodies, black static bodies, purple static goal, light red, white.
+# Purple comes after black: goal floors and jars are large, while template
+# 00013 puts small black pieces on a purple floor. On 500 initial scenes (every
+# 5th task of each template) this order loses no object at 64 px; purple above
+# black lost 5 of 3,492.
+PRIORITY = (1, 2, 3, 5, 6, 4, 7, 0)
+_RANK_OF_COLOUR = np.zeros(256, np.uint8)
+for _rank, _colour in enumerate(reversed(PRIORITY)):
+    _RANK_OF_COLOUR[_colour] = _rank
+_COLOUR_OF_RANK = np.array(list(reversed(PRIORITY)), np.uint8)
+
+
+def block_starts(source: int, size: int) -> np.ndarray:
+    """First input index of each of ``size`` blocks tiling ``source`` pixels."""
+    return np.floor(np.arange(size) * source / size).astype(np.intp)
+
+
+def downsample(frames: np.ndarray, size: int) -> np.ndarray:
+    """uint8 (..., 256, 256) colour indices -> uint8 (..., size, size).
+
+    Each output pixel covers a block of 1-2 (224 px) or 4 (64 px) input pixels
+    per side and takes its highest-priority colour.
+    """
+    frames = np.asarray(frames)
+    source = frames.shape[-1]
+    if frames.shape[-2] != source:
+        raise ValueError(f"frames must be square, got {frames.shape}")
+    if not 1 <= size <= source:
+        raise ValueError(f"size must be between 1 and {source}, got {size}")
+    if size == source:
+        return frames.astype(np.uint8, copy=True)
+    starts = block_starts(source, size)
+    ranks = _RANK_OF_COLOUR[frames]
+    ranks = np.maximum.reduceat(ranks, starts, axis=-2)
+    ranks = np.maximum.reduceat(ranks, starts, axis=-1)
+    return _COLOUR_OF_RANK[ranks]
+
+
+def to_rgb(frames: np.ndarray) -> np.ndarray:
+    """uint8 colour indices (...) -> uint8 RGB (..., 3), as stored (row 0 at
+    the bottom); flip rows (``[..., ::-1, :, :]``) to display."""
+    return PALETTE[np.asarray(frames)]

@@ -1,0 +1,52 @@
+"""A PNG grid of dataset samples, so a person can see what a model sees."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from lfid.data.dataset import PhyreSamples
+from lfid.data.render import to_rgb
+
+
+def write_sample_grid(root: Path, out_png: Path, rows: int = 8, seed: int = 0) -> Path:
+    """One row per sample (half solved, half unsolved where possible): every
+    stored frame at 1 s intervals, shown with the scene's bottom at the bottom."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    frames_stored = int(PhyreSamples(root, verify=False).manifest["config"]["frames"])
+    data = PhyreSamples(root, mode="clip", num_frames=frames_stored, verify=False)
+    rng = np.random.default_rng(seed)
+    positives = np.flatnonzero(data.labels > 0.5)
+    negatives = np.flatnonzero(data.labels <= 0.5)
+    take_pos = min(len(positives), rows // 2)
+    chosen = np.concatenate([rng.choice(positives, take_pos, replace=False),
+                             rng.choice(negatives, min(len(negatives), rows - take_pos),
+                                        replace=False)]).astype(int)
+    frames = data.colour_frames(chosen)                          # (n, T, R, R)
+    n, t = frames.shape[:2]
+    figure, axes = plt.subplots(n, t, figsize=(1.6 * t, 1.75 * n), squeeze=False)
+    for row, index in enumerate(chosen):
+        label = "solved" if data.labels[index] > 0.5 else "unsolved"
+        action = ", ".join(f"{v:.2f}" for v in data.actions[index])
+        for col in range(t):
+            axis = axes[row, col]
+            axis.imshow(to_rgb(frames[row, col])[::-1], interpolation="nearest")
+            axis.set_xticks([])
+            axis.set_yticks([])
+            if col == 0:
+                axis.set_title(f"{data.task_id(index)} [{action}] {label}", fontsize=6, loc="left")
+            if row == n - 1:
+                axis.set_xlabel(f"t = {col} s", fontsize=7)
+    figure.suptitle(f"{Path(root).name}: {n} samples, first frame (red ball) and rollout",
+                    fontsize=8)
+    figure.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out_png, dpi=110)
+    plt.close(figure)
+    return out_png

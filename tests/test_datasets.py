@@ -1,0 +1,199 @@
+"""Sample datasets and torch datasets, built from the real simulator."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+from scipy import ndimage
+
+from lfid.data.build import DataConfig, balance_table, build_dataset, choose_actions, pad_rollout
+from lfid.data.cache import StatusCache, build_status_cache
+from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch
+from lfid.data.render import PALETTE, downsample
+from lfid.data.show import write_sample_grid
+from lfid.errors import LfidError
+from lfid.tasks import standard_actions
+
+ACTIONS = 400
+
+
+@pytest.fixture(scope="module")
+def data_tasks(fold0):
+    return tuple(sorted(next(t for t in fold0.train if t.startswith(p))
+                        for p in ("00000", "00002", "00012", "00021")))
+
+
+@pytest.fixture(scope="module")
+def status_cache(pool, tmp_path_factory, data_tasks):
+    cache = StatusCache(tmp_path_factory.mktemp("status"), ACTIONS, create=True)
+    build_status_cache(cache, data_tasks, pool, progress=False)
+    return cache
+
+
+def _config(tasks, **kwargs):
+    base = dict(split="train", tasks=tasks, num_actions=ACTIONS, positives=3, negatives=4,
+                resolution=64, frames=4, tasks_per_shard=2)
+    return DataConfig(**{**base, **kwargs})
+
+
+@pytest.fixture(scope="module")
+def native(pool, cache_dir, status_cache, data_tasks, tmp_path_factory):
+    """A dataset at 256 px (no downsampling), 4 frames."""
+    root = tmp_path_factory.mktemp("native")
+    build_dataset(_config(data_tasks, resolution=256), root, status_cache, pool, cache_dir,
+                  progress=False)
+    return root
+
+
+def test_labels_match_statuses_and_frames_match_the_simulator(native, status_cache, phyre_direct):
+    data = PhyreSamples(native, mode="clip", num_frames=4)
+    tasks = [data.task_id(i) for i in range(len(data))]
+    statuses = np.array([status_cache.statuses(t)[a] for t, a in zip(tasks, data.action_index)])
+    assert set(statuses.tolist()) <= {-1, 1}, "only valid actions are chosen"
+    np.testing.assert_array_equal(data.labels, (statuses == 1).astype(np.float32))
+    np.testing.assert_array_equal(data.actions, standard_actions(ACTIONS)[data.action_index])
+    truth = phyre_direct(task_ids=tasks, actions=data.actions.tolist(), stride=60)
+    rollouts = np.split(truth["frames"], np.cumsum(truth["lengths"])[:-1])
+    frames = data.colour_frames(range(len(data)))
+    for i, expected in enumerate(rollouts):
+        np.testing.assert_array_equal(frames[i], pad_rollout(expected, 4))
+
+
+def test_per_task_choice_and_balance_report(native, status_cache, data_tasks):
+    manifest = PhyreSamples(native).manifest
+    for task_id in data_tasks:
+        statuses = status_cache.statuses(task_id)
+        counts = manifest["counts"][task_id]
+        assert counts["positives"] == min(3, int((statuses == 1).sum()))
+        assert counts["negatives"] == min(4, int((statuses == -1).sum()))
+    assert "00021" in balance_table(manifest)
+    assert manifest["samples"] == manifest["positives"] + manifest["negatives"]
+
+
+def test_choice_is_seeded():
+    statuses = np.random.default_rng(0).choice([-1, 0, 1], size=500, p=[0.6, 0.3, 0.1])
+    config = DataConfig(positives=5, negatives=5)
+    first = choose_actions(statuses, config, "00000:000")
+    assert np.array_equal(first, choose_actions(statuses, config, "00000:000"))
+    assert not np.array_equal(first, choose_actions(statuses, DataConfig(positives=5, negatives=5,
+                                                                         seed=1), "00000:000"))
+
+
+def test_clip_padding_rule():
+    rollout = np.arange(3)[:, None, None] * np.ones((3, 2, 2), np.uint8)
+    padded = pad_rollout(rollout, 5)
+    assert padded.shape == (5, 2, 2) and (padded[2:] == 2).all()
+    np.testing.assert_array_equal(pad_rollout(rollout, 2), rollout[:2])
+
+
+def test_sharded_and_resumed_builds_give_identical_bytes(pool, cache_dir, status_cache, data_tasks,
+                                                         tmp_path):
+    config = _config(data_tasks)
+    whole, parts = tmp_path / "whole", tmp_path / "parts"
+    build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
+    assert build_dataset(config, parts, status_cache, pool, cache_dir, shard=(0, 2),
+                         progress=False) is None  # shard 1 still missing: no manifest yet
+    assert not (parts / "manifest.json").exists()
+    build_dataset(config, parts, status_cache, pool, cache_dir, shard=(1, 2), progress=False)
+    for name in ("shard-00000", "shard-00001"):
+        for array in ("frames", "labels", "actions", "action_index", "task_index"):
+            assert (whole / name / f"{array}.npy").read_bytes() == \
+                   (parts / name / f"{array}.npy").read_bytes()
+    # An interrupted build: one shard gone, no manifest; running again restores it.
+    before = (whole / "shard-00001" / "frames.npy").read_bytes()
+    for path in (whole / "shard-00001").iterdir():
+        path.unlink()
+    (whole / "shard-00001").rmdir()
+    (whole / "manifest.json").unlink()
+    build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
+    assert (whole / "shard-00001" / "frames.npy").read_bytes() == before
+    with pytest.raises(LfidError, match="another config"):
+        build_dataset(_config(data_tasks, positives=1), whole, status_cache, pool, cache_dir,
+                      progress=False)
+
+
+def test_corrupt_or_truncated_shards_are_named(pool, cache_dir, status_cache, data_tasks, tmp_path):
+    build_dataset(_config(data_tasks), tmp_path, status_cache, pool, cache_dir, progress=False)
+    frames = tmp_path / "shard-00001" / "frames.npy"
+    data = bytearray(frames.read_bytes())
+    data[-1] ^= 0xFF
+    frames.write_bytes(bytes(data))
+    with pytest.raises(LfidError, match="shard-00001/frames.npy is missing or corrupt"):
+        PhyreSamples(tmp_path)
+    frames.write_bytes(bytes(data[:len(data) // 2]))
+    with pytest.raises(LfidError, match="shard-00001/frames.npy is unreadable"):
+        PhyreSamples(tmp_path, verify=False)
+    (tmp_path / "manifest.json").unlink()
+    with pytest.raises(LfidError, match="no complete dataset"):
+        PhyreSamples(tmp_path)
+
+
+def test_thin_objects_survive_downsampling(pool, fold0):
+    """Every connected object of a real scene (25 templates, with the smallest
+    ball the action space allows) keeps at least one pixel at 64 px."""
+    tasks = [next(t for t in fold0.train if t.startswith(f"{k:05d}")) for k in range(25)]
+    smallest_balls = np.array([[0.3, 0.9, 0.0], [0.7, 0.8, 0.0], [0.5, 0.95, 0.0]], np.float32)
+    first = pool.first_frames([t for t in tasks for _ in smallest_balls],
+                              np.tile(smallest_balls, (len(tasks), 1)))
+    frames = np.concatenate([pool.initial_scenes(tasks), first.frames[first.valid]])
+    assert (first.frames[first.valid] == 1).sum(axis=(1, 2)).min() <= 16, "tiny balls included"
+    small = downsample(frames, 64)
+    starts = np.floor(np.arange(64) * 4).astype(int)
+    lost = 0
+    for frame, low in zip(frames, small):
+        for colour in range(1, 7):
+            labels, count = ndimage.label(frame == colour)
+            for component in range(1, count + 1):
+                rows, cols = np.nonzero(labels == component)
+                if not (low[rows // 4, cols // 4] == colour).any():
+                    lost += 1
+    assert lost == 0
+    # 224 px: the paper's resolution, blocks of 1-2 px, same guarantee for colours.
+    for frame in frames[:10]:
+        assert set(np.unique(downsample(frame, 224))) == set(np.unique(frame))
+    assert starts[-1] == 252
+
+
+def test_palette_is_phyres(phyre_direct):
+    np.testing.assert_array_equal(PALETTE, phyre_direct(palette=True)["palette"])
+
+
+def test_torch_dataset_modes_loader_and_augmentation(native):
+    image = PhyreSamples(native, mode="image")
+    x, y = image[0]
+    assert x.shape == (3, 256, 256) and x.dtype == torch.float32 and 0 <= x.min() <= x.max() <= 1
+    assert y.item() in (0.0, 1.0)
+    clip = PhyreSamples(native, mode="clip", num_frames=2)
+    assert clip[0][0].shape == (2, 3, 256, 256)
+    torch.testing.assert_close(clip[0][0][0], x)
+    loader = torch.utils.data.DataLoader(clip, batch_size=5, collate_fn=collate_batch)
+    xb, yb = next(iter(loader))
+    assert xb.shape == (5, 2, 3, 256, 256) and yb.shape == (5,)
+    flipped = PhyreSamples(native, mode="image", augment=True, seed=3)
+    draws = flipped._flips(range(len(flipped)))
+    assert 0 < draws.sum() < len(flipped)
+    i = int(torch.nonzero(draws)[0])
+    torch.testing.assert_close(flipped[i][0], image[i][0].flip(-1))
+    torch.testing.assert_close(flipped[i][0], PhyreSamples(native, augment=True, seed=3)[i][0])
+    with pytest.raises(LfidError, match="num_frames must be from 1 to 4"):
+        PhyreSamples(native, mode="clip", num_frames=8)
+
+
+def test_balanced_sampler():
+    labels = np.array([1] * 5 + [0] * 95, np.float32)
+    sampler = BalancedSampler(labels, seed=0)
+    indices = np.array(list(sampler))
+    assert len(indices) == 100 and (labels[indices] == 1).sum() == 50
+    assert np.array_equal(indices, np.array(list(BalancedSampler(labels, seed=0))))
+    sampler.set_epoch(1)
+    assert not np.array_equal(indices, np.array(list(sampler)))
+    halves = [set(BalancedSampler(labels, seed=0, rank=r, world_size=2)) for r in range(2)]
+    assert len(halves[0]) + len(halves[1]) <= 100
+    with pytest.raises(LfidError, match="both solved and unsolved"):
+        BalancedSampler(np.zeros(10))
+
+
+def test_sample_grid_png(native, tmp_path):
+    path = write_sample_grid(native, tmp_path / "grid.png", rows=4)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000

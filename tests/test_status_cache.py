@@ -1,0 +1,110 @@
+"""The status cache: content, resume after a kill, shards, phyre's own cache file."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfid.data.cache import StatusCache, build_status_cache, official_cache_folder
+from lfid.errors import LfidError
+from lfid.tasks import standard_actions
+
+LFID = [sys.executable, "-m", "lfid.cli"]
+
+
+@pytest.fixture(scope="module")
+def cache_tasks(fold0):
+    return sorted(next(t for t in fold0.train if t.startswith(p)) for p in ("00000", "00007", "00019"))
+
+
+def _files(root: Path) -> dict:
+    return {p.relative_to(root).as_posix(): p.read_bytes()
+            for p in sorted(root.rglob("tasks/*")) if p.is_file()}
+
+
+def test_statuses_equal_direct_simulation(pool, phyre_direct, tmp_path, cache_tasks):
+    cache = StatusCache(tmp_path, 300, create=True)
+    record = build_status_cache(cache, cache_tasks, pool, progress=False, use_official=False)
+    assert record["built"] == cache_tasks and cache.task_ids() == cache_tasks
+    rng = np.random.default_rng(1)
+    rows, cols = rng.integers(0, 3, 60), rng.integers(0, 300, 60)
+    actions = standard_actions(300)
+    truth = phyre_direct(task_ids=[cache_tasks[r] for r in rows], actions=actions[cols].tolist())
+    np.testing.assert_array_equal(cache.matrix(cache_tasks)[rows, cols], truth["statuses"])
+    # A second build has nothing left to do.
+    assert build_status_cache(cache, cache_tasks, pool, progress=False)["built"] == []
+
+
+def test_shards_write_the_same_content_as_one_build(pool, tmp_path, cache_tasks):
+    whole = StatusCache(tmp_path / "whole", 200, create=True)
+    build_status_cache(whole, cache_tasks, pool, progress=False)
+    parts = StatusCache(tmp_path / "parts", 200, create=True)
+    built = [build_status_cache(parts, cache_tasks, pool, shard=(i, 2), progress=False)["built"]
+             for i in range(2)]
+    assert not set(built[0]) & set(built[1])
+    assert _files(tmp_path / "parts") == _files(tmp_path / "whole")
+
+
+def test_a_killed_build_resumes_to_identical_bytes(sim_venv, cache_dir, tmp_path, fold0):
+    tasks = ",".join(fold0.train[:10])
+    command = LFID + ["cache", "build", "--task-ids", tasks, "--actions", "1500", "--quiet",
+                      "--workers", "2", "--no-official"]
+    env = dict(os.environ, LFID_SIM_VENV=str(sim_venv))
+    victim = subprocess.Popen(command + ["--out", str(tmp_path / "killed")], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    tasks_dir = tmp_path / "killed" / "actions-1500" / "tasks"
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and len(list(tasks_dir.glob("0*.npy"))) < 2:
+        time.sleep(0.05)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    done_before = len(list(tasks_dir.glob("0*.npy")))
+    assert 2 <= done_before < 10, "the build was killed part-way"
+    subprocess.run(command + ["--out", str(tmp_path / "killed")], env=env, check=True,
+                   capture_output=True)
+    subprocess.run(command + ["--out", str(tmp_path / "clean")], env=env, check=True,
+                   capture_output=True)
+    resumed, clean = _files(tmp_path / "killed"), _files(tmp_path / "clean")
+    assert len(clean) == 10 and resumed == clean
+
+
+def test_phyre_official_cache_is_used_and_checked(pool, phyre_direct, tmp_path, monkeypatch,
+                                                  cache_tasks):
+    monkeypatch.setenv("PHYRE_CACHE_DIR", str(tmp_path / "phyre"))
+    folder = official_cache_folder()
+    folder.mkdir(parents=True)
+    phyre_direct(official_cache={"folder": str(folder), "task_ids": cache_tasks, "count": 250})
+    from_official = StatusCache(tmp_path / "a", 250, create=True)
+    record = build_status_cache(from_official, cache_tasks, pool, progress=False, verify_sample=50)
+    assert record["source"].startswith("phyre's cache")
+    simulated = StatusCache(tmp_path / "b", 250, create=True)
+    build_status_cache(simulated, cache_tasks, pool, progress=False, use_official=False)
+    np.testing.assert_array_equal(from_official.matrix(cache_tasks), simulated.matrix(cache_tasks))
+
+    phyre_direct(official_cache={"folder": str(folder), "task_ids": cache_tasks, "count": 250,
+                                 "corrupt": True})
+    with pytest.raises(LfidError, match="disagrees with the simulator"):
+        build_status_cache(StatusCache(tmp_path / "c", 250, create=True), cache_tasks, pool,
+                           progress=False, verify_sample=50)
+
+
+def test_cache_errors_are_clear(tmp_path, cache_tasks):
+    with pytest.raises(LfidError, match="lfid cache build --actions 10"):
+        StatusCache(tmp_path, 10)
+    cache = StatusCache(tmp_path, 10, create=True)
+    with pytest.raises(LfidError, match="not in the status cache"):
+        cache.statuses(cache_tasks[0])
+    (cache.tasks_dir / (cache_tasks[0].replace(":", "-") + ".npy")).write_bytes(b"garbage")
+    with pytest.raises(LfidError, match="unreadable"):
+        cache.statuses(cache_tasks[0])
+    manifest = cache.folder / "manifest.json"
+    manifest.write_text(manifest.read_text().replace('"action_sha256": "', '"action_sha256": "0'))
+    with pytest.raises(LfidError, match="another action_sha256"):
+        StatusCache(tmp_path, 10)
