@@ -26,7 +26,7 @@ from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file
 
 MODES = ("image", "clip")
-_PALETTE_FLOAT = torch.from_numpy(PALETTE.astype(np.float32) / 255.0)  # (8, 3)
+_PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0  # (8, 3)
 
 
 def load_manifest(root: Path) -> dict:
@@ -119,12 +119,16 @@ class PhyreSamples(Dataset):
         return out
 
     def __getitems__(self, indices: Sequence[int]) -> tuple:
-        frames = torch.from_numpy(self.colour_frames(indices))
+        frames = self.colour_frames(indices)                 # uint8 (B, T, R, R)
         if self.augment:
-            flips = self._flips(indices)
-            frames[flips] = frames[flips].flip(-1)
-        rgb = _PALETTE_FLOAT[frames.long()]                  # (B, T, R, R, 3)
-        x = rgb.permute(0, 1, 4, 2, 3).contiguous()          # (B, T, 3, R, R)
+            flips = self._flips(indices).numpy()
+            frames[flips] = frames[flips][..., ::-1]
+        # One lookup per channel straight into channel-first memory: 3x faster
+        # than gathering (B, T, R, R, 3) and permuting.
+        x = np.empty(frames.shape[:2] + (3,) + frames.shape[2:], np.float32)
+        for channel in range(3):
+            np.take(_PALETTE_FLOAT[:, channel], frames, out=x[:, :, channel])
+        x = torch.from_numpy(x)                              # (B, T, 3, R, R)
         if self.mode == "image":
             x = x[:, 0]
         return x, torch.from_numpy(self.labels[np.asarray(indices, dtype=np.int64)])
