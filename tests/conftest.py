@@ -84,3 +84,26 @@ def sample_pairs(pool, fold0):
 def sample_truth(sample_pairs, phyre_direct):
     task_ids, actions = sample_pairs
     return phyre_direct(task_ids=task_ids, actions=actions.tolist(), stride=60)
+
+
+@pytest.fixture(scope="session")
+def tiny_data(pool, fold0, cache_dir, tmp_path_factory):
+    """Train and dev datasets at CPU scale (64 px, 4 frames) from a few real
+    tasks: {"train": folder, "dev": folder, "tasks": (...)}."""
+    from lfid.data.build import DataConfig, build_dataset
+    from lfid.data.cache import StatusCache, build_status_cache
+
+    root = tmp_path_factory.mktemp("tiny-data")
+    train_tasks = tuple(sorted(next(t for t in fold0.train if t.startswith(p))
+                               for p in ("00000", "00001", "00002", "00012")))
+    dev_tasks = tuple(sorted(next(t for t in fold0.dev if t.startswith(p))
+                             for p in ("00000", "00002")))
+    cache = StatusCache(root / "status", 300, create=True)
+    build_status_cache(cache, train_tasks + dev_tasks, pool, progress=False)
+    folders = {}
+    for split, tasks in (("train", train_tasks), ("dev", dev_tasks)):
+        config = DataConfig(split=split, tasks=tasks, num_actions=300, positives=8, negatives=8,
+                            resolution=64, frames=4)
+        build_dataset(config, root / split, cache, pool, cache_dir, progress=False)
+        folders[split] = root / split
+    return {**folders, "tasks": train_tasks}

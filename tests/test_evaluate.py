@@ -55,9 +55,12 @@ def test_a_scorer_that_knows_the_answer_solves_at_the_first_attempt(pool, cache_
         row = results["tasks"][task_id]
         statuses = truth[task_id]
         if (statuses == 1).any():
-            # The invalid candidates ranked before it cost no attempt.
-            assert row == {"attempts": 1, "solved": True,
-                           "simulations": int((statuses == 0).sum()) + 1}
+            # The invalid candidates ranked before it cost no attempt (they are
+            # simulated: this scorer needs no frames; a round may look ahead by
+            # up to lookahead - 1 candidates past the stopping point).
+            assert row["attempts"] == 1 and row["solved"]
+            wasted = row["simulations"] - (int((statuses == 0).sum()) + 1)
+            assert 0 <= wasted < EvalConfig().lookahead
         else:
             assert row["attempts"] == min(100, int((statuses != 0).sum())) and not row["solved"]
     solvable = sum(bool((truth[t] == 1).any()) for t in tasks)
@@ -114,13 +117,21 @@ def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_pa
             self.seen += len(task_ids)
             return (inputs.frames == 1).sum(axis=(1, 2)).astype(float)  # red pixels
 
+    class InvalidFirst(BallSize):
+        def score(self, *args):
+            return -super().score(*args)  # blank (invalid) frames first
+
     scorer = BallSize()
-    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path, progress=False)
+    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path / "a", progress=False)
     assert scorer.seen == 2 * CANDIDATES
-    # Only attempted actions were simulated: at most 100 valid attempts plus the
-    # invalid ones, plus a round's lookahead.
-    for row in results["tasks"].values():
-        assert row["simulations"] <= CANDIDATES
+    assert results["scoring_inputs_per_task"] == CANDIDATES
+    # The first frames revealed which candidates are invalid: none of those is
+    # simulated, whatever their rank.
+    flipped = evaluate(InvalidFirst(), _config(tasks[:2]), pool, cache_dir, tmp_path / "b",
+                       progress=False)
+    for results_ in (results, flipped):
+        for row in results_["tasks"].values():
+            assert row["simulations"] <= row["attempts"] + 3  # + at most one round's lookahead
 
 
 def test_ranking_breaks_ties_by_index():

@@ -186,9 +186,38 @@ def cmd_data_show(args: argparse.Namespace) -> None:
     print(f"sample grid: {path}")
 
 
+def cmd_train(args: argparse.Namespace) -> None:
+    from lfid.train import preset_config, train
+
+    model_config = {"preset": args.preset}
+    if args.pretrained is not None:
+        model_config["pretrained"] = None if args.pretrained == "none" else args.pretrained
+    fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
+                                ("batch_size", args.batch_size), ("lr", args.lr),
+                                ("lr_min", args.lr_min), ("seed", args.seed),
+                                ("precision", args.precision), ("grad_clip", args.grad_clip),
+                                ("log_every", args.log_every),
+                                ("checkpoint_every", args.checkpoint_every)) if v is not None}
+    config = preset_config(
+        args.preset, train_data=str(args.train_data),
+        dev_data=str(args.dev_data) if args.dev_data else None, model=args.model,
+        model_config=model_config, input=args.input, num_frames=args.num_frames,
+        balanced=not args.no_balanced, augment=args.augment, compile=args.compile,
+        tensorboard=args.tensorboard, **fields)
+    out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.preset}"
+    summary = train(config, out, resume=args.resume, progress=not args.quiet)
+    state = "interrupted; run the same command to resume" if summary["interrupted"] else "done"
+    print(f"{state}: {summary['steps']}/{summary['total_steps']} steps in {summary['seconds']} s "
+          f"on {summary['device']}; run: {out}")
+
+
 def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
     from lfid.evaluate import MemorizeScorer, RandomScorer
 
+    if args.run is not None:
+        from lfid.scoring import ModelScorer
+
+        return ModelScorer(args.run)
     if args.scorer == "random":
         return RandomScorer(seed=args.seed)
     if args.scorer == "mem":
@@ -243,7 +272,7 @@ def build_parser() -> argparse.ArgumentParser:
     setup.add_argument("--venv", type=Path, default=None,
                        help="where to create it (default: $LFID_SIM_VENV or $LFID_HOME/sim-venv)")
     setup.add_argument("--force", action="store_true", help="rebuild even if it looks fine")
-    setup.set_defaults(run=cmd_setup)
+    setup.set_defaults(handler=cmd_setup)
 
     showcase = commands.add_parser("showcase", help="simulate standard actions on a few tasks")
     showcase.add_argument("--eval-setup", default="ball_within_template",
@@ -252,13 +281,15 @@ def build_parser() -> argparse.ArgumentParser:
     showcase.add_argument("--tasks-per-template", type=_positive_int, default=2)
     showcase.add_argument("--actions", type=_positive_int, default=200)
     _add_pool_args(showcase)
-    showcase.set_defaults(run=cmd_showcase)
+    showcase.set_defaults(handler=cmd_showcase)
 
     evaluate = commands.add_parser("evaluate", help="AUCCESS of a scorer with the official protocol")
     evaluate.add_argument("--scorer", default="random", choices=("random", "mem"),
                           help="random: PHYRE's RAND baseline; mem: PHYRE's memorisation "
                                "baseline (needs a status cache of the fold's train+dev tasks "
                                "with --candidates actions)")
+    evaluate.add_argument("--run", type=Path, default=None,
+                          help="score with a trained model: a run folder from `lfid train`")
     evaluate.add_argument("--status-cache", type=Path, default=None,
                           help="status cache root for mem (default: $LFID_HOME/cache/status)")
     evaluate.add_argument("--eval-setup", default="ball_within_template",
@@ -277,7 +308,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="output folder (default: $LFID_HOME/evaluations/...)")
     evaluate.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_pool_args(evaluate)
-    evaluate.set_defaults(run=cmd_evaluate)
+    evaluate.set_defaults(handler=cmd_evaluate)
 
     cache = commands.add_parser("cache", help="the status cache").add_subparsers(
         dest="cache_command", required=True, metavar="ACTION")
@@ -292,12 +323,12 @@ def build_parser() -> argparse.ArgumentParser:
                              help="simulate even where phyre's own 100k cache is on disk")
     cache_build.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pool_args(cache_build)
-    cache_build.set_defaults(run=cmd_cache_build)
+    cache_build.set_defaults(handler=cmd_cache_build)
     cache_info = cache.add_parser("info", help="what a status cache holds, per template")
     cache_info.add_argument("--actions", type=_positive_int, default=1000)
     cache_info.add_argument("--out", type=Path, default=None, help="cache root")
     cache_info.add_argument("--cache-dir", type=Path, default=None)
-    cache_info.set_defaults(run=cmd_cache_info)
+    cache_info.set_defaults(handler=cmd_cache_info)
 
     data = commands.add_parser("data", help="sample datasets").add_subparsers(
         dest="data_command", required=True, metavar="ACTION")
@@ -318,25 +349,58 @@ def build_parser() -> argparse.ArgumentParser:
     data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
     data_build.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pool_args(data_build)
-    data_build.set_defaults(run=cmd_data_build)
+    data_build.set_defaults(handler=cmd_data_build)
     data_show = data.add_parser("show", help="a PNG grid of samples")
     data_show.add_argument("dataset", type=Path)
     data_show.add_argument("--out", type=Path, default=None, help="PNG path")
     data_show.add_argument("--rows", type=_positive_int, default=8)
     data_show.add_argument("--seed", type=int, default=0)
-    data_show.set_defaults(run=cmd_data_show)
+    data_show.set_defaults(handler=cmd_data_show)
+
+    train_cmd = commands.add_parser("train", help="train a model (one loop for every model)")
+    train_cmd.add_argument("--model", default="vit",
+                           help="vit, swin, beit, or timm:<any timm model name>")
+    train_cmd.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
+                           help="model size and training recipe (paper: Adam 1e-4 -> 1e-6, "
+                                "10 epochs, batch 128, 224 px, ImageNet weights)")
+    train_cmd.add_argument("--train-data", type=Path, required=True, help="dataset folder")
+    train_cmd.add_argument("--dev-data", type=Path, default=None,
+                           help="dataset folder for validation loss and accuracy")
+    train_cmd.add_argument("--input", default="image", choices=("image", "clip"))
+    train_cmd.add_argument("--num-frames", type=_positive_int, default=1)
+    train_cmd.add_argument("--pretrained", default=None,
+                           help="hub, none, or a local weights file or folder")
+    train_cmd.add_argument("--epochs", type=_positive_int, default=None)
+    train_cmd.add_argument("--max-steps", type=_positive_int, default=None)
+    train_cmd.add_argument("--batch-size", type=_positive_int, default=None)
+    train_cmd.add_argument("--lr", type=float, default=None)
+    train_cmd.add_argument("--lr-min", type=float, default=None)
+    train_cmd.add_argument("--grad-clip", type=float, default=None)
+    train_cmd.add_argument("--precision", default=None, choices=("auto", "bf16", "fp32"))
+    train_cmd.add_argument("--compile", action="store_true", help="torch.compile the model")
+    train_cmd.add_argument("--no-balanced", action="store_true",
+                           help="plain shuffled batches instead of half solved, half unsolved")
+    train_cmd.add_argument("--augment", action="store_true", help="random left-right mirroring")
+    train_cmd.add_argument("--seed", type=int, default=None)
+    train_cmd.add_argument("--log-every", type=_positive_int, default=None)
+    train_cmd.add_argument("--checkpoint-every", type=_positive_int, default=None)
+    train_cmd.add_argument("--tensorboard", action="store_true")
+    train_cmd.add_argument("--resume", default="auto", choices=("auto", "never"))
+    train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
+    train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
+    train_cmd.set_defaults(handler=cmd_train)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
     merge.add_argument("out", type=Path, help="folder for the merged results.json")
     merge.add_argument("shards", type=Path, nargs="+", help="the shards' results.json files")
-    merge.set_defaults(run=cmd_merge)
+    merge.set_defaults(handler=cmd_merge)
     return parser
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
     args = build_parser().parse_args(argv)
     try:
-        args.run(args)
+        args.handler(args)
     except LfidError as error:
         print(f"lfid: error: {error}", file=sys.stderr)
         return 2

@@ -230,13 +230,30 @@ def rank_candidates(scores: np.ndarray) -> np.ndarray:
     return np.lexsort((np.arange(len(scores)), -scores))
 
 
+UNKNOWN = 2  # a candidate status that scoring did not reveal
+
+
+def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:
+    """int8 (count,) statuses that the scorer's inputs already tell: a first
+    frame's validity verdict equals simulate_action's (so invalid candidates
+    need no simulation), and a rollout gives the status itself."""
+    known = np.full(count, UNKNOWN, np.int8)
+    if needs == NEEDS_FIRST_FRAMES:
+        known[~inputs.valid] = 0
+    elif needs == NEEDS_ROLLOUTS:
+        known[:] = inputs.statuses
+    return known
+
+
 def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
-                pool: SimulatorPool, chunk: int = 2048, progress: bool = True) -> dict:
-    """{task: int (K,) candidate order} from the scorer, in chunks of pairs."""
+                pool: SimulatorPool, chunk: int = 2048, progress: bool = True) -> tuple:
+    """({task: int (K,) candidate order}, {task: int8 (K,) statuses revealed
+    by scoring, UNKNOWN elsewhere}), scoring in chunks of pairs."""
     k = len(candidates)
-    orders = {}
+    orders, revealed = {}, {}
     for task_id in tqdm(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
         scores = np.empty(k)
+        known = np.full(k, UNKNOWN, np.int8)
         for start in range(0, k, chunk):
             indices = np.arange(start, min(start + chunk, k))
             task_ids = [task_id] * len(indices)
@@ -246,29 +263,52 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
                                 f"{chunk_scores.shape} for {len(indices)} pairs.")
             scores[indices] = chunk_scores
+            known[indices] = _revealed_statuses(scorer.needs, inputs, len(indices))
         orders[task_id] = rank_candidates(scores)
-    return orders
+        revealed[task_id] = known
+    return orders, revealed
 
 
 @dataclass
 class _TaskState:
     order: np.ndarray
+    known: np.ndarray
     position: int = 0
     attempts: int = 0
     simulations: int = 0
     solved: bool = False
     done: bool = False
 
+    def take(self, status: int) -> None:
+        """Account for the status of the candidate at ``position``."""
+        self.position += 1
+        if status != 0:
+            self.attempts += 1
+            self.solved = bool(status == 1)
+        if self.solved or self.attempts == MAX_ATTEMPTS or self.position == len(self.order):
+            self.done = True
 
-def attempt_tasks(orders: dict, candidates: np.ndarray, pool: SimulatorPool,
+
+def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: SimulatorPool,
                   lookahead: int, on_finished, progress: bool = True) -> None:
-    """Walk each task's order, simulating in rounds across tasks, and call
+    """Walk each task's order, simulating (in rounds across tasks) only the
+    candidates whose status scoring did not reveal, and call
     ``on_finished(task_id, TaskRecord, simulations)`` as each task ends."""
-    states = {task_id: _TaskState(order) for task_id, order in orders.items()}
+    states = {t: _TaskState(order, revealed[t]) for t, order in orders.items()}
     # One candidate per task per round while many tasks are open; more when
     # few are, so that a round still gives every worker a chunk.
     target = 64 * pool.num_workers
     with tqdm(total=len(states), desc="attempting", unit="task", disable=not progress) as bar:
+        def settle(task_id: str, state: _TaskState) -> None:
+            # Use every status already known at the head of the order.
+            while not state.done and state.known[state.order[state.position]] != UNKNOWN:
+                state.take(int(state.known[state.order[state.position]]))
+            if state.done:
+                on_finished(task_id, TaskRecord(state.attempts, state.solved), state.simulations)
+                bar.update()
+
+        for task_id, state in states.items():
+            settle(task_id, state)
         while True:
             active = [t for t, s in states.items() if not s.done]
             if not active:
@@ -277,30 +317,19 @@ def attempt_tasks(orders: dict, candidates: np.ndarray, pool: SimulatorPool,
             pair_tasks, pair_indices, owners = [], [], []
             for task_id in active:
                 state = states[task_id]
-                take = state.order[state.position:state.position + per_task]
-                pair_tasks += [task_id] * len(take)
-                pair_indices.append(take)
-                owners.append((task_id, len(take)))
-            indices = np.concatenate(pair_indices)
-            statuses = pool.statuses(pair_tasks, candidates[indices])
+                ahead = state.order[state.position:state.position + per_task]
+                ahead = ahead[state.known[ahead] == UNKNOWN]
+                pair_tasks += [task_id] * len(ahead)
+                pair_indices.append(ahead)
+                owners.append((task_id, ahead))
+            statuses = pool.statuses(pair_tasks, candidates[np.concatenate(pair_indices)])
             offset = 0
-            for task_id, count in owners:
+            for task_id, ahead in owners:
                 state = states[task_id]
-                for status in statuses[offset:offset + count]:
-                    state.simulations += 1
-                    state.position += 1
-                    if status != 0:
-                        state.attempts += 1
-                        state.solved = bool(status == 1)
-                    if state.solved or state.attempts == MAX_ATTEMPTS:
-                        state.done = True
-                        break
-                offset += count
-                if state.position == len(state.order):
-                    state.done = True
-                if state.done:
-                    on_finished(task_id, TaskRecord(state.attempts, state.solved), state.simulations)
-                    bar.update()
+                state.known[ahead] = statuses[offset:offset + len(ahead)]
+                state.simulations += len(ahead)
+                offset += len(ahead)
+                settle(task_id, state)
 
 
 def _read_progress(path: Path, fingerprint: str) -> dict:
@@ -336,7 +365,7 @@ def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir:
     tasks = select_tasks(config, cache_dir, pool)
     candidates = standard_actions(config.candidates)
     todo = [t for t in tasks if t not in done]
-    orders = score_tasks(scorer, todo, candidates, pool, progress=progress)
+    orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress)
 
     with open(progress_path, "a") as log:
         def finished(task_id, record, simulations):
@@ -345,16 +374,22 @@ def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir:
             log.write(json.dumps(row) + "\n")
             log.flush()
 
-        attempt_tasks(orders, candidates, pool, config.lookahead, finished, progress=progress)
+        attempt_tasks(orders, revealed, candidates, pool, config.lookahead, finished,
+                      progress=progress)
 
     results = build_results(config, scorer.describe(), {t: done[t] for t in tasks},
-                            seconds=time.perf_counter() - started)
+                            seconds=time.perf_counter() - started, needs=scorer.needs)
     write_json_atomic(out_dir / RESULTS_NAME, results, indent=1)
     return results
 
 
-def build_results(config: EvalConfig, scorer: dict, rows: dict, seconds: float) -> dict:
-    """results.json's content from per-task rows {task: {attempts, solved, simulations}}."""
+def build_results(config: EvalConfig, scorer: dict, rows: dict, seconds: float,
+                  needs: str) -> dict:
+    """results.json's content from per-task rows {task: {attempts, solved, simulations}}.
+
+    ``simulations`` counts the attempts simulated through the pool; scoring
+    inputs (first frames: one simulator step each; rollouts) come on top,
+    ``candidates`` per task where the scorer needs them."""
     records = {t: TaskRecord.from_json(r) for t, r in sorted(rows.items())}
     if not records:
         raise LfidError("No task was evaluated; check the task selection and shard.")
@@ -370,6 +405,8 @@ def build_results(config: EvalConfig, scorer: dict, rows: dict, seconds: float) 
         "solved": sum(r.solved for r in records.values()),
         "simulations": simulations,
         "simulations_per_task": simulations / len(records),
+        "scorer_needs": needs,
+        "scoring_inputs_per_task": 0 if needs == NEEDS_NOTHING else config.candidates,
         "seconds": round(seconds, 2),
         "per_template": auccess_by_group(records, template_of),
         "tasks": {t: dict(records[t].to_json(), simulations=int(rows[t].get("simulations", 0)))
@@ -401,7 +438,8 @@ def merge_results(paths: Sequence[Path]) -> dict:
     if config_fields["tasks"] is not None:
         config_fields["tasks"] = tuple(config_fields["tasks"])
     config = EvalConfig(**config_fields)
-    return build_results(config, first["scorer"], rows, seconds=sum(s["seconds"] for s in shards))
+    return build_results(config, first["scorer"], rows, seconds=sum(s["seconds"] for s in shards),
+                         needs=first["scorer_needs"])
 
 
 def summary_table(results: dict) -> str:
@@ -410,7 +448,10 @@ def summary_table(results: dict) -> str:
              f"({results['split']}, {results['num_tasks']} tasks, {results['candidates']} "
              f"candidates): AUCCESS {results['auccess']:.2f}",
              f"solved {results['solved']}/{results['num_tasks']}, "
-             f"{results['simulations_per_task']:.1f} simulations per task, {results['seconds']:.0f} s",
+             f"{results['simulations_per_task']:.1f} attempts simulated per task"
+             + (f" (+{results['scoring_inputs_per_task']} {results['scorer_needs']} for scoring)"
+                if results["scoring_inputs_per_task"] else "")
+             + f", {results['seconds']:.0f} s",
              f"{'template':>8} {'AUCCESS':>8}"]
     lines += [f"{t:>8} {v:8.2f}" for t, v in results["per_template"].items()]
     return "\n".join(lines)

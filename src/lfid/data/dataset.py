@@ -29,6 +29,20 @@ MODES = ("image", "clip")
 _PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0  # (8, 3)
 
 
+def frames_to_tensor(frames: np.ndarray) -> torch.Tensor:
+    """uint8 colour indices (B, T, R, R) -> float32 RGB in [0, 1] (B, T, 3, R, R).
+
+    One lookup per channel straight into channel-first memory: 3x faster than
+    gathering (B, T, R, R, 3) and permuting. Training and scoring both use it,
+    so a model sees the same input in both.
+    """
+    frames = np.asarray(frames)
+    x = np.empty(frames.shape[:2] + (3,) + frames.shape[2:], np.float32)
+    for channel in range(3):
+        np.take(_PALETTE_FLOAT[:, channel], frames, out=x[:, :, channel])
+    return torch.from_numpy(x)
+
+
 def load_manifest(root: Path) -> dict:
     manifest = read_json(Path(root) / "manifest.json")
     if manifest is None:
@@ -123,12 +137,7 @@ class PhyreSamples(Dataset):
         if self.augment:
             flips = self._flips(indices).numpy()
             frames[flips] = frames[flips][..., ::-1]
-        # One lookup per channel straight into channel-first memory: 3x faster
-        # than gathering (B, T, R, R, 3) and permuting.
-        x = np.empty(frames.shape[:2] + (3,) + frames.shape[2:], np.float32)
-        for channel in range(3):
-            np.take(_PALETTE_FLOAT[:, channel], frames, out=x[:, :, channel])
-        x = torch.from_numpy(x)                              # (B, T, 3, R, R)
+        x = frames_to_tensor(frames)                         # (B, T, 3, R, R)
         if self.mode == "image":
             x = x[:, 0]
         return x, torch.from_numpy(self.labels[np.asarray(indices, dtype=np.int64)])

@@ -1,0 +1,66 @@
+"""Scorers that put a trained model into the AUCCESS protocol.
+
+A ModelScorer loads a run's checkpoint and scores candidate actions from
+what the model was trained on: the first frame (image models: the pool
+renders it with a single simulator step, so no candidate is rolled out) or
+the rollout at 1 s intervals (clip models on ground-truth dynamics). Frames
+go through the same downsampling and palette as the training data.
+"""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import torch
+
+from lfid.data.build import pad_rollout
+from lfid.data.dataset import frames_to_tensor
+from lfid.data.render import downsample
+from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS
+from lfid.train import autocast_for, load_model, pick_device
+
+
+class ModelScorer:
+    """Scores = the model's logits for P(solved | input).
+
+    Args:
+        run: a run folder (or checkpoint file) written by ``lfid train``.
+        batch_size: candidates per forward pass.
+        precision: "auto" (bf16 on GPUs that support it), "bf16" or "fp32".
+    """
+
+    def __init__(self, run: Path, batch_size: int = 256, precision: str = "auto"):
+        self.device = pick_device()
+        self.model, self.config = load_model(run, device=self.device)
+        self.run = Path(run)
+        self.name = f"{self.config.model}:{self.run.name}"
+        self.needs = NEEDS_FIRST_FRAMES if self.config.input == "image" else NEEDS_ROLLOUTS
+        self.batch_size, self.precision = batch_size, precision
+        self.resolution = int(self.model.image_size)
+
+    def describe(self) -> dict:
+        return {"name": self.name, "run": str(self.run), "model": self.model.lfid_config,
+                "input": self.config.input, "num_frames": self.config.num_frames}
+
+    def _colour_frames(self, inputs) -> np.ndarray:
+        """uint8 (N, T, R, R) model inputs from the pool's FirstFrames/Rollouts."""
+        if self.needs == NEEDS_FIRST_FRAMES:
+            return downsample(inputs.frames, self.resolution)[:, None]
+        t = self.config.num_frames
+        empty = np.zeros((t, 256, 256), np.uint8)
+        clips = [pad_rollout(f, t) if len(f) else empty for f in inputs.frames]  # invalid: blank
+        return downsample(np.stack(clips), self.resolution)
+
+    @torch.no_grad()
+    def score(self, task_ids, candidate_indices, actions, inputs) -> np.ndarray:
+        frames = self._colour_frames(inputs)
+        scores = np.empty(len(frames))
+        for start in range(0, len(frames), self.batch_size):
+            x = frames_to_tensor(frames[start:start + self.batch_size]).to(self.device)
+            if self.config.input == "image":
+                x = x[:, 0]
+            with autocast_for(self.precision, self.device):
+                logits = self.model(x)
+            scores[start:start + len(x)] = logits.float().cpu().numpy()
+        return scores

@@ -1,0 +1,430 @@
+"""One training loop for every model.
+
+BCE with logits, Adam, and a cosine schedule from ``lr`` to ``lr_min`` over
+the whole run, stepped once per optimizer step (the authors' code stepped a
+10-step cosine per batch, so its learning rate oscillated). Optional bf16
+autocast, torch.compile, gradient clipping, and a guard that stops on a
+non-finite loss. Launched by ``torchrun``, it runs DDP (NCCL on GPUs, gloo on
+CPU) with each process drawing its own slice of the seeded sampler.
+
+A run is a folder::
+
+    config.json         the resolved TrainConfig
+    metrics.jsonl       one JSON line per log step (loss, lr, samples/s) and per dev evaluation
+    checkpoints/last.pt written atomically: model, optimizer, scheduler, step,
+                        RNG states, the model's construction config, the TrainConfig
+    summary.json        written when the run ends
+
+``resume="auto"`` continues from ``checkpoints/last.pt``: batches are a pure
+function of (seed, epoch, step), so an interrupted and resumed run ends with
+the same weights as an uninterrupted one. Ctrl-C (SIGINT) or SIGTERM saves a
+checkpoint at the next step boundary and stops.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import random
+import signal
+import time
+from contextlib import nullcontext
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Optional
+
+import numpy as np
+import torch
+import torch.nn as nn
+import torch.nn.functional as F
+from tqdm.auto import tqdm
+
+from lfid.data.dataset import BalancedSampler, PhyreSamples
+from lfid.errors import LfidError
+from lfid.files import read_json, write_json_atomic
+from lfid.models import build_model, rebuild
+
+INPUTS = ("image", "clip")
+PRECISIONS = ("auto", "bf16", "fp32")
+CHECKPOINT = "last.pt"
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """A training run. Validated on creation.
+
+    model, model_config: what ``build_model(model, **model_config)`` builds.
+    input: "image" (first frame) or "clip" (the first ``num_frames`` frames).
+    batch_size: the global batch; each DDP process takes batch_size / world.
+    max_steps: stop after this many optimizer steps (the schedule still spans
+        them); None = epochs x steps per epoch.
+    """
+
+    train_data: str
+    dev_data: Optional[str] = None
+    model: str = "vit"
+    model_config: dict = field(default_factory=lambda: {"preset": "cpu"})
+    input: str = "image"
+    num_frames: int = 1
+    epochs: int = 10
+    max_steps: Optional[int] = None
+    batch_size: int = 128
+    lr: float = 1e-4
+    lr_min: float = 1e-6
+    weight_decay: float = 0.0
+    grad_clip: Optional[float] = 1.0
+    balanced: bool = True
+    augment: bool = False
+    precision: str = "auto"
+    compile: bool = False
+    seed: int = 0
+    log_every: int = 10
+    checkpoint_every: int = 100
+    tensorboard: bool = False
+
+    def __post_init__(self):
+        if self.input not in INPUTS:
+            raise LfidError(f"input must be image or clip, got {self.input!r}.")
+        if self.precision not in PRECISIONS:
+            raise LfidError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}.")
+        for name in ("num_frames", "epochs", "batch_size", "log_every", "checkpoint_every"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
+                raise LfidError(f"{name} must be a positive integer, got {value!r}.")
+        if self.input == "image" and self.num_frames != 1:
+            raise LfidError("image input uses one frame; pass --input clip for several frames.")
+        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
+            raise LfidError(f"max_steps must be a positive integer, got {self.max_steps!r}.")
+        if not (self.lr > 0 and 0 <= self.lr_min <= self.lr):
+            raise LfidError(f"Need lr > 0 and 0 <= lr_min <= lr, got lr={self.lr}, "
+                            f"lr_min={self.lr_min}.")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
+
+
+# The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
+# batches) and a CPU recipe for tiny models.
+TRAIN_PRESETS = {
+    "paper": dict(epochs=10, batch_size=128, lr=1e-4, lr_min=1e-6),
+    "cpu": dict(epochs=4, batch_size=32, lr=1e-3, lr_min=1e-5),
+}
+
+
+def cosine_lr(step: int, total_steps: int, lr: float, lr_min: float) -> float:
+    """The learning rate after ``step`` optimizer steps of ``total_steps``:
+    lr at step 0, lr_min at the end, half-way between them in the middle."""
+    progress = min(step, total_steps) / max(total_steps, 1)
+    return lr_min + 0.5 * (lr - lr_min) * (1.0 + math.cos(math.pi * progress))
+
+
+@dataclass
+class _Distributed:
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def main(self) -> bool:
+        return self.rank == 0
+
+
+def _init_distributed(device: torch.device) -> _Distributed:
+    world = int(os.environ.get("WORLD_SIZE", "1"))
+    if world == 1:
+        return _Distributed()
+    import torch.distributed as dist
+
+    if not dist.is_initialized():
+        dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
+    return _Distributed(dist.get_rank(), dist.get_world_size(),
+                        int(os.environ.get("LOCAL_RANK", "0")))
+
+
+def pick_device() -> torch.device:
+    if torch.cuda.is_available():
+        return torch.device("cuda", int(os.environ.get("LOCAL_RANK", "0")))
+    return torch.device("cpu")
+
+
+def autocast_for(precision: str, device: torch.device):
+    """bf16 autocast where asked, or by default on GPUs that support it."""
+    use_bf16 = precision == "bf16" or (
+        precision == "auto" and device.type == "cuda" and torch.cuda.is_bf16_supported())
+    return torch.autocast(device.type, dtype=torch.bfloat16) if use_bf16 else nullcontext()
+
+
+class _ShuffleSampler:
+    """A seeded permutation per epoch (when batches need not be balanced)."""
+
+    def __init__(self, n: int, seed: int, rank: int, world_size: int):
+        self.n, self.seed, self.rank, self.world_size, self.epoch = n, seed, rank, world_size, 0
+
+    def set_epoch(self, epoch: int) -> None:
+        self.epoch = epoch
+
+    def epoch_indices(self) -> np.ndarray:
+        return np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
+
+    def __len__(self) -> int:
+        return self.n // self.world_size
+
+
+def _epoch_batches(sampler, epoch: int, batch: int, dist_info: _Distributed) -> list:
+    sampler.set_epoch(epoch)
+    indices = sampler.epoch_indices()
+    per_rank = len(indices) // dist_info.world_size
+    mine = indices[dist_info.rank * per_rank:(dist_info.rank + 1) * per_rank]
+    return [mine[s:s + batch] for s in range(0, len(mine) - batch + 1, batch)]
+
+
+def load_checkpoint(path: Path, map_location="cpu") -> dict:
+    try:
+        return torch.load(path, map_location=map_location, weights_only=False)
+    except (OSError, RuntimeError, EOFError) as error:
+        raise LfidError(f"Checkpoint {path} is unreadable ({error}).") from None
+
+
+def load_model(path: Path, device: str = "cpu") -> tuple:
+    """(model in eval mode, TrainConfig) from a run folder or checkpoint file,
+    with no command line: the checkpoint holds the construction config."""
+    path = Path(path)
+    if path.is_dir():
+        path = path / "checkpoints" / CHECKPOINT
+    if not path.exists():
+        raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
+    state = load_checkpoint(path)
+    model = rebuild(state["model_config"])
+    model.load_state_dict(state["model"])
+    return model.to(device).eval(), TrainConfig(**state["train_config"])
+
+
+def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
+                     config: TrainConfig) -> None:
+    from lfid.evaluate import code_version
+
+    state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
+             "scheduler": scheduler.state_dict(), "step": step,
+             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
+                     "python": random.getstate(),
+                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
+             "model_config": model.lfid_config, "train_config": asdict(config),
+             "code_version": code_version()}
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(state, tmp)
+    os.replace(tmp, path)
+
+
+def _batch_loss(model, x, y, precision, device) -> tuple:
+    with autocast_for(precision, device):
+        logits = model(x)
+    logits = logits.float()
+    return F.binary_cross_entropy_with_logits(logits, y), logits
+
+
+@torch.no_grad()
+def evaluate_split(model: nn.Module, data: PhyreSamples, config: TrainConfig,
+                   device: torch.device, dist_info: _Distributed, batch: int = 256) -> dict:
+    """Mean BCE and accuracy (threshold 0.5) over a dataset, summed over ranks."""
+    model.eval()
+    indices = np.arange(len(data))[dist_info.rank::dist_info.world_size]
+    totals = torch.zeros(3, dtype=torch.float64, device=device)  # loss sum, correct, count
+    for start in range(0, len(indices), batch):
+        x, y = data.__getitems__(indices[start:start + batch])
+        x, y = x.to(device), y.to(device)
+        loss, logits = _batch_loss(model, x, y, config.precision, device)
+        totals += torch.tensor([loss.item() * len(y), ((logits > 0).float() == y).sum().item(),
+                                len(y)], dtype=torch.float64, device=device)
+    if dist_info.world_size > 1:
+        torch.distributed.all_reduce(totals)
+    model.train()
+    loss_sum, correct, count = totals.tolist()
+    return {"loss": loss_sum / max(count, 1), "accuracy": correct / max(count, 1),
+            "samples": int(count)}
+
+
+class _StopRequest:
+    """Turns SIGINT/SIGTERM into a flag checked at step boundaries."""
+
+    def __init__(self):
+        self.requested = False
+        self._previous = {}
+
+    def __enter__(self):
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            try:
+                self._previous[sig] = signal.signal(sig, self._handle)
+            except ValueError:  # not the main thread: no handlers
+                pass
+        return self
+
+    def _handle(self, signum, frame):
+        self.requested = True
+
+    def __exit__(self, *exc):
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
+def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bool = True,
+          stop_after_steps: Optional[int] = None) -> dict:
+    """Train; returns the summary (also written to summary.json).
+
+    resume: "auto" (continue from the run's checkpoint if there is one) or
+        "never" (refuse a folder that already holds a checkpoint).
+    stop_after_steps: behave as if interrupted after this many steps (what a
+        SIGINT does at a step boundary); for tests of resuming.
+    """
+    out_dir = Path(out_dir)
+    device = pick_device()
+    dist_info = _init_distributed(device)
+    checkpoint_path = out_dir / "checkpoints" / CHECKPOINT
+    stored = read_json(out_dir / "config.json")
+    wanted = json.loads(json.dumps(asdict(config)))
+    if stored is not None and stored != wanted:
+        changed = sorted(k for k in wanted if stored.get(k) != wanted.get(k))
+        raise LfidError(f"{out_dir} holds a run with another config (differs in "
+                        f"{', '.join(changed)}); choose another --out.")
+    if checkpoint_path.exists() and resume == "never":
+        raise LfidError(f"{out_dir} already holds a checkpoint; pass --resume auto to continue it "
+                        f"or choose another --out.")
+
+    torch.manual_seed(config.seed)
+    np.random.seed(config.seed)
+    random.seed(config.seed)
+    frames = config.num_frames if config.input == "clip" else 1
+    train_data = PhyreSamples(config.train_data, mode=config.input, num_frames=frames,
+                              augment=config.augment, seed=config.seed)
+    dev_data = (PhyreSamples(config.dev_data, mode=config.input, num_frames=frames)
+                if config.dev_data else None)
+    sampler = (BalancedSampler(train_data.labels, seed=config.seed) if config.balanced
+               else _ShuffleSampler(len(train_data), config.seed, 0, 1))
+    per_rank_batch = max(1, config.batch_size // dist_info.world_size)
+    steps_per_epoch = len(sampler.epoch_indices()) // dist_info.world_size // per_rank_batch
+    if steps_per_epoch == 0:
+        raise LfidError(f"The training set ({len(train_data)} samples) is smaller than one batch "
+                        f"of {config.batch_size}; lower --batch-size.")
+    total_steps = config.max_steps or config.epochs * steps_per_epoch
+
+    model = build_model(config.model, **config.model_config).to(device)
+    if getattr(model, "image_size", train_data.resolution) != train_data.resolution:
+        raise LfidError(f"The model expects {model.image_size} px input but {config.train_data} "
+                        f"holds {train_data.resolution} px frames; build the data at that "
+                        f"resolution or pass image_size.")
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    scheduler = torch.optim.lr_scheduler.LambdaLR(
+        optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min) / config.lr)
+    step = 0
+    if checkpoint_path.exists():
+        state = load_checkpoint(checkpoint_path, map_location=device)
+        model.load_state_dict(state["model"])
+        optimizer.load_state_dict(state["optimizer"])
+        scheduler.load_state_dict(state["scheduler"])
+        step = int(state["step"])
+        torch.set_rng_state(state["rng"]["torch"])
+        np.random.set_state(state["rng"]["numpy"])
+        random.setstate(state["rng"]["python"])
+        if state["rng"]["cuda"] is not None and torch.cuda.is_available():
+            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+    if dist_info.main:
+        out_dir.mkdir(parents=True, exist_ok=True)
+        write_json_atomic(out_dir / "config.json", wanted, indent=1)
+    forward_model = model
+    if config.compile:
+        forward_model = torch.compile(forward_model)
+    if dist_info.world_size > 1:
+        forward_model = nn.parallel.DistributedDataParallel(
+            forward_model, device_ids=[device.index] if device.type == "cuda" else None)
+
+    writer = None
+    if config.tensorboard and dist_info.main:
+        from torch.utils.tensorboard import SummaryWriter
+
+        writer = SummaryWriter(str(out_dir / "tensorboard"))
+    metrics = open(out_dir / "metrics.jsonl", "a") if dist_info.main else None
+
+    def log(row: dict) -> None:
+        if metrics is not None:
+            metrics.write(json.dumps(row) + "\n")
+            metrics.flush()
+        if writer is not None:
+            for key, value in row.items():
+                if isinstance(value, float):
+                    writer.add_scalar(f"{row.get('split', 'train')}/{key}", value, row["step"])
+
+    def save() -> None:
+        if dist_info.main:
+            _save_checkpoint(checkpoint_path, model, optimizer, scheduler, step, config)
+
+    started, interrupted = time.perf_counter(), False
+    window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
+    model.train()
+    bar = tqdm(total=total_steps, initial=step, desc=f"train {config.model}", unit="step",
+               disable=not (progress and dist_info.main))
+    with _StopRequest() as stop:
+        while step < total_steps:
+            epoch, skip = divmod(step, steps_per_epoch)
+            train_data.set_epoch(epoch)
+            for batch_indices in _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]:
+                x, y = train_data.__getitems__(batch_indices)
+                x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
+                loss, _ = _batch_loss(forward_model, x, y, config.precision, device)
+                if not torch.isfinite(loss):
+                    raise LfidError(
+                        f"The loss became {loss.item()} at step {step} (lr "
+                        f"{scheduler.get_last_lr()[0]:.2e}); lower --lr or set --grad-clip.")
+                optimizer.zero_grad(set_to_none=True)
+                loss.backward()
+                if config.grad_clip is not None:
+                    nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+                optimizer.step()
+                scheduler.step()
+                step += 1
+                bar.update()
+                window_samples += len(y) * dist_info.world_size
+                window_loss += loss.item()
+                if step % config.log_every == 0 or step == total_steps:
+                    seconds = time.perf_counter() - window_start
+                    steps_in_window = (step - 1) % config.log_every + 1
+                    log({"step": step, "epoch": epoch, "split": "train",
+                         "loss": window_loss / steps_in_window,
+                         "lr": float(scheduler.get_last_lr()[0]),
+                         "samples_per_s": window_samples / max(seconds, 1e-9)})
+                    bar.set_postfix(loss=f"{window_loss / steps_in_window:.4f}")
+                    window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
+                finished = step == total_steps
+                if step % config.checkpoint_every == 0 or finished:
+                    save()
+                if stop.requested or (stop_after_steps is not None and step >= stop_after_steps):
+                    save()
+                    interrupted = True
+                    break
+                if finished:
+                    break
+            if interrupted:
+                break
+            if dev_data is not None and (step % steps_per_epoch == 0 or step == total_steps):
+                log({"step": step, "epoch": epoch, "split": "dev",
+                     **evaluate_split(model, dev_data, config, device, dist_info)})
+    bar.close()
+    if metrics is not None:
+        metrics.close()
+    if writer is not None:
+        writer.close()
+    summary = {"steps": step, "total_steps": total_steps, "interrupted": interrupted,
+               "seconds": round(time.perf_counter() - started, 2), "device": str(device),
+               "world_size": dist_info.world_size,
+               "parameters": sum(p.numel() for p in model.parameters()),
+               "checkpoint": str(checkpoint_path)}
+    if dist_info.main:
+        write_json_atomic(out_dir / "summary.json", summary, indent=1)
+    return summary
+
+
+def preset_config(preset: str, **fields) -> TrainConfig:
+    """A TrainConfig from a recipe preset ('paper' or 'cpu') and explicit fields."""
+    if preset not in TRAIN_PRESETS:
+        raise LfidError(f"Unknown training preset {preset!r}; choose paper or cpu.")
+    return replace(TrainConfig(train_data=fields.pop("train_data")),
+                   **{**TRAIN_PRESETS[preset], **fields})

@@ -1,0 +1,90 @@
+"""Every registered model at CPU size, timm models by name, pretrained loading."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from lfid.errors import LfidError
+from lfid.models import build_model, list_models, rebuild
+
+
+def _check_forward_backward(model, x):
+    logits = model(x)
+    assert logits.shape == (x.shape[0],)
+    assert torch.isfinite(logits).all()
+    logits.sum().backward()
+    missing = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
+    assert not missing, f"parameters without a gradient: {missing[:5]}"
+
+
+@pytest.mark.parametrize("name", list_models())
+def test_every_registered_model_at_cpu_size(name):
+    torch.manual_seed(0)
+    model = build_model(name, preset="cpu")
+    assert model.lfid_config == {"name": name, "preset": "cpu"}
+    _check_forward_backward(model, torch.rand(2, 3, model.image_size, model.image_size))
+
+
+def test_the_paper_three_are_registered():
+    assert {"vit", "swin", "beit"} <= set(list_models())
+
+
+def test_any_timm_model_by_name():
+    model = build_model("timm:resnet10t", image_size=64)
+    _check_forward_backward(model, torch.rand(2, 3, 64, 64))
+    with pytest.raises(LfidError, match="timm has no model"):
+        build_model("timm:not_a_model")
+
+
+def test_unknown_name_lists_the_valid_ones():
+    with pytest.raises(LfidError, match="choose one of beit, swin, vit"):
+        build_model("resnet")
+
+
+def test_rebuild_from_stored_config():
+    model = build_model("swin", preset="cpu")
+    twin = rebuild(model.lfid_config)
+    assert [n for n, _ in twin.named_parameters()] == [n for n, _ in model.named_parameters()]
+
+
+def test_pretrained_weights_from_a_local_file(tmp_path):
+    """An ImageNet-style checkpoint (1000-class head) of the same architecture,
+    written here: every backbone weight is loaded, the head is new."""
+    import timm
+
+    from lfid.models.classifiers import CPU_ARCHITECTURES, PAPER_TIMM_NAMES
+
+    source = timm.create_model(PAPER_TIMM_NAMES["vit"], num_classes=1000, **CPU_ARCHITECTURES["vit"])
+    torch.save(source.state_dict(), tmp_path / "weights.pth")
+    for pretrained in (tmp_path / "weights.pth", tmp_path):  # a file, and a folder holding it
+        model = build_model("vit", preset="cpu", pretrained=str(pretrained))
+        loaded = model.backbone.state_dict()
+        for key, value in source.state_dict().items():
+            if key.startswith("head."):
+                assert loaded[key].shape[0] == 1
+            else:
+                torch.testing.assert_close(loaded[key], value)
+
+
+def test_pretrained_errors_are_clear(tmp_path):
+    with pytest.raises(LfidError, match="does not exist"):
+        build_model("vit", preset="cpu", pretrained=str(tmp_path / "missing.pth"))
+    with pytest.raises(LfidError, match="holds no .safetensors"):
+        build_model("vit", preset="cpu", pretrained=str(tmp_path))
+    other = build_model("beit", preset="cpu")
+    torch.save(other.backbone.state_dict(), tmp_path / "beit.pth")
+    with pytest.raises(LfidError, match="do not fit"):
+        build_model("vit", preset="cpu", pretrained=str(tmp_path / "beit.pth"))
+    # Offline (as on these machines, made immediate here): the hub path fails
+    # with a sentence that says how to pass a file instead.
+    code = ("from lfid.errors import LfidError\nfrom lfid.models import build_model\n"
+            "try:\n    build_model('vit', preset='cpu', pretrained='hub')\n"
+            "except LfidError as error:\n    print(error)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=dict(os.environ, HF_HUB_OFFLINE="1"), timeout=120)
+    assert "pass --pretrained PATH" in done.stdout

@@ -1,0 +1,117 @@
+"""The training loop at CPU scale on real data: schedule, checkpoints, resume,
+DDP, and a tiny train + evaluate end to end."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from lfid.errors import LfidError
+from lfid.evaluate import EvalConfig, evaluate
+from lfid.scoring import ModelScorer
+from lfid.train import TrainConfig, cosine_lr, load_checkpoint, load_model, train
+
+
+def _config(tiny_data, **kwargs):
+    base = dict(train_data=str(tiny_data["train"]), dev_data=str(tiny_data["dev"]), model="vit",
+                model_config={"preset": "cpu"}, epochs=2, batch_size=16, lr=1e-3, lr_min=1e-5,
+                log_every=2, checkpoint_every=3)
+    return TrainConfig(**{**base, **kwargs})
+
+
+def test_cosine_schedule_values():
+    assert cosine_lr(0, 100, 1e-4, 1e-6) == pytest.approx(1e-4)
+    assert cosine_lr(50, 100, 1e-4, 1e-6) == pytest.approx((1e-4 + 1e-6) / 2)
+    assert cosine_lr(100, 100, 1e-4, 1e-6) == pytest.approx(1e-6)
+    values = [cosine_lr(s, 100, 1e-4, 1e-6) for s in range(101)]
+    assert all(a >= b for a, b in zip(values, values[1:])), "anneals, never oscillates"
+
+
+def test_a_run_writes_its_files_and_anneals(tiny_data, tmp_path):
+    config = _config(tiny_data)
+    summary = train(config, tmp_path, progress=False)
+    assert not summary["interrupted"] and summary["steps"] == summary["total_steps"]
+    for name in ("config.json", "metrics.jsonl", "summary.json", "checkpoints/last.pt"):
+        assert (tmp_path / name).exists(), name
+    rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
+    train_rows = [r for r in rows if r["split"] == "train"]
+    dev_rows = [r for r in rows if r["split"] == "dev"]
+    assert len(dev_rows) == 2 and all(0 <= r["accuracy"] <= 1 for r in dev_rows)
+    lrs = [r["lr"] for r in train_rows]
+    assert lrs == sorted(lrs, reverse=True) and lrs[-1] == pytest.approx(1e-5)
+    assert all(r["samples_per_s"] > 0 and r["loss"] > 0 for r in train_rows)
+
+
+def test_checkpoint_round_trip(tiny_data, tmp_path):
+    train(_config(tiny_data, epochs=1), tmp_path, progress=False)
+    state = load_checkpoint(tmp_path / "checkpoints" / "last.pt")
+    assert {"model", "optimizer", "scheduler", "step", "rng", "model_config", "train_config"} <= set(state)
+    model, config = load_model(tmp_path)  # no command line: the checkpoint describes the model
+    assert config == _config(tiny_data, epochs=1)
+    for key, value in model.state_dict().items():
+        torch.testing.assert_close(value, state["model"][key])
+
+
+def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
+    config = _config(tiny_data, augment=True)
+    train(config, tmp_path / "straight", progress=False)
+    first = train(config, tmp_path / "resumed", progress=False, stop_after_steps=5)
+    assert first["interrupted"] and first["steps"] == 5
+    second = train(config, tmp_path / "resumed", progress=False)
+    assert not second["interrupted"] and second["steps"] == second["total_steps"]
+    straight = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")["model"]
+    resumed = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")["model"]
+    for key in straight:
+        assert torch.equal(straight[key], resumed[key]), key
+
+
+def test_two_process_gloo_ddp(tiny_data, tmp_path):
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+               "--master_port", "29517", "-m", "lfid.cli", "train", "--model", "vit",
+               "--train-data", str(tiny_data["train"]), "--dev-data", str(tiny_data["dev"]),
+               "--max-steps", "3", "--batch-size", "16", "--out", str(tmp_path), "--quiet"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                          env=dict(os.environ, OMP_NUM_THREADS="1"))
+    assert done.returncode == 0, done.stderr[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["world_size"] == 2 and summary["steps"] == 3
+
+
+def test_train_then_evaluate_end_to_end(tiny_data, pool, cache_dir, tmp_path, fold0):
+    train(_config(tiny_data, epochs=1), tmp_path / "run", progress=False)
+    scorer = ModelScorer(tmp_path / "run")
+    assert scorer.needs == "first_frames"
+    tasks = tuple(t for t in fold0.test if t.startswith(("00000", "00002")))[:2]
+    results = evaluate(scorer, EvalConfig(candidates=100, tasks=tasks), pool, cache_dir,
+                       tmp_path / "eval", progress=False)
+    assert set(results["tasks"]) == set(tasks) and 0 <= results["auccess"] <= 100
+    assert results["scorer"]["model"]["name"] == "vit"
+    assert (tmp_path / "eval" / "results.json").exists()
+
+
+@pytest.mark.parametrize("kwargs, message", [
+    ({"input": "video"}, "input must be image or clip"),
+    ({"precision": "fp8"}, "precision must be one of"),
+    ({"batch_size": 0}, "batch_size must be a positive integer"),
+    ({"lr": 1e-3, "lr_min": 1e-2}, "lr_min <= lr"),
+    ({"num_frames": 4}, "image input uses one frame"),
+])
+def test_bad_configs_fail_clearly(tiny_data, kwargs, message):
+    with pytest.raises(LfidError, match=message):
+        _config(tiny_data, **kwargs)
+
+
+def test_guards(tiny_data, tmp_path):
+    with pytest.raises(LfidError, match="smaller than one batch"):
+        train(_config(tiny_data, batch_size=4096), tmp_path / "a", progress=False)
+    with pytest.raises(LfidError, match="The loss became"):
+        train(_config(tiny_data, lr=1e30, lr_min=1e30, grad_clip=None), tmp_path / "b",
+              progress=False)
+    train(_config(tiny_data, epochs=1), tmp_path / "c", progress=False)
+    with pytest.raises(LfidError, match="another config"):
+        train(_config(tiny_data, epochs=1, seed=3), tmp_path / "c", progress=False)
