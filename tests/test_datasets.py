@@ -10,7 +10,7 @@ from scipy import ndimage
 from lfid.data.build import DataConfig, balance_table, build_dataset, choose_actions, pad_rollout
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch
-from lfid.data.render import PALETTE, downsample
+from lfid.sim.frames import PALETTE, downsample
 from lfid.data.show import write_sample_grid
 from lfid.errors import LfidError
 from lfid.tasks import standard_actions

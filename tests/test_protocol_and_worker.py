@@ -15,8 +15,8 @@ from lfid.sim import protocol
 from lfid.sim.environment import venv_python
 
 SIM_DIR = Path(protocol.__file__).parent
-WORKER_FILES = (SIM_DIR / "worker.py", SIM_DIR / "protocol.py")
-WORKER_MAY_IMPORT = {"numpy", "phyre", "protocol"} | set(sys.stdlib_module_names)
+WORKER_FILES = (SIM_DIR / "worker.py", SIM_DIR / "protocol.py", SIM_DIR / "frames.py")
+WORKER_MAY_IMPORT = {"numpy", "phyre", "protocol", "frames"} | set(sys.stdlib_module_names)
 
 
 def test_message_round_trip():

@@ -105,3 +105,19 @@ def test_bad_rollout_arguments(pool):
         pool.rollouts(["00000:001"], [[0.5, 0.5, 0.5]], stride=0)
     with pytest.raises(SimulatorError, match="max_frames"):
         pool.rollouts(["00000:001"], [[0.5, 0.5, 0.5]], max_frames=0)
+
+
+def test_workers_downsample_like_the_main_process(pool, sample_pairs, sample_truth):
+    from lfid.sim.frames import downsample
+
+    native = pool.first_frames(*sample_pairs)
+    small = pool.first_frames(*sample_pairs, resolution=64)
+    assert small.frames.shape == (len(sample_pairs[0]), 64, 64)
+    np.testing.assert_array_equal(small.valid, native.valid)
+    np.testing.assert_array_equal(small.frames[small.valid], downsample(native.frames[native.valid], 64))
+    task_ids, actions = sample_pairs[0][:10], sample_pairs[1][:10]
+    rollouts = pool.rollouts(task_ids, actions, max_frames=4, resolution=32)
+    for frames, expected in zip(rollouts.frames, _split(sample_truth)[:10]):
+        np.testing.assert_array_equal(frames, downsample(expected[:4], 32))
+    with pytest.raises(SimulatorError, match="resolution must be"):
+        pool.first_frames(task_ids, actions, resolution=300)

@@ -47,7 +47,8 @@ class Scorer(Protocol):
 
     ``needs`` says what ``score`` is given as ``inputs``: NEEDS_NOTHING (None),
     NEEDS_FIRST_FRAMES (a FirstFrames of the pairs) or NEEDS_ROLLOUTS (a
-    Rollouts of the pairs at stride 60).
+    Rollouts of the pairs at stride 60). A scorer may also have
+    ``resolution`` (frames arrive downsampled to it) and ``max_frames``.
     """
 
     name: str
@@ -212,13 +213,17 @@ def select_tasks(config: EvalConfig, cache_dir: Path, pool: SimulatorPool) -> li
     return sorted(split)[index::count]
 
 
-def _fetch_inputs(pool: SimulatorPool, needs: str, task_ids, actions):
+def _fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):
+    """What the scorer needs, at its ``resolution`` where it has one (the
+    workers downsample), for rollouts at most its ``max_frames`` frames."""
+    needs, resolution = scorer.needs, getattr(scorer, "resolution", None)
     if needs == NEEDS_NOTHING:
         return None
     if needs == NEEDS_FIRST_FRAMES:
-        return pool.first_frames(task_ids, actions)
+        return pool.first_frames(task_ids, actions, resolution=resolution)
     if needs == NEEDS_ROLLOUTS:
-        return pool.rollouts(task_ids, actions, stride=60)
+        return pool.rollouts(task_ids, actions, stride=60, resolution=resolution,
+                             max_frames=getattr(scorer, "max_frames", None))
     raise LfidError(f"A scorer needs {needs!r}; known needs: nothing, first_frames, rollouts.")
 
 
@@ -257,7 +262,7 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
         for start in range(0, k, chunk):
             indices = np.arange(start, min(start + chunk, k))
             task_ids = [task_id] * len(indices)
-            inputs = _fetch_inputs(pool, scorer.needs, task_ids, candidates[indices])
+            inputs = _fetch_inputs(pool, scorer, task_ids, candidates[indices])
             chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
             if chunk_scores.shape != (len(indices),):
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "

@@ -16,7 +16,7 @@ import torch
 
 from lfid.data.build import pad_rollout
 from lfid.data.dataset import frames_to_tensor
-from lfid.data.render import downsample
+from lfid.sim.frames import downsample
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS
 from lfid.train import autocast_for, load_model, pick_device
 
@@ -37,20 +37,27 @@ class ModelScorer:
         self.name = f"{self.config.model}:{self.run.name}"
         self.needs = NEEDS_FIRST_FRAMES if self.config.input == "image" else NEEDS_ROLLOUTS
         self.batch_size, self.precision = batch_size, precision
-        self.resolution = int(self.model.image_size)
+        self.resolution = int(self.model.image_size)  # the pool's workers downsample to it
+        self.max_frames = self.config.num_frames
 
     def describe(self) -> dict:
         return {"name": self.name, "run": str(self.run), "model": self.model.lfid_config,
                 "input": self.config.input, "num_frames": self.config.num_frames}
 
     def _colour_frames(self, inputs) -> np.ndarray:
-        """uint8 (N, T, R, R) model inputs from the pool's FirstFrames/Rollouts."""
+        """uint8 (N, T, R, R) model inputs from the pool's FirstFrames/Rollouts
+        (at 256 px where a caller did not ask the pool for our resolution)."""
         if self.needs == NEEDS_FIRST_FRAMES:
-            return downsample(inputs.frames, self.resolution)[:, None]
-        t = self.config.num_frames
-        empty = np.zeros((t, 256, 256), np.uint8)
-        clips = [pad_rollout(f, t) if len(f) else empty for f in inputs.frames]  # invalid: blank
-        return downsample(np.stack(clips), self.resolution)
+            frames = inputs.frames[:, None]
+        else:
+            t = self.config.num_frames
+            size = next((f.shape[-1] for f in inputs.frames if len(f)), self.resolution)
+            empty = np.zeros((t, size, size), np.uint8)
+            frames = np.stack([pad_rollout(f, t) if len(f) else empty  # invalid: blank
+                               for f in inputs.frames])
+        if frames.shape[-1] != self.resolution:
+            frames = downsample(frames, self.resolution)
+        return frames
 
     @torch.no_grad()
     def score(self, task_ids, candidate_indices, actions, inputs) -> np.ndarray:

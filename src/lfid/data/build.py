@@ -4,7 +4,7 @@ actions from the status cache, with their frames, in memory-mappable shards.
 For every chosen action a shard stores the first frame (red ball drawn in)
 and, when ``frames > 1``, the ground-truth rollout at 1 s intervals, padded
 with its last frame (as the paper does), all downsampled to ``resolution``
-with ``render.downsample`` and kept as uint8 colour indices.
+with ``lfid.sim.frames.downsample`` and kept as uint8 colour indices.
 
 Layout of a dataset folder::
 
@@ -39,7 +39,6 @@ import numpy as np
 from tqdm.auto import tqdm
 
 from lfid.data.cache import StatusCache
-from lfid.data.render import downsample
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.sim.pool import SimulatorPool
@@ -224,18 +223,19 @@ def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, statuses:
     task_ids = [task_id] * len(actions)
     if len(actions) == 0:
         return np.zeros((0, config.frames, config.resolution, config.resolution), np.uint8)
+    # The workers downsample (in parallel, and 1/16 of the bytes travel at 64 px).
     if config.frames == 1:
-        first = pool.first_frames(task_ids, actions)
+        first = pool.first_frames(task_ids, actions, resolution=config.resolution)
         if not first.valid.all():
             raise LfidError(f"The status cache calls an invalid action of {task_id} valid; "
                             f"rebuild the cache.")
-        return downsample(first.frames, config.resolution)[:, None]
-    rollouts = pool.rollouts(task_ids, actions, stride=60, max_frames=config.frames)
+        return first.frames[:, None]
+    rollouts = pool.rollouts(task_ids, actions, stride=60, max_frames=config.frames,
+                             resolution=config.resolution)
     if not np.array_equal(rollouts.statuses, statuses):
         raise LfidError(f"The simulator disagrees with the status cache on {task_id}; "
                         f"rebuild the cache.")
-    return np.stack([downsample(pad_rollout(f, config.frames), config.resolution)
-                     for f in rollouts.frames])
+    return np.stack([pad_rollout(f, config.frames) for f in rollouts.frames])
 
 
 def _write_manifest(config: DataConfig, out_dir: Path, tasks: list, num_shards: int) -> dict:

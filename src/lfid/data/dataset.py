@@ -21,7 +21,7 @@ import torch
 from torch.utils.data import Dataset, Sampler
 
 from lfid.data.build import ARRAYS
-from lfid.data.render import PALETTE
+from lfid.sim.frames import PALETTE
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file
 

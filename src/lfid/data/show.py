@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 
 from lfid.data.dataset import PhyreSamples
-from lfid.data.render import to_rgb
+from lfid.sim.frames import to_rgb
 
 
 def write_sample_grid(root: Path, out_png: Path, rows: int = 8, seed: int = 0) -> Path:

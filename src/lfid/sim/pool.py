@@ -280,19 +280,26 @@ class SimulatorPool:
         parts = self._map("statuses", task_ids, actions, {})
         return _concat([p["statuses"] for p in parts], np.int8, (0,))
 
-    def first_frames(self, task_ids: Sequence[str], actions) -> FirstFrames:
+    def first_frames(self, task_ids: Sequence[str], actions,
+                     resolution: Optional[int] = None) -> FirstFrames:
         """First frames with the red ball drawn in, equal to
-        ``simulate_action(...).images[0]``, without simulating the rollout."""
+        ``simulate_action(...).images[0]``, without simulating the rollout;
+        downsampled in the workers (``lfid.sim.frames.downsample``) where
+        ``resolution`` is given."""
+        size = _check_resolution(resolution)
         task_ids, actions = self._check_pairs(task_ids, actions)
-        parts = self._map("first_frames", task_ids, actions, {})
+        parts = self._map("first_frames", task_ids, actions, {"resolution": size})
         return FirstFrames(
-            frames=_concat([p["frames"] for p in parts], np.uint8, (0, SCENE_SIZE, SCENE_SIZE)),
+            frames=_concat([p["frames"] for p in parts], np.uint8, (0, size, size)),
             valid=_concat([p["valid"] for p in parts], np.bool_, (0,)))
 
     def rollouts(self, task_ids: Sequence[str], actions, stride: int = 60,
-                 max_frames: Optional[int] = None) -> Rollouts:
+                 max_frames: Optional[int] = None,
+                 resolution: Optional[int] = None) -> Rollouts:
         """Statuses and frames every ``stride`` simulator steps (60 = 1 s),
-        at most ``max_frames`` frames per rollout."""
+        at most ``max_frames`` frames per rollout, downsampled in the workers
+        where ``resolution`` is given."""
+        size = _check_resolution(resolution)
         if not isinstance(stride, (int, np.integer)) or stride < 1:
             raise SimulatorError(f"stride must be a positive integer, got {stride!r}.")
         if max_frames is not None and (not isinstance(max_frames, (int, np.integer))
@@ -300,7 +307,7 @@ class SimulatorPool:
             raise SimulatorError(
                 f"max_frames must be a positive integer or None, got {max_frames!r}.")
         task_ids, actions = self._check_pairs(task_ids, actions)
-        extra = {"stride": int(stride),
+        extra = {"stride": int(stride), "resolution": size,
                  "max_frames": None if max_frames is None else int(max_frames)}
         statuses, frames = [], []
         for part in self._map("rollouts", task_ids, actions, extra):
@@ -570,6 +577,16 @@ class SimulatorPool:
             if queue:
                 self._workers[slot].kill()
                 queue.clear()
+
+
+def _check_resolution(resolution: Optional[int]) -> int:
+    if resolution is None:
+        return SCENE_SIZE
+    if isinstance(resolution, bool) or not isinstance(resolution, (int, np.integer)) \
+            or not 1 <= resolution <= SCENE_SIZE:
+        raise SimulatorError(f"resolution must be an integer from 1 to {SCENE_SIZE} or None, "
+                             f"got {resolution!r}.")
+    return int(resolution)
 
 
 def _describe_exit(code: int) -> str:

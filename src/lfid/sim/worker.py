@@ -2,7 +2,8 @@
 
 It runs under the simulator venv's Python 3.9 (``lfid setup`` makes it), so it
 must stay Python 3.9 syntax and import only the standard library, numpy, phyre
-and its sibling ``protocol.py``; nothing from the main environment.
+and its siblings ``protocol.py`` and ``frames.py``; nothing from the main
+environment. Frames are downsampled here when a request names a resolution.
 
 It reads framed requests (see ``protocol.py``) on stdin and answers each on the
 original stdout. Anything else that writes to fd 1 (phyre, native code) is sent
@@ -22,6 +23,7 @@ import traceback
 
 import numpy as np
 
+import frames as frame_ops
 import protocol
 
 phyre = None  # imported in main(), after stdout is protected
@@ -112,7 +114,8 @@ class Worker(object):
         # simulate_action(...).images[0] and the same validity verdict
         # (the 'occluded' flag), without simulating the whole rollout.
         task_ids, actions = header["task_ids"], arrays["actions"]
-        frames = np.zeros((len(task_ids), SCENE_SIZE, SCENE_SIZE), np.uint8)
+        size = header.get("resolution") or SCENE_SIZE
+        frames = np.zeros((len(task_ids), size, size), np.uint8)
         valid = np.zeros(len(task_ids), np.bool_)
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
@@ -126,7 +129,7 @@ class Worker(object):
                 need_images=True)
             if occluded:
                 continue
-            frames[i] = images[0]
+            frames[i] = _resize(images[0], size)
             valid[i] = True
         return {}, {"frames": frames, "valid": valid}
 
@@ -134,6 +137,7 @@ class Worker(object):
         task_ids, actions = header["task_ids"], arrays["actions"]
         stride = int(header["stride"])
         max_frames = header.get("max_frames")
+        size = header.get("resolution") or SCENE_SIZE
         statuses = np.zeros(len(task_ids), np.int8)
         lengths = np.zeros(len(task_ids), np.int32)
         pieces = []
@@ -146,11 +150,15 @@ class Worker(object):
                 images = simulation.images
                 if max_frames is not None:
                     images = images[:int(max_frames)]
-                pieces.append(images.astype(np.uint8, copy=False))
+                pieces.append(_resize(images.astype(np.uint8, copy=False), size))
                 lengths[i] = len(images)
         # Pieces are joined on the wire: no concatenation copy here.
-        frames = pieces or np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        frames = pieces or np.zeros((0, size, size), np.uint8)
         return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
+
+
+def _resize(images, size):
+    return images if size == SCENE_SIZE else frame_ops.downsample(images, size)
 
 
 def _die_with_parent():

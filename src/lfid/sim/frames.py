@@ -1,6 +1,11 @@
 """PHYRE frames: colour indices, the palette, and downsampling that keeps
 every object visible.
 
+Like ``protocol.py``, this file is imported by both sides: the workers
+downsample frames before sending them (1/16 of the bytes at 64 px, and the
+work spread over the workers), and the main environment uses the same
+function and palette. It stays Python 3.9 syntax with numpy only.
+
 Frames are uint8 colour indices (row 0 = bottom of the scene). Nearest-
 neighbour resizing drops thin bars and small balls (a 2-px radius ball is 1
 px wide at 64 px); here each output pixel takes, among the input pixels of its
@@ -8,8 +13,6 @@ block, the colour of highest priority: the red action ball first, then the
 other bodies (see PRIORITY), and background last. An object then
 vanishes only where a higher-priority object shares every block with it.
 """
-
-from __future__ import annotations
 
 import numpy as np
 
@@ -34,12 +37,12 @@ for _rank, _colour in enumerate(reversed(PRIORITY)):
 _COLOUR_OF_RANK = np.array(list(reversed(PRIORITY)), np.uint8)
 
 
-def block_starts(source: int, size: int) -> np.ndarray:
+def block_starts(source, size):
     """First input index of each of ``size`` blocks tiling ``source`` pixels."""
     return np.floor(np.arange(size) * source / size).astype(np.intp)
 
 
-def downsample(frames: np.ndarray, size: int) -> np.ndarray:
+def downsample(frames, size):
     """uint8 (..., 256, 256) colour indices -> uint8 (..., size, size).
 
     Each output pixel covers a block of 1-2 (224 px) or 4 (64 px) input pixels
@@ -48,9 +51,9 @@ def downsample(frames: np.ndarray, size: int) -> np.ndarray:
     frames = np.asarray(frames)
     source = frames.shape[-1]
     if frames.shape[-2] != source:
-        raise ValueError(f"frames must be square, got {frames.shape}")
+        raise ValueError("frames must be square, got %s" % (frames.shape,))
     if not 1 <= size <= source:
-        raise ValueError(f"size must be between 1 and {source}, got {size}")
+        raise ValueError("size must be between 1 and %d, got %s" % (source, size))
     if size == source:
         return frames.astype(np.uint8, copy=True)
     starts = block_starts(source, size)
@@ -60,7 +63,7 @@ def downsample(frames: np.ndarray, size: int) -> np.ndarray:
     return _COLOUR_OF_RANK[ranks]
 
 
-def to_rgb(frames: np.ndarray) -> np.ndarray:
+def to_rgb(frames):
     """uint8 colour indices (...) -> uint8 RGB (..., 3), as stored (row 0 at
     the bottom); flip rows (``[..., ::-1, :, :]``) to display."""
     return PALETTE[np.asarray(frames)]
