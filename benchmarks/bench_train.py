@@ -4,9 +4,10 @@
    the real dataset (PhyreSamples over memory-mapped shards, balanced
    sampler) against the same model fed synthetic tensors already in memory.
    The ratio is the loader's overhead (target >= 0.9).
-2. Scoring candidates for evaluation: candidates/s of the model alone on
-   frames in memory, and end to end (the pool renders first frames with one
-   simulator step each, then downsampling, palette and the model).
+2. Scoring candidates for evaluation: candidates/s of first frames from the
+   pool (one simulator step each; at 256 px, and downsampled in the workers
+   to the model's resolution as the evaluator asks), of the model alone on
+   frames in memory, and end to end; full simulation for comparison.
 
 Usage: python benchmarks/bench_train.py DATASET [--model vit] [--steps 60] [--batch 32]
 """
@@ -26,17 +27,17 @@ from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, standard_actions
-from lfid.train import TrainConfig, _batch_loss, train
+from lfid.train import TrainConfig, _batch_loss, prefetched, train
 
 
 def steps_per_second(model, batches, device) -> float:
+    """Samples/s of the training step, batches loaded the way the loop loads them."""
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
     samples = 0
     started = None
-    for i, batch in enumerate(batches):
+    for i, (x, y) in enumerate(prefetched(batches)):
         if i == 5:  # warm-up steps excluded
             started, samples = time.perf_counter(), 0
-        x, y = batch()
         loss, _ = _batch_loss(model, x.to(device), y.to(device), "fp32", device)
         optimizer.zero_grad()
         loss.backward()
@@ -62,10 +63,14 @@ def main() -> None:
     x0, y0 = data.__getitems__(order[:args.batch])
     synthetic = [lambda: (x0, y0)] * args.steps
 
-    torch.manual_seed(0)
-    real = steps_per_second(build_model(args.model, preset="cpu"), real_batches, device)
-    torch.manual_seed(0)
-    fake = steps_per_second(build_model(args.model, preset="cpu"), synthetic, device)
+    real, fake = 0.0, 0.0
+    for _ in range(2):  # alternate, best of 2: the first pass also pages the memory maps in
+        torch.manual_seed(0)
+        real = max(real, steps_per_second(build_model(args.model, preset="cpu"), real_batches,
+                                          device))
+        torch.manual_seed(0)
+        fake = max(fake, steps_per_second(build_model(args.model, preset="cpu"), synthetic,
+                                          device))
     print(f"training {args.model} (cpu preset, {data.resolution} px, batch {args.batch}, "
           f"{torch.get_num_threads()} threads):")
     print(f"  real dataset      {real:9.0f} samples/s")
@@ -82,7 +87,10 @@ def main() -> None:
         tasks = [task] * len(actions)
         pool.first_frames(tasks[:100], actions[:100])  # load the task in the workers
         started = time.perf_counter()
-        inputs = pool.first_frames(tasks, actions)
+        pool.first_frames(tasks, actions)
+        render_native = time.perf_counter() - started
+        started = time.perf_counter()
+        inputs = pool.first_frames(tasks, actions, resolution=scorer.resolution)  # as evaluate does
         render = time.perf_counter() - started
         started = time.perf_counter()
         scorer.score(tasks, np.arange(len(actions)), actions, inputs)
@@ -92,7 +100,8 @@ def main() -> None:
         simulate = time.perf_counter() - started
     n = len(actions)
     print(f"scoring {n} candidates of one task ({pool.num_workers} simulator workers):")
-    print(f"  first frames (one simulator step)  {n / render:9.0f} candidates/s")
+    print(f"  first frames at 256 px             {n / render_native:9.0f} candidates/s")
+    print(f"  first frames at {scorer.resolution} px (workers)     {n / render:9.0f} candidates/s")
     print(f"  model on frames in memory          {n / model_only:9.0f} candidates/s")
     print(f"  end to end                         {n / (render + model_only):9.0f} candidates/s")
     print(f"  full simulation, for comparison    {n / simulate:9.0f} candidates/s")

@@ -197,3 +197,17 @@ def test_balanced_sampler():
 def test_sample_grid_png(native, tmp_path):
     path = write_sample_grid(native, tmp_path / "grid.png", rows=4)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
+
+
+@pytest.mark.parametrize("size", [64, 100, 224])
+def test_downsample_picks_the_highest_priority_colour_of_each_block(size):
+    from lfid.sim.frames import PRIORITY, block_starts
+
+    frame = np.random.default_rng(size).choice(8, size=(256, 256), p=[.9] + [.1 / 7] * 7)
+    edges = list(block_starts(256, size)) + [256]
+    expected = np.zeros((size, size), np.uint8)
+    for i in range(size):
+        for j in range(size):
+            present = set(np.unique(frame[edges[i]:edges[i + 1], edges[j]:edges[j + 1]]).tolist())
+            expected[i, j] = next(c for c in PRIORITY if c in present)
+    np.testing.assert_array_equal(downsample(frame.astype(np.uint8), size), expected)

@@ -29,6 +29,7 @@ import os
 import random
 import signal
 import time
+from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -176,6 +177,22 @@ def _epoch_batches(sampler, epoch: int, batch: int, dist_info: _Distributed) -> 
     per_rank = len(indices) // dist_info.world_size
     mine = indices[dist_info.rank * per_rank:(dist_info.rank + 1) * per_rank]
     return [mine[s:s + batch] for s in range(0, len(mine) - batch + 1, batch)]
+
+
+def prefetched(loads):
+    """Yield ``load()`` for each of ``loads`` in order, the next one already
+    running in a background thread while the caller trains on the current
+    one (numpy and torch release the GIL while they copy)."""
+    loads = list(loads)
+    if not loads:
+        return
+    with ThreadPoolExecutor(max_workers=1) as executor:
+        pending = executor.submit(loads[0])
+        for load in loads[1:]:
+            ready = pending.result()
+            pending = executor.submit(load)
+            yield ready
+        yield pending.result()
 
 
 def load_checkpoint(path: Path, map_location="cpu") -> dict:
@@ -366,8 +383,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
         while step < total_steps:
             epoch, skip = divmod(step, steps_per_epoch)
             train_data.set_epoch(epoch)
-            for batch_indices in _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]:
-                x, y = train_data.__getitems__(batch_indices)
+            batches = _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]
+            for x, y in prefetched(lambda b=b: train_data.__getitems__(b) for b in batches):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
                 loss, _ = _batch_loss(forward_model, x, y, config.precision, device)
                 if not torch.isfinite(loss):

@@ -31,10 +31,11 @@ COLOUR_NAMES = ("white", "red", "green", "blue", "purple", "gray", "black", "lig
 # 5th task of each template) this order loses no object at 64 px; purple above
 # black lost 5 of 3,492.
 PRIORITY = (1, 2, 3, 5, 6, 4, 7, 0)
-_RANK_OF_COLOUR = np.zeros(256, np.uint8)
-for _rank, _colour in enumerate(reversed(PRIORITY)):
-    _RANK_OF_COLOUR[_colour] = _rank
-_COLOUR_OF_RANK = np.array(list(reversed(PRIORITY)), np.uint8)
+# For each set of colours present in a block (a bit mask, bit c for colour c),
+# the colour that wins it.
+_WINNER_OF_MASK = np.zeros(256, np.uint8)
+for _mask in range(1, 256):
+    _WINNER_OF_MASK[_mask] = next(c for c in PRIORITY if _mask >> c & 1)
 
 
 def block_starts(source, size):
@@ -42,11 +43,30 @@ def block_starts(source, size):
     return np.floor(np.arange(size) * source / size).astype(np.intp)
 
 
+def _or_blocks(bits, size, axis):
+    """Bitwise OR over blocks of ``axis`` (-2 or -1), ``size`` blocks."""
+    source = bits.shape[axis]
+    if source % size:
+        return np.bitwise_or.reduceat(bits, block_starts(source, size), axis=axis)
+    k = source // size
+    if axis == -1:
+        view = bits.reshape(bits.shape[:-1] + (size, k))
+        parts = [view[..., j] for j in range(k)]
+    else:
+        view = bits.reshape(bits.shape[:-2] + (size, k, bits.shape[-1]))
+        parts = [view[..., j, :] for j in range(k)]
+    out = parts[0].copy()
+    for part in parts[1:]:  # k slice-wise ORs: ~20x faster than a reduce over an inner axis
+        out |= part
+    return out
+
+
 def downsample(frames, size):
     """uint8 (..., 256, 256) colour indices -> uint8 (..., size, size).
 
     Each output pixel covers a block of 1-2 (224 px) or 4 (64 px) input pixels
-    per side and takes its highest-priority colour.
+    per side and takes the highest-priority colour present in it: the blocks'
+    colour sets are ORed as bit masks, then one small table picks the winner.
     """
     frames = np.asarray(frames)
     source = frames.shape[-1]
@@ -56,11 +76,9 @@ def downsample(frames, size):
         raise ValueError("size must be between 1 and %d, got %s" % (source, size))
     if size == source:
         return frames.astype(np.uint8, copy=True)
-    starts = block_starts(source, size)
-    ranks = _RANK_OF_COLOUR[frames]
-    ranks = np.maximum.reduceat(ranks, starts, axis=-2)
-    ranks = np.maximum.reduceat(ranks, starts, axis=-1)
-    return _COLOUR_OF_RANK[ranks]
+    bits = np.left_shift(np.ones((), np.uint8), frames.astype(np.uint8, copy=False))
+    masks = _or_blocks(_or_blocks(bits, size, -2), size, -1)
+    return _WINNER_OF_MASK[masks]
 
 
 def to_rgb(frames):

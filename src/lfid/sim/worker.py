@@ -115,7 +115,7 @@ class Worker(object):
         # (the 'occluded' flag), without simulating the whole rollout.
         task_ids, actions = header["task_ids"], arrays["actions"]
         size = header.get("resolution") or SCENE_SIZE
-        frames = np.zeros((len(task_ids), size, size), np.uint8)
+        frames = np.zeros((len(task_ids), SCENE_SIZE, SCENE_SIZE), np.uint8)
         valid = np.zeros(len(task_ids), np.bool_)
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
@@ -129,9 +129,9 @@ class Worker(object):
                 need_images=True)
             if occluded:
                 continue
-            frames[i] = _resize(images[0], size)
+            frames[i] = images[0]
             valid[i] = True
-        return {}, {"frames": frames, "valid": valid}
+        return {}, {"frames": _resize(frames, size), "valid": valid}  # one batched downsample
 
     def op_rollouts(self, request_id, header, arrays):
         task_ids, actions = header["task_ids"], arrays["actions"]
@@ -150,8 +150,10 @@ class Worker(object):
                 images = simulation.images
                 if max_frames is not None:
                     images = images[:int(max_frames)]
-                pieces.append(_resize(images.astype(np.uint8, copy=False), size))
+                pieces.append(images.astype(np.uint8, copy=False))
                 lengths[i] = len(images)
+        if size != SCENE_SIZE and pieces:  # one batched downsample
+            pieces = [_resize(np.concatenate(pieces), size)]
         # Pieces are joined on the wire: no concatenation copy here.
         frames = pieces or np.zeros((0, size, size), np.uint8)
         return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
