@@ -356,7 +356,11 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
 
     writer = None
     if config.tensorboard and dist_info.main:
-        from torch.utils.tensorboard import SummaryWriter
+        try:
+            from torch.utils.tensorboard import SummaryWriter
+        except ImportError:
+            raise LfidError("--tensorboard needs the tensorboard package: "
+                            "pip install 'lfid[tensorboard]' (or pip install tensorboard).") from None
 
         writer = SummaryWriter(str(out_dir / "tensorboard"))
     metrics = open(out_dir / "metrics.jsonl", "a") if dist_info.main else None
