@@ -27,7 +27,9 @@ def test_every_registered_model_at_cpu_size(name):
     torch.manual_seed(0)
     model = build_model(name, preset="cpu")
     assert model.lfid_config == {"name": name, "preset": "cpu"}
-    _check_forward_backward(model, torch.rand(2, 3, model.image_size, model.image_size))
+    size = model.image_size
+    shape = (2, 3, size, size) if model.input_kind == "image" else (2, 4, 3, size, size)
+    _check_forward_backward(model, torch.rand(*shape))
 
 
 def test_the_paper_three_are_registered():
@@ -42,7 +44,7 @@ def test_any_timm_model_by_name():
 
 
 def test_unknown_name_lists_the_valid_ones():
-    with pytest.raises(LfidError, match="choose one of beit, swin, vit"):
+    with pytest.raises(LfidError, match="choose one of beit, swin, timesformer, vit"):
         build_model("resnet")
 
 
@@ -88,3 +90,32 @@ def test_pretrained_errors_are_clear(tmp_path):
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                           env=dict(os.environ, HF_HUB_OFFLINE="1"), timeout=120)
     assert "pass --pretrained PATH" in done.stdout
+
+
+@pytest.mark.parametrize("frames", [1, 2, 8])
+def test_timesformer_takes_1_2_4_8_frames(frames):
+    model = build_model("timesformer", preset="cpu", num_frames=4)
+    assert model(torch.rand(2, frames, 3, 64, 64)).shape == (2,)
+    with pytest.raises(LfidError, match="1, 2, 4 or 8 frames"):
+        build_model("timesformer", num_frames=3)
+
+
+def test_timesformer_pretrained_from_a_local_folder(tmp_path):
+    """A folder in the layout of the Kinetics checkpoint (save_pretrained),
+    with a 600-class head, made here: the body loads, the head is new."""
+    from transformers import TimesformerConfig, TimesformerForVideoClassification
+
+    from lfid.models.timesformer import CPU_ARCHITECTURE
+
+    source = TimesformerForVideoClassification(TimesformerConfig(
+        num_labels=600, num_frames=4, attention_type="divided_space_time", **CPU_ARCHITECTURE))
+    source.save_pretrained(tmp_path)
+    model = build_model("timesformer", preset="cpu", num_frames=4, pretrained=str(tmp_path))
+    loaded = model.network.state_dict()
+    for key, value in source.state_dict().items():
+        if key.startswith("classifier."):
+            assert loaded[key].shape[0] == 1
+        else:
+            torch.testing.assert_close(loaded[key], value)
+    with pytest.raises(LfidError, match="does not exist"):
+        build_model("timesformer", pretrained=str(tmp_path / "missing"))

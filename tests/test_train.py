@@ -115,3 +115,31 @@ def test_guards(tiny_data, tmp_path):
     train(_config(tiny_data, epochs=1), tmp_path / "c", progress=False)
     with pytest.raises(LfidError, match="another config"):
         train(_config(tiny_data, epochs=1, seed=3), tmp_path / "c", progress=False)
+
+
+def test_gd_timesformer_trains_and_its_scorer_sees_the_dataset_frames(tiny_data, pool, cache_dir,
+                                                                      tmp_path, fold0):
+    """Ground-truth dynamics: a clip model trained on 2 frames at 1 s; its
+    scorer asks the pool for rollouts and gets exactly what training saw."""
+    from lfid.data.dataset import PhyreSamples
+
+    config = _config(tiny_data, model="timesformer",
+                     model_config={"preset": "cpu", "num_frames": 2}, input="clip", num_frames=2,
+                     epochs=1)
+    train(config, tmp_path / "run", progress=False)
+    scorer = ModelScorer(tmp_path / "run")
+    assert scorer.needs == "rollouts" and scorer.max_frames == 2
+    data = PhyreSamples(tiny_data["train"], mode="clip", num_frames=2)
+    rows = list(range(0, len(data), max(1, len(data) // 12)))
+    task_ids = [data.task_id(i) for i in rows]
+    inputs = pool.rollouts(task_ids, data.actions[rows], max_frames=2, resolution=64)
+    assert (scorer._colour_frames(inputs) == data.colour_frames(rows)).all()
+    tasks = tuple(t for t in fold0.test if t.startswith("00000"))[:1]
+    results = evaluate(scorer, EvalConfig(candidates=60, tasks=tasks), pool, cache_dir,
+                       tmp_path / "eval", progress=False)
+    assert results["scorer_needs"] == "rollouts" and results["simulations"] == 0  # all revealed
+
+
+def test_input_kind_must_match_the_model(tiny_data, tmp_path):
+    with pytest.raises(LfidError, match="takes clip input"):
+        train(_config(tiny_data, model="timesformer"), tmp_path, progress=False)

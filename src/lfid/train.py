@@ -325,6 +325,9 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     total_steps = config.max_steps or config.epochs * steps_per_epoch
 
     model = build_model(config.model, **config.model_config).to(device)
+    if getattr(model, "input_kind", config.input) != config.input:
+        raise LfidError(f"{config.model} takes {model.input_kind} input but the run asks for "
+                        f"{config.input}; pass --input {model.input_kind}.")
     if getattr(model, "image_size", train_data.resolution) != train_data.resolution:
         raise LfidError(f"The model expects {model.image_size} px input but {config.train_data} "
                         f"holds {train_data.resolution} px frames; build the data at that "

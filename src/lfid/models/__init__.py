@@ -1,6 +1,6 @@
 """Models: one registry (``build_model``) for every family."""
 
 from lfid.models.registry import build_model, list_models, rebuild, register_model
-from lfid.models import classifiers  # noqa: E402,F401  (registers vit, swin, beit)
+from lfid.models import classifiers, timesformer  # noqa: E402,F401  (register their families)
 
 __all__ = ["build_model", "list_models", "rebuild", "register_model"]

@@ -35,6 +35,8 @@ PRESETS = ("paper", "cpu")
 class LogitClassifier(nn.Module):
     """Wraps a timm model made with ``num_classes=1``: (B, 3, H, W) -> (B,) logits."""
 
+    input_kind = "image"
+
     def __init__(self, backbone: nn.Module, image_size: int):
         super().__init__()
         self.backbone = backbone

@@ -37,7 +37,7 @@ def list_models() -> list:
 
 def build_model(name: str, **config) -> nn.Module:
     """Build a registered model, or ``timm:<name>`` for any timm image model."""
-    from lfid.models import classifiers  # noqa: F401  (the families register on import)
+    from lfid.models import classifiers, timesformer  # noqa: F401  (families register on import)
 
     if name.startswith(TIMM_PREFIX):
         model = classifiers.build_timm_classifier(timm_name=name[len(TIMM_PREFIX):], **config)
