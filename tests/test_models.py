@@ -22,8 +22,11 @@ def _check_forward_backward(model, x):
     assert not missing, f"parameters without a gradient: {missing[:5]}"
 
 
-@pytest.mark.parametrize("name", list_models())
-def test_every_registered_model_at_cpu_size(name):
+CLASSIFIERS = [n for n in list_models() if n != "predrnn"]  # predrnn: tests/test_predrnn.py
+
+
+@pytest.mark.parametrize("name", CLASSIFIERS)
+def test_every_registered_classifier_at_cpu_size(name):
     torch.manual_seed(0)
     model = build_model(name, preset="cpu")
     assert model.lfid_config == {"name": name, "preset": "cpu"}
@@ -44,7 +47,7 @@ def test_any_timm_model_by_name():
 
 
 def test_unknown_name_lists_the_valid_ones():
-    with pytest.raises(LfidError, match="choose one of beit, swin, timesformer, vit"):
+    with pytest.raises(LfidError, match="choose one of beit, predrnn, swin, timesformer, vit"):
         build_model("resnet")
 
 

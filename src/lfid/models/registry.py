@@ -2,7 +2,8 @@
 
 A model family registers a builder with ``@register_model(name)``; the
 builder takes keyword config and returns an ``nn.Module`` that maps its input
-to one logit per sample (B,). ``"timm:<name>"`` builds any timm image model.
+to one logit per sample (B,), except ``predrnn``, a dynamics predictor that
+maps frames to frames (the AD pipeline wraps it). ``"timm:<name>"`` builds any timm image model.
 Every model also carries ``model.lfid_config``: the name and config it was
 built from, which checkpoints store so that a run can be rebuilt without a
 command line.
@@ -37,7 +38,7 @@ def list_models() -> list:
 
 def build_model(name: str, **config) -> nn.Module:
     """Build a registered model, or ``timm:<name>`` for any timm image model."""
-    from lfid.models import classifiers, timesformer  # noqa: F401  (families register on import)
+    from lfid.models import classifiers, predrnn, timesformer  # noqa: F401  (they register)
 
     if name.startswith(TIMM_PREFIX):
         model = classifiers.build_timm_classifier(timm_name=name[len(TIMM_PREFIX):], **config)
