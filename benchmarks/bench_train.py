@@ -27,18 +27,19 @@ from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, standard_actions
-from lfid.train import TrainConfig, _batch_loss, prefetched, train
+from lfid.train import TrainConfig, TrainingObjective, prefetched, train
 
 
 def steps_per_second(model, batches, device) -> float:
     """Samples/s of the training step, batches loaded the way the loop loads them."""
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    objective = TrainingObjective(model, "fp32", device)
     samples = 0
     started = None
     for i, (x, y) in enumerate(prefetched(batches)):
         if i == 5:  # warm-up steps excluded
             started, samples = time.perf_counter(), 0
-        loss, _ = _batch_loss(model, x.to(device), y.to(device), "fp32", device)
+        loss = objective(x.to(device), y.to(device))["loss"]
         optimizer.zero_grad()
         loss.backward()
         optimizer.step()

@@ -17,7 +17,11 @@ def _check_forward_backward(model, x):
     logits = model(x)
     assert logits.shape == (x.shape[0],)
     assert torch.isfinite(logits).all()
-    logits.sum().backward()
+    if hasattr(model, "objective"):  # ad: trained on true clips, scored from first frames
+        clips = torch.rand(x.shape[0], 4, 3, x.shape[-1], x.shape[-1])
+        model.objective(clips, torch.ones(x.shape[0]), 0)["loss"].backward()
+    else:
+        logits.sum().backward()
     missing = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
     assert not missing, f"parameters without a gradient: {missing[:5]}"
 
@@ -31,7 +35,8 @@ def test_every_registered_classifier_at_cpu_size(name):
     model = build_model(name, preset="cpu")
     assert model.lfid_config == {"name": name, "preset": "cpu"}
     size = model.image_size
-    shape = (2, 3, size, size) if model.input_kind == "image" else (2, 4, 3, size, size)
+    reads = getattr(model, "scoring_input", model.input_kind)  # ad: first frames -> own clip
+    shape = (2, 3, size, size) if reads == "image" else (2, 4, 3, size, size)
     _check_forward_backward(model, torch.rand(*shape))
 
 
@@ -47,7 +52,7 @@ def test_any_timm_model_by_name():
 
 
 def test_unknown_name_lists_the_valid_ones():
-    with pytest.raises(LfidError, match="choose one of beit, predrnn, swin, timesformer, vit"):
+    with pytest.raises(LfidError, match="choose one of ad, beit, predrnn, swin, timesformer, vit"):
         build_model("resnet")
 
 

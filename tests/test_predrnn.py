@@ -7,8 +7,8 @@ import pytest
 import torch
 
 from lfid.data.dataset import PhyreSamples
-from lfid.models import build_model
-from lfid.models.predrnn import SamplingSchedule, decoupling_loss, from_patches, to_patches
+from lfid.models.predrnn import (SamplingSchedule, build_predrnn, decoupling_loss, from_patches,
+                                 to_patches)
 
 
 def test_patch_reshape_round_trip_and_paper_shape():
@@ -19,7 +19,7 @@ def test_patch_reshape_round_trip_and_paper_shape():
 
 
 def test_shapes_training_and_inference():
-    model = build_model("predrnn", preset="cpu")
+    model = build_predrnn(preset="cpu")
     truth = torch.rand(2, 4, 3, 64, 64)
     predicted, loss = model(truth, use_truth=torch.ones(2, 2, dtype=torch.bool))
     assert predicted.shape == (2, 3, 3, 64, 64) and loss.shape == ()
@@ -45,7 +45,7 @@ def test_sampling_schedule_values():
     assert schedule.decoder_probability(150) == pytest.approx(0.25)
     assert schedule.encoder_probability(110) == pytest.approx(1 - 0.5 * torch.e ** -1)
     assert schedule.encoder_probability(250) == 1.0 and schedule.decoder_probability(250) == 0.0
-    model = build_model("predrnn", preset="cpu", input_frames=2, predict_frames=3)
+    model = build_predrnn(preset="cpu", input_frames=2, predict_frames=3)
     mask = model.sampling_mask(20000, 250, schedule, torch.Generator().manual_seed(0))
     assert mask.shape == (20000, 3)
     assert mask[:, 0].all() and not mask[:, 1:].any()  # encoder: truth; decoder: predictions
@@ -57,7 +57,7 @@ def test_a_tiny_model_overfits_real_rollouts(tiny_data):
     torch.manual_seed(0)
     data = PhyreSamples(tiny_data["train"], mode="clip", num_frames=4)
     clips, _ = data.__getitems__(list(range(6)))
-    model = build_model("predrnn", preset="cpu")
+    model = build_predrnn(preset="cpu")
     optimizer = torch.optim.Adam(model.parameters(), lr=3e-3)
     losses = []
     for _ in range(150):

@@ -186,10 +186,22 @@ def cmd_data_show(args: argparse.Namespace) -> None:
     print(f"sample grid: {path}")
 
 
+def _model_options(args: argparse.Namespace) -> dict:
+    """Model options the CLI passes through: frames for TimeSformer, the AD schedule."""
+    options = {}
+    if args.model == "timesformer":
+        options["num_frames"] = args.num_frames
+    if args.model == "ad":
+        options.update(freeze_predictor=args.freeze_predictor, alpha=args.alpha, beta=args.beta)
+    elif args.freeze_predictor:
+        raise LfidError("--freeze-predictor is an option of --model ad (the serial schedule).")
+    return options
+
+
 def cmd_train(args: argparse.Namespace) -> None:
     from lfid.train import preset_config, train
 
-    model_config = {"preset": args.preset}
+    model_config = {"preset": args.preset, **_model_options(args)}
     if args.pretrained is not None:
         model_config["pretrained"] = None if args.pretrained == "none" else args.pretrained
     fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
@@ -200,7 +212,8 @@ def cmd_train(args: argparse.Namespace) -> None:
                                 ("checkpoint_every", args.checkpoint_every)) if v is not None}
     config = preset_config(
         args.preset, train_data=str(args.train_data),
-        dev_data=str(args.dev_data) if args.dev_data else None, model=args.model,
+        dev_data=str(args.dev_data) if args.dev_data else None,
+        test_data=str(args.test_data) if args.test_data else None, model=args.model,
         model_config=model_config, input=args.input, num_frames=args.num_frames,
         balanced=not args.no_balanced, augment=args.augment, compile=args.compile,
         tensorboard=args.tensorboard, **fields)
@@ -359,17 +372,27 @@ def build_parser() -> argparse.ArgumentParser:
 
     train_cmd = commands.add_parser("train", help="train a model (one loop for every model)")
     train_cmd.add_argument("--model", default="vit",
-                           help="vit, swin, beit, or timm:<any timm model name>")
+                           help="vit, swin, beit, timm:<any timm model name> (LfI); timesformer "
+                                "(GD, with --input clip); predrnn, ad (AD)")
     train_cmd.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
                            help="model size and training recipe (paper: Adam 1e-4 -> 1e-6, "
                                 "10 epochs, batch 128, 224 px, ImageNet weights)")
     train_cmd.add_argument("--train-data", type=Path, required=True, help="dataset folder")
     train_cmd.add_argument("--dev-data", type=Path, default=None,
                            help="dataset folder for validation loss and accuracy")
+    train_cmd.add_argument("--test-data", type=Path, default=None,
+                           help="dataset folder whose losses are reported at the end (Table 3)")
     train_cmd.add_argument("--input", default="image", choices=("image", "clip"))
     train_cmd.add_argument("--num-frames", type=_positive_int, default=1)
     train_cmd.add_argument("--pretrained", default=None,
-                           help="hub, none, or a local weights file or folder")
+                           help="hub, none, or a local weights file or folder; for --model ad: "
+                                "a predrnn run to start the predictor from")
+    train_cmd.add_argument("--freeze-predictor", action="store_true",
+                           help="--model ad: keep the pretrained predictor fixed (serial schedule)")
+    train_cmd.add_argument("--alpha", type=float, default=1.0,
+                           help="--model ad: weight of the dynamics loss (parallel schedule)")
+    train_cmd.add_argument("--beta", type=float, default=1.0,
+                           help="--model ad: weight of the BCE loss (parallel schedule)")
     train_cmd.add_argument("--epochs", type=_positive_int, default=None)
     train_cmd.add_argument("--max-steps", type=_positive_int, default=None)
     train_cmd.add_argument("--batch-size", type=_positive_int, default=None)

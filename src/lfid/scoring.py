@@ -35,7 +35,10 @@ class ModelScorer:
         self.model, self.config = load_model(run, device=self.device)
         self.run = Path(run)
         self.name = f"{self.config.model}:{self.run.name}"
-        self.needs = NEEDS_FIRST_FRAMES if self.config.input == "image" else NEEDS_ROLLOUTS
+        # What the model reads when it scores: AD models predict their own
+        # frames from the first one; GD models read simulated rollouts.
+        self.scoring_input = getattr(self.model, "scoring_input", self.config.input)
+        self.needs = NEEDS_FIRST_FRAMES if self.scoring_input == "image" else NEEDS_ROLLOUTS
         self.batch_size, self.precision = batch_size, precision
         self.resolution = int(self.model.image_size)  # the pool's workers downsample to it
         self.max_frames = self.config.num_frames
@@ -65,7 +68,7 @@ class ModelScorer:
         scores = np.empty(len(frames))
         for start in range(0, len(frames), self.batch_size):
             x = frames_to_tensor(frames[start:start + self.batch_size]).to(self.device)
-            if self.config.input == "image":
+            if self.scoring_input == "image":
                 x = x[:, 0]
             with autocast_for(self.precision, self.device):
                 logits = self.model(x)

@@ -64,6 +64,7 @@ class TrainConfig:
 
     train_data: str
     dev_data: Optional[str] = None
+    test_data: Optional[str] = None
     model: str = "vit"
     model_config: dict = field(default_factory=lambda: {"preset": "cpu"})
     input: str = "image"
@@ -233,32 +234,61 @@ def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: i
     os.replace(tmp, path)
 
 
-def _batch_loss(model, x, y, precision, device) -> tuple:
-    with autocast_for(precision, device):
-        logits = model(x)
-    logits = logits.float()
-    return F.binary_cross_entropy_with_logits(logits, y), logits
+class TrainingObjective(nn.Module):
+    """What one training step optimises, as a module so DDP wraps it.
+
+    A model with ``objective(x, y, step)`` (PredRNN, the AD pipeline) defines
+    its own losses; any other model gets BCE with logits on ``model(x)``.
+    Returns a dict: "loss" (optimised), "logits" (or None) and float
+    components that the run logs ("bce", "dynamics", ...).
+    """
+
+    def __init__(self, model: nn.Module, precision: str, device: torch.device):
+        super().__init__()
+        self.model, self.precision, self.device = model, precision, device
+
+    def forward(self, x: torch.Tensor, y: torch.Tensor, step: int = 0) -> dict:
+        with autocast_for(self.precision, self.device):
+            if hasattr(self.model, "objective"):
+                out = self.model.objective(x, y, step)
+            else:
+                out = {"logits": self.model(x)}
+        if out.get("logits") is not None:
+            out["logits"] = out["logits"].float()
+            if "bce" not in out:
+                out["bce"] = F.binary_cross_entropy_with_logits(out["logits"], y)
+            out.setdefault("loss", out["bce"])
+        out["loss"] = out["loss"].float()
+        return out
 
 
 @torch.no_grad()
-def evaluate_split(model: nn.Module, data: PhyreSamples, config: TrainConfig,
-                   device: torch.device, dist_info: _Distributed, batch: int = 256) -> dict:
-    """Mean BCE and accuracy (threshold 0.5) over a dataset, summed over ranks."""
-    model.eval()
+def evaluate_split(objective: TrainingObjective, data: PhyreSamples, dist_info: _Distributed,
+                   batch: int = 256) -> dict:
+    """Mean of every loss component (and accuracy at threshold 0.5, where the
+    model gives logits) over a dataset, summed over DDP ranks."""
+    objective.eval()
     indices = np.arange(len(data))[dist_info.rank::dist_info.world_size]
-    totals = torch.zeros(3, dtype=torch.float64, device=device)  # loss sum, correct, count
+    sums: dict = {}
+    count = 0
     for start in range(0, len(indices), batch):
         x, y = data.__getitems__(indices[start:start + batch])
-        x, y = x.to(device), y.to(device)
-        loss, logits = _batch_loss(model, x, y, config.precision, device)
-        totals += torch.tensor([loss.item() * len(y), ((logits > 0).float() == y).sum().item(),
-                                len(y)], dtype=torch.float64, device=device)
+        x, y = x.to(objective.device), y.to(objective.device)
+        out = objective(x, y)
+        values = {k: v.item() for k, v in out.items() if k != "logits" and v is not None}
+        if out.get("logits") is not None:
+            values["accuracy"] = ((out["logits"] > 0).float() == y).float().mean().item()
+        for key, value in values.items():
+            sums[key] = sums.get(key, 0.0) + value * len(y)
+        count += len(y)
+    keys = sorted(sums)
+    totals = torch.tensor([sums[k] for k in keys] + [count], dtype=torch.float64,
+                          device=objective.device)
     if dist_info.world_size > 1:
         torch.distributed.all_reduce(totals)
-    model.train()
-    loss_sum, correct, count = totals.tolist()
-    return {"loss": loss_sum / max(count, 1), "accuracy": correct / max(count, 1),
-            "samples": int(count)}
+    objective.train()
+    *values, total = totals.tolist()
+    return {**{k: v / max(total, 1) for k, v in zip(keys, values)}, "samples": int(total)}
 
 
 class _StopRequest:
@@ -313,8 +343,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     frames = config.num_frames if config.input == "clip" else 1
     train_data = PhyreSamples(config.train_data, mode=config.input, num_frames=frames,
                               augment=config.augment, seed=config.seed)
-    dev_data = (PhyreSamples(config.dev_data, mode=config.input, num_frames=frames)
-                if config.dev_data else None)
+    dev_data, test_data = (PhyreSamples(path, mode=config.input, num_frames=frames)
+                           if path else None for path in (config.dev_data, config.test_data))
     sampler = (BalancedSampler(train_data.labels, seed=config.seed) if config.balanced
                else _ShuffleSampler(len(train_data), config.seed, 0, 1))
     per_rank_batch = max(1, config.batch_size // dist_info.world_size)
@@ -332,7 +362,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
         raise LfidError(f"The model expects {model.image_size} px input but {config.train_data} "
                         f"holds {train_data.resolution} px frames; build the data at that "
                         f"resolution or pass image_size.")
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr,
+                                 weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min) / config.lr)
     step = 0
@@ -350,12 +381,14 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     if dist_info.main:
         out_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(out_dir / "config.json", wanted, indent=1)
-    forward_model = model
+    objective = TrainingObjective(model, config.precision, device)
+    forward_model = objective
     if config.compile:
         forward_model = torch.compile(forward_model)
     if dist_info.world_size > 1:
         forward_model = nn.parallel.DistributedDataParallel(
             forward_model, device_ids=[device.index] if device.type == "cuda" else None)
+    trainable = [p for p in model.parameters() if p.requires_grad]
 
     writer = None
     if config.tensorboard and dist_info.main:
@@ -383,7 +416,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
 
     started, interrupted = time.perf_counter(), False
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
-    model.train()
+    window_parts: dict = {}
+    objective.train()
     bar = tqdm(total=total_steps, initial=step, desc=f"train {config.model}", unit="step",
                disable=not (progress and dist_info.main))
     with _StopRequest() as stop:
@@ -393,7 +427,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
             batches = _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]
             for x, y in prefetched(lambda b=b: train_data.__getitems__(b) for b in batches):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
-                loss, _ = _batch_loss(forward_model, x, y, config.precision, device)
+                out = forward_model(x, y, step)
+                loss = out["loss"]
                 if not torch.isfinite(loss):
                     raise LfidError(
                         f"The loss became {loss.item()} at step {step} (lr "
@@ -401,22 +436,27 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                 optimizer.zero_grad(set_to_none=True)
                 loss.backward()
                 if config.grad_clip is not None:
-                    nn.utils.clip_grad_norm_(model.parameters(), config.grad_clip)
+                    nn.utils.clip_grad_norm_(trainable, config.grad_clip)
                 optimizer.step()
                 scheduler.step()
                 step += 1
                 bar.update()
                 window_samples += len(y) * dist_info.world_size
                 window_loss += loss.item()
+                for key in ("bce", "dynamics"):
+                    if key in out:
+                        window_parts[key] = window_parts.get(key, 0.0) + out[key].item()
                 if step % config.log_every == 0 or step == total_steps:
                     seconds = time.perf_counter() - window_start
                     steps_in_window = (step - 1) % config.log_every + 1
                     log({"step": step, "epoch": epoch, "split": "train",
                          "loss": window_loss / steps_in_window,
+                         **{k: v / steps_in_window for k, v in window_parts.items()},
                          "lr": float(scheduler.get_last_lr()[0]),
                          "samples_per_s": window_samples / max(seconds, 1e-9)})
                     bar.set_postfix(loss=f"{window_loss / steps_in_window:.4f}")
                     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
+                    window_parts = {}
                 finished = step == total_steps
                 if step % config.checkpoint_every == 0 or finished:
                     save()
@@ -430,8 +470,12 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                 break
             if dev_data is not None and (step % steps_per_epoch == 0 or step == total_steps):
                 log({"step": step, "epoch": epoch, "split": "dev",
-                     **evaluate_split(model, dev_data, config, device, dist_info)})
+                     **evaluate_split(objective, dev_data, dist_info)})
     bar.close()
+    test_metrics = None
+    if test_data is not None and not interrupted:
+        test_metrics = evaluate_split(objective, test_data, dist_info)
+        log({"step": step, "split": "test", **test_metrics})
     if metrics is not None:
         metrics.close()
     if writer is not None:
@@ -440,7 +484,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                "seconds": round(time.perf_counter() - started, 2), "device": str(device),
                "world_size": dist_info.world_size,
                "parameters": sum(p.numel() for p in model.parameters()),
-               "checkpoint": str(checkpoint_path)}
+               "checkpoint": str(checkpoint_path), "test": test_metrics}
     if dist_info.main:
         write_json_atomic(out_dir / "summary.json", summary, indent=1)
     return summary

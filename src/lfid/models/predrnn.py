@@ -23,7 +23,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from lfid.errors import LfidError
-from lfid.models.registry import register_model
 
 
 def to_patches(frames: torch.Tensor, patch: int) -> torch.Tensor:
@@ -198,9 +197,8 @@ PRESETS = {
 }
 
 
-@register_model("predrnn")
-def build_predrnn(preset: str = "cpu", pretrained=None, **overrides) -> nn.Module:
-    """predrnn: PredRNN-v2 dynamics predictor (frames -> frames), written here."""
+def build_predrnn(preset: str = "cpu", pretrained=None, **overrides) -> PredRNN:
+    """A PredRNN-v2 from a preset (the registry's ``predrnn`` wraps it for training)."""
     if preset not in PRESETS:
         raise LfidError(f"Unknown preset {preset!r} for predrnn; choose paper or cpu.")
     if pretrained not in (None, "default"):

@@ -38,7 +38,7 @@ def list_models() -> list:
 
 def build_model(name: str, **config) -> nn.Module:
     """Build a registered model, or ``timm:<name>`` for any timm image model."""
-    from lfid.models import classifiers, predrnn, timesformer  # noqa: F401  (they register)
+    from lfid.models import classifiers, lfd, timesformer  # noqa: F401  (they register)
 
     if name.startswith(TIMM_PREFIX):
         model = classifiers.build_timm_classifier(timm_name=name[len(TIMM_PREFIX):], **config)

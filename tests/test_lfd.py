@@ -1,0 +1,65 @@
+"""Approximate dynamics: PredRNN-v2 into TimeSformer, serial and parallel."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from lfid.evaluate import EvalConfig, evaluate
+from lfid.models import build_model
+from lfid.scoring import ModelScorer
+from lfid.train import TrainConfig, load_checkpoint, train
+
+
+def _config(tiny_data, model, model_config, **kwargs):
+    base = dict(train_data=str(tiny_data["train"]), dev_data=str(tiny_data["dev"]),
+                test_data=str(tiny_data["dev"]), model=model,
+                model_config={"preset": "cpu", **model_config}, input="clip", num_frames=4,
+                max_steps=4, batch_size=8, lr=1e-3, lr_min=1e-4, log_every=2)
+    return TrainConfig(**{**base, **kwargs})
+
+
+def _weights(path, prefix):
+    state = load_checkpoint(path / "checkpoints" / "last.pt")["model"]
+    return {k: v for k, v in state.items() if k.startswith(prefix)}
+
+
+def test_serial_schedule_keeps_the_predictor_fixed(tiny_data, tmp_path):
+    first = train(_config(tiny_data, "predrnn", {}), tmp_path / "predrnn", progress=False)
+    assert set(first["test"]) >= {"dynamics", "decoupling", "loss"}
+    second = train(_config(tiny_data, "ad", {"pretrained": str(tmp_path / "predrnn"),
+                                             "freeze_predictor": True}),
+                   tmp_path / "ad", progress=False)
+    predictor = _weights(tmp_path / "predrnn", "predictor.")
+    inside = _weights(tmp_path / "ad", "predictor.")
+    assert predictor.keys() == inside.keys() and predictor
+    assert all(torch.equal(predictor[k], inside[k]) for k in predictor)
+    assert {"bce", "dynamics", "accuracy"} <= set(second["test"])  # Table 3's two losses
+
+
+def test_parallel_schedule_updates_both_networks(tiny_data, tmp_path):
+    config = _config(tiny_data, "ad", {})
+    train(config, tmp_path, progress=False)
+    torch.manual_seed(config.seed)  # the loop seeds before it builds the model
+    initial = build_model("ad", preset="cpu").state_dict()
+    trained = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["model"]
+    for prefix in ("predictor.", "classifier."):
+        changed = [k for k in trained if k.startswith(prefix) and not torch.equal(trained[k], initial[k])]
+        assert changed, f"nothing under {prefix} was updated"
+
+
+def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path, fold0):
+    train(_config(tiny_data, "ad", {}), tmp_path / "run", progress=False)
+    scorer = ModelScorer(tmp_path / "run")
+    assert scorer.needs == "first_frames"
+    tasks = tuple(t for t in fold0.test if t.startswith("00002"))[:1]
+    results = evaluate(scorer, EvalConfig(candidates=50, tasks=tasks), pool, cache_dir,
+                       tmp_path / "eval", progress=False)
+    assert results["scorer_needs"] == "first_frames" and 0 <= results["auccess"] <= 100
+
+
+def test_freezing_needs_a_trained_predictor():
+    from lfid.errors import LfidError
+
+    with pytest.raises(LfidError, match="needs a trained predictor"):
+        build_model("ad", preset="cpu", freeze_predictor=True)
