@@ -63,3 +63,11 @@ def test_freezing_needs_a_trained_predictor():
 
     with pytest.raises(LfidError, match="needs a trained predictor"):
         build_model("ad", preset="cpu", freeze_predictor=True)
+
+
+def test_prediction_strip_png(tiny_data, tmp_path):
+    from lfid.data.show import write_prediction_strip
+
+    train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "run", progress=False)
+    path = write_prediction_strip(tmp_path / "run", tiny_data["dev"], tmp_path / "strip.png", rows=2)
+    assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5_000

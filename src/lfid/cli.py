@@ -178,6 +178,15 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     print(f"dataset: {out}")
 
 
+def cmd_strip(args: argparse.Namespace) -> None:
+    from lfid.data.show import write_prediction_strip
+
+    path = write_prediction_strip(args.run, args.dataset,
+                                  args.out or Path(args.run) / "predictions.png", rows=args.rows,
+                                  seed=args.seed)
+    print(f"prediction strip: {path}")
+
+
 def cmd_data_show(args: argparse.Namespace) -> None:
     from lfid.data.show import write_sample_grid
 
@@ -412,6 +421,14 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
     train_cmd.set_defaults(handler=cmd_train)
+
+    strip = commands.add_parser("strip", help="PNG of predicted vs true frames of a predrnn/ad run")
+    strip.add_argument("run", type=Path, help="a predrnn or ad run folder")
+    strip.add_argument("dataset", type=Path, help="a dataset with at least 4 frames")
+    strip.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/predictions.png)")
+    strip.add_argument("--rows", type=_positive_int, default=4)
+    strip.add_argument("--seed", type=int, default=0)
+    strip.set_defaults(handler=cmd_strip)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
     merge.add_argument("out", type=Path, help="folder for the merged results.json")

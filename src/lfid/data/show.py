@@ -50,3 +50,51 @@ def write_sample_grid(root: Path, out_png: Path, rows: int = 8, seed: int = 0) -
     figure.savefig(out_png, dpi=110)
     plt.close(figure)
     return out_png
+
+
+def write_prediction_strip(run: Path, root: Path, out_png: Path, rows: int = 4,
+                           seed: int = 0) -> Path:
+    """Predicted against ground-truth frames for a few samples (the paper's
+    predicted-dynamics figure): per sample, a row of true frames at 1 s
+    intervals and a row of what the run's PredRNN predicts from the first."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    import torch
+
+    from lfid.train import load_model
+
+    model, config = load_model(run)
+    predictor = model.predictor
+    steps = predictor.input_frames + predictor.predict_frames
+    data = PhyreSamples(root, mode="clip", num_frames=steps, verify=False)
+    chosen = np.sort(np.random.default_rng(seed).choice(len(data), min(rows, len(data)),
+                                                        replace=False))
+    clips, _ = data.__getitems__(chosen)                        # (n, T, 3, R, R)
+    with torch.no_grad():
+        predicted, _ = predictor(clips[:, :1])                  # (n, T - 1, 3, R, R)
+    figure, axes = plt.subplots(2 * len(chosen), steps, figsize=(1.6 * steps, 3.4 * len(chosen)),
+                                squeeze=False)
+    for row, index in enumerate(chosen):
+        label = "solved" if data.labels[index] > 0.5 else "unsolved"
+        for col in range(steps):
+            for k, image in ((0, clips[row, col]),
+                             (1, clips[row, 0] if col == 0 else predicted[row, col - 1])):
+                axis = axes[2 * row + k, col]
+                axis.imshow(image.clamp(0, 1).permute(1, 2, 0).numpy()[::-1],
+                            interpolation="nearest")
+                axis.set_xticks([])
+                axis.set_yticks([])
+                if col == 0:
+                    axis.set_ylabel("truth" if k == 0 else "predicted", fontsize=7)
+            if row == 0:
+                axes[0, col].set_title(f"t = {col} s", fontsize=7)
+        axes[2 * row, 0].set_title(f"{data.task_id(index)} {label}", fontsize=6, loc="left")
+    figure.suptitle(f"{Path(run).name}: PredRNN predictions from the first frame", fontsize=8)
+    figure.tight_layout()
+    out_png = Path(out_png)
+    out_png.parent.mkdir(parents=True, exist_ok=True)
+    figure.savefig(out_png, dpi=110)
+    plt.close(figure)
+    return out_png

@@ -1,0 +1,78 @@
+"""LfD throughput: training samples/s of the CPU TimeSformer (T = 4) and
+PredRNN presets on a real clip dataset, and the cost of evaluating a GD run
+(every candidate's rollout must be simulated) per task at the default 10,000
+candidates.
+
+Usage: python benchmarks/bench_lfd.py DATASET GD_RUN [--steps 20] [--batch 32] [--candidates 10000]
+"""
+
+from __future__ import annotations
+
+import argparse
+import tempfile
+import time
+from pathlib import Path
+
+import torch
+
+from lfid.data.dataset import BalancedSampler, PhyreSamples
+from lfid.evaluate import EvalConfig, evaluate
+from lfid.models import build_model
+from lfid.paths import default_cache_dir
+from lfid.scoring import ModelScorer
+from lfid.sim.pool import SimulatorPool
+from lfid.tasks import get_fold
+from lfid.train import TrainingObjective, prefetched
+
+
+def samples_per_second(model, data, steps: int, batch: int) -> float:
+    objective = TrainingObjective(model, "fp32", torch.device("cpu"))
+    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
+    order = BalancedSampler(data.labels, seed=0).epoch_indices()
+    loads = [lambda s=s: data.__getitems__(order[s:s + batch]) for s in range(0, steps * batch, batch)]
+    started, samples = None, 0
+    for i, (x, y) in enumerate(prefetched(loads)):
+        if i == 3:
+            started, samples = time.perf_counter(), 0
+        loss = objective(x, y, i)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        samples += len(y)
+    return samples / (time.perf_counter() - started)
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("dataset", type=Path)
+    parser.add_argument("gd_run", type=Path)
+    parser.add_argument("--steps", type=int, default=20)
+    parser.add_argument("--batch", type=int, default=32)
+    parser.add_argument("--candidates", type=int, default=10_000)
+    args = parser.parse_args()
+    data = PhyreSamples(args.dataset, mode="clip", num_frames=4)
+    print(f"training on {args.dataset.name} (64 px clips of 4 frames, batch {args.batch}, "
+          f"{torch.get_num_threads()} threads):")
+    for name, config in (("timesformer", {"num_frames": 4}), ("predrnn", {}), ("ad", {})):
+        torch.manual_seed(0)
+        rate = samples_per_second(build_model(name, preset="cpu", **config), data, args.steps,
+                                  args.batch)
+        print(f"  {name:12} {rate:8.0f} samples/s")
+
+    cache_dir = default_cache_dir()
+    with SimulatorPool(cache_dir=cache_dir) as pool, tempfile.TemporaryDirectory() as out:
+        task = get_fold("ball_within_template", 0, cache_dir, pool).test[0]
+        scorer = ModelScorer(args.gd_run)
+        pool.statuses([task], [[0.5, 0.5, 0.5]])
+        started = time.perf_counter()
+        results = evaluate(scorer, EvalConfig(candidates=args.candidates, tasks=(task,)), pool,
+                           cache_dir, Path(out), progress=False)
+        seconds = time.perf_counter() - started
+    print(f"GD evaluation ({scorer.name}, {scorer.max_frames} frames, {pool.num_workers} workers), "
+          f"one task, {args.candidates} candidates:")
+    print(f"  {results['scoring_inputs_per_task']} rollouts simulated for scoring, "
+          f"{results['simulations']} more for attempts, {seconds:.1f} s per task")
+
+
+if __name__ == "__main__":
+    main()
