@@ -49,8 +49,10 @@ def test_parallel_schedule_updates_both_networks(tiny_data, tmp_path):
 
 
 def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path, fold0):
-    train(_config(tiny_data, "ad", {}), tmp_path / "run", progress=False)
-    scorer = ModelScorer(tmp_path / "run")
+    train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "predrnn", progress=False)
+    train(_config(tiny_data, "ad", {"pretrained": str(tmp_path / "predrnn"),
+                                    "freeze_predictor": True}), tmp_path / "run", progress=False)
+    scorer = ModelScorer(tmp_path / "run")  # a serial run rebuilds from its checkpoint alone
     assert scorer.needs == "first_frames"
     tasks = tuple(t for t in fold0.test if t.startswith("00002"))[:1]
     results = evaluate(scorer, EvalConfig(candidates=50, tasks=tasks), pool, cache_dir,
@@ -58,11 +60,11 @@ def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path,
     assert results["scorer_needs"] == "first_frames" and 0 <= results["auccess"] <= 100
 
 
-def test_freezing_needs_a_trained_predictor():
+def test_freezing_needs_a_trained_predictor(tiny_data):
     from lfid.errors import LfidError
 
     with pytest.raises(LfidError, match="needs a trained predictor"):
-        build_model("ad", preset="cpu", freeze_predictor=True)
+        _config(tiny_data, "ad", {"freeze_predictor": True})
 
 
 def test_prediction_strip_png(tiny_data, tmp_path):

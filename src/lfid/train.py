@@ -101,6 +101,10 @@ class TrainConfig:
         if not (self.lr > 0 and 0 <= self.lr_min <= self.lr):
             raise LfidError(f"Need lr > 0 and 0 <= lr_min <= lr, got lr={self.lr}, "
                             f"lr_min={self.lr_min}.")
+        if (self.model_config.get("freeze_predictor")
+                and self.model_config.get("pretrained") in (None, "default")):
+            raise LfidError("freeze_predictor needs a trained predictor: pass --pretrained "
+                            "<predrnn run> (the serial schedule's first part).")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
 

@@ -147,8 +147,6 @@ def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
     predictor = build_predrnn(preset=preset, predict_frames=predict_frames)
     if pretrained not in (None, "default"):
         predictor.load_state_dict(_predictor_state(pretrained))
-    elif freeze_predictor:
-        raise LfidError("freeze_predictor needs a trained predictor: pass pretrained=<predrnn run>.")
     classifier = build_timesformer(preset=preset, num_frames=1 + predict_frames,
                                    image_size=predictor.image_size,
                                    pretrained=classifier_pretrained)
