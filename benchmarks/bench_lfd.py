@@ -22,24 +22,14 @@ from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold
-from lfid.train import TrainingObjective, prefetched
+
+from bench_train import steps_per_second  # the same timed training step, beside this script
 
 
 def samples_per_second(model, data, steps: int, batch: int) -> float:
-    objective = TrainingObjective(model, "fp32", torch.device("cpu"))
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=1e-4)
     order = BalancedSampler(data.labels, seed=0).epoch_indices()
     loads = [lambda s=s: data.__getitems__(order[s:s + batch]) for s in range(0, steps * batch, batch)]
-    started, samples = None, 0
-    for i, (x, y) in enumerate(prefetched(loads)):
-        if i == 3:
-            started, samples = time.perf_counter(), 0
-        loss = objective(x, y, i)["loss"]
-        optimizer.zero_grad()
-        loss.backward()
-        optimizer.step()
-        samples += len(y)
-    return samples / (time.perf_counter() - started)
+    return steps_per_second(model, loads, torch.device("cpu"))
 
 
 def main() -> None:
