@@ -178,6 +178,23 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     print(f"dataset: {out}")
 
 
+def cmd_heatmap(args: argparse.Namespace) -> None:
+    from lfid.report.heatmap import task_map, write_heatmaps
+    from lfid.sim.pool import SimulatorPool
+
+    cache_dir = args.cache_dir or default_cache_dir()
+    scorer = None
+    if args.run is not None:
+        from lfid.scoring import ModelScorer
+
+        scorer = ModelScorer(args.run)
+    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+        tasks = _select_tasks(args, cache_dir, pool)
+        maps = [task_map(t, pool, scorer, args.actions) for t in tasks]
+    out = args.out or (Path(args.run) / "heatmaps.png" if args.run else Path("heatmaps.png"))
+    print(f"heat maps: {write_heatmaps(maps, out, threshold=args.threshold)}")
+
+
 def cmd_strip(args: argparse.Namespace) -> None:
     from lfid.data.show import write_prediction_strip
 
@@ -421,6 +438,18 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
     train_cmd.set_defaults(handler=cmd_train)
+
+    heatmap = commands.add_parser("heatmap", help="P(success | action) maps: truth beside a model")
+    _add_task_args(heatmap, default_split="test")
+    heatmap.add_argument("--run", type=Path, default=None,
+                         help="a run whose predicted map to show (an LfI or AD model)")
+    heatmap.add_argument("--actions", type=_positive_int, default=10_000,
+                         help="the first N standard actions (default 10000)")
+    heatmap.add_argument("--threshold", type=float, default=0.8,
+                         help="show actions the model rates above this likelihood")
+    heatmap.add_argument("--out", type=Path, default=None, help="PNG path")
+    _add_pool_args(heatmap)
+    heatmap.set_defaults(handler=cmd_heatmap)
 
     strip = commands.add_parser("strip", help="PNG of predicted vs true frames of a predrnn/ad run")
     strip.add_argument("run", type=Path, help="a predrnn or ad run folder")

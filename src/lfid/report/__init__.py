@@ -1,0 +1,1 @@
+"""Reports and figures: tables beside the published numbers, heat maps."""
