@@ -23,7 +23,7 @@ $(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed
 	$(BIN)/lfid setup
 
 demo: setup
-	$(BIN)/lfid showcase
+	$(BIN)/lfid demo
 
 test: setup
 	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)

@@ -178,6 +178,15 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     print(f"dataset: {out}")
 
 
+def cmd_demo(args: argparse.Namespace) -> None:
+    from lfid.demo import run_demo
+
+    cache_dir = args.cache_dir or default_cache_dir()
+    report = run_demo(args.out or cache_dir.parent / "demo", cache_dir, num_workers=args.workers)
+    print(report.read_text())
+    print(f"report: {report}")
+
+
 def cmd_heatmap(args: argparse.Namespace) -> None:
     from lfid.report.heatmap import task_map, write_heatmaps
     from lfid.sim.pool import SimulatorPool
@@ -438,6 +447,12 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
     train_cmd.set_defaults(handler=cmd_train)
+
+    demo = commands.add_parser("demo", help="the CPU demo: cache, data, ViT and GD, evaluation, report")
+    demo.add_argument("--out", type=Path, default=None, help="demo folder (default $LFID_HOME/demo)")
+    demo.add_argument("--workers", type=_positive_int, default=None)
+    demo.add_argument("--cache-dir", type=Path, default=None)
+    demo.set_defaults(handler=cmd_demo)
 
     heatmap = commands.add_parser("heatmap", help="P(success | action) maps: truth beside a model")
     _add_task_args(heatmap, default_split="test")
