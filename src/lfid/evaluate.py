@@ -213,7 +213,7 @@ def select_tasks(config: EvalConfig, cache_dir: Path, pool: SimulatorPool) -> li
     return sorted(split)[index::count]
 
 
-def _fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):
+def fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):
     """What the scorer needs, at its ``resolution`` where it has one (the
     workers downsample), for rollouts at most its ``max_frames`` frames."""
     needs, resolution = scorer.needs, getattr(scorer, "resolution", None)
@@ -262,7 +262,7 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
         for start in range(0, k, chunk):
             indices = np.arange(start, min(start + chunk, k))
             task_ids = [task_id] * len(indices)
-            inputs = _fetch_inputs(pool, scorer, task_ids, candidates[indices])
+            inputs = fetch_inputs(pool, scorer, task_ids, candidates[indices])
             chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
             if chunk_scores.shape != (len(indices),):
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "

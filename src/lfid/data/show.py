@@ -7,19 +7,8 @@ from pathlib import Path
 import numpy as np
 
 from lfid.data.dataset import PhyreSamples
+from lfid.report.figures import save_figure
 from lfid.sim.frames import to_rgb
-
-
-def _save(figure, title: str, out_png: Path) -> Path:
-    import matplotlib.pyplot as plt
-
-    figure.suptitle(title, fontsize=8)
-    figure.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out_png, dpi=110)
-    plt.close(figure)
-    return out_png
 
 
 def write_sample_grid(root: Path, out_png: Path, rows: int = 8, seed: int = 0) -> Path:
@@ -54,7 +43,7 @@ def write_sample_grid(root: Path, out_png: Path, rows: int = 8, seed: int = 0) -
                 axis.set_title(f"{data.task_id(index)} [{action}] {label}", fontsize=6, loc="left")
             if row == n - 1:
                 axis.set_xlabel(f"t = {col} s", fontsize=7)
-    return _save(figure, f"{Path(root).name}: {n} samples, first frame (red ball) and rollout",
+    return save_figure(figure, f"{Path(root).name}: {n} samples, first frame (red ball) and rollout",
                  out_png)
 
 
@@ -97,4 +86,4 @@ def write_prediction_strip(run: Path, root: Path, out_png: Path, rows: int = 4,
             if row == 0:
                 axes[0, col].set_title(f"t = {col} s", fontsize=7)
         axes[2 * row, 0].set_title(f"{data.task_id(index)} {label}", fontsize=6, loc="left")
-    return _save(figure, f"{Path(run).name}: PredRNN predictions from the first frame", out_png)
+    return save_figure(figure, f"{Path(run).name}: PredRNN predictions from the first frame", out_png)

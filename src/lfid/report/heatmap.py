@@ -15,7 +15,8 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from lfid.evaluate import NEEDS_FIRST_FRAMES, _fetch_inputs
+from lfid.evaluate import NEEDS_FIRST_FRAMES, fetch_inputs
+from lfid.report.figures import save_figure
 from lfid.sim.frames import to_rgb
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import standard_actions
@@ -51,7 +52,7 @@ def task_map(task_id: str, pool: SimulatorPool, scorer=None, num_actions: int = 
             from lfid.errors import LfidError
 
             raise LfidError("Heat maps show models that score first frames (LfI or AD runs).")
-        inputs = _fetch_inputs(pool, scorer, task_ids, actions)
+        inputs = fetch_inputs(pool, scorer, task_ids, actions)
         logits = scorer.score(task_ids, np.arange(num_actions), actions, inputs)
         likelihood = 1.0 / (1.0 + np.exp(-logits))
         likelihood[statuses == 0] = np.nan
@@ -91,11 +92,5 @@ def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.
             axis.tick_params(labelsize=6)
             axis.set_title(f"{item.task_id}: {name}, {int(chosen.sum())} of "
                            f"{int(valid.sum())} valid", fontsize=7)
-    figure.suptitle(title or "ball positions (x, y in scene pixels) of the first "
-                    f"{len(maps[0].statuses)} standard actions", fontsize=8)
-    figure.tight_layout()
-    out_png = Path(out_png)
-    out_png.parent.mkdir(parents=True, exist_ok=True)
-    figure.savefig(out_png, dpi=110)
-    plt.close(figure)
-    return out_png
+    return save_figure(figure, title or "ball positions (x, y in scene pixels) of the first "
+                       f"{len(maps[0].statuses)} standard actions", out_png)
