@@ -139,7 +139,6 @@ def test_thin_objects_survive_downsampling(pool, fold0):
     frames = np.concatenate([pool.initial_scenes(tasks), first.frames[first.valid]])
     assert (first.frames[first.valid] == 1).sum(axis=(1, 2)).min() <= 16, "tiny balls included"
     small = downsample(frames, 64)
-    starts = np.floor(np.arange(64) * 4).astype(int)
     lost = 0
     for frame, low in zip(frames, small):
         for colour in range(1, 7):
@@ -152,7 +151,6 @@ def test_thin_objects_survive_downsampling(pool, fold0):
     # 224 px: the paper's resolution, blocks of 1-2 px, same guarantee for colours.
     for frame in frames[:10]:
         assert set(np.unique(downsample(frame, 224))) == set(np.unique(frame))
-    assert starts[-1] == 252
 
 
 def test_palette_is_phyres(phyre_direct):
@@ -188,8 +186,9 @@ def test_balanced_sampler():
     assert np.array_equal(indices, np.array(list(BalancedSampler(labels, seed=0))))
     sampler.set_epoch(1)
     assert not np.array_equal(indices, np.array(list(sampler)))
-    halves = [set(BalancedSampler(labels, seed=0, rank=r, world_size=2)) for r in range(2)]
-    assert len(halves[0]) + len(halves[1]) <= 100
+    # Two DDP ranks take the two halves of the same epoch, in order.
+    halves = [list(BalancedSampler(labels, seed=0, rank=r, world_size=2)) for r in range(2)]
+    assert halves[0] + halves[1] == indices.tolist()
     with pytest.raises(LfidError, match="both solved and unsolved"):
         BalancedSampler(np.zeros(10))
 

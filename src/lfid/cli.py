@@ -148,8 +148,6 @@ def cmd_cache_info(args: argparse.Namespace) -> None:
 
 
 def cmd_data_build(args: argparse.Namespace) -> None:
-    from dataclasses import replace
-
     from lfid.data.build import balance_table, build_dataset, preset
     from lfid.data.cache import StatusCache
     from lfid.evaluate import parse_shard
@@ -169,7 +167,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
         out = args.out or (cache_dir.parent / "datasets" /
                            f"{args.preset}-{config.eval_setup}-{config.fold}-{config.split}"
                            + (f"-{len(tasks)}tasks" if tasks else ""))
-        manifest = build_dataset(replace(config), out, status_cache, pool, cache_dir,
+        manifest = build_dataset(config, out, status_cache, pool, cache_dir,
                                  shard=parse_shard(args.shard), progress=not args.quiet)
     if manifest is None:
         print(f"this shard is done; the dataset at {out} is complete when every shard is")

@@ -21,7 +21,6 @@ from __future__ import annotations
 import hashlib
 import json
 import os
-import subprocess
 import time
 import zlib
 from dataclasses import asdict, dataclass, field
@@ -31,12 +30,12 @@ from typing import Optional, Protocol, Sequence
 import numpy as np
 from tqdm.auto import tqdm
 
-import lfid
 from lfid.errors import LfidError
 from lfid.files import write_json_atomic
+from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
 from lfid.sim.pool import SimulatorPool
-from lfid.tasks import check_eval_setup, get_fold, standard_actions, template_of
+from lfid.tasks import check_eval_setup, split_tasks, standard_actions, template_of
 
 NEEDS_NOTHING, NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS = "nothing", "first_frames", "rollouts"
 RESULTS_NAME, PROGRESS_NAME = "results.json", "progress.jsonl"
@@ -187,30 +186,11 @@ def parse_shard(text: Optional[str]) -> tuple:
     return index, count
 
 
-def code_version() -> dict:
-    """lfid's version and, in a git checkout, the commit."""
-    version = {"lfid": lfid.__version__}
-    try:
-        root = Path(__file__).resolve().parents[2]
-        version["git"] = subprocess.run(["git", "-C", str(root), "rev-parse", "HEAD"],
-                                        capture_output=True, text=True, timeout=10,
-                                        check=True).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        version["git"] = None
-    return version
-
-
 def select_tasks(config: EvalConfig, cache_dir: Path, pool: SimulatorPool) -> list:
     """The tasks this shard evaluates, sorted."""
-    split = get_fold(config.eval_setup, config.fold, cache_dir, pool).split(config.split)
-    if config.tasks is not None:
-        unknown = sorted(set(config.tasks) - set(split))
-        if unknown:
-            raise LfidError(f"Task {unknown[0]!r} is not in the {config.split} split of "
-                            f"{config.eval_setup} fold {config.fold}; pick tasks from that split.")
-        split = tuple(t for t in split if t in set(config.tasks))
+    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks, cache_dir, pool)
     index, count = config.shard
-    return sorted(split)[index::count]
+    return tasks[index::count]
 
 
 def fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):

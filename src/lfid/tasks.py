@@ -97,6 +97,19 @@ def get_fold(eval_setup: str, fold: int, cache_dir: Path,
                 tuple(cached["test"]))
 
 
+def split_tasks(eval_setup: str, fold: int, split: str, subset: Optional[Iterable[str]],
+                cache_dir: Path, pool: Optional["SimulatorPool"] = None) -> list:
+    """Sorted task ids of a fold's split, or of ``subset``, which must lie in it."""
+    ids = get_fold(eval_setup, fold, cache_dir, pool).split(split)
+    if subset is None:
+        return sorted(ids)
+    outside = sorted(set(subset) - set(ids))
+    if outside:
+        raise LfidError(f"Task {outside[0]!r} is not in the {split} split of {eval_setup} fold "
+                        f"{fold}; pick tasks from that split.")
+    return sorted(set(subset))
+
+
 def all_task_ids(cache_dir: Path, pool: Optional["SimulatorPool"] = None) -> tuple:
     """All 2500 PHYRE-B task ids (25 templates x 100), sorted: every fold
     splits exactly these."""

@@ -45,6 +45,7 @@ from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
 from lfid.models import build_model, rebuild
+from lfid.version import code_version
 
 INPUTS = ("image", "clip")
 PRECISIONS = ("auto", "bf16", "fp32")
@@ -161,19 +162,17 @@ def autocast_for(precision: str, device: torch.device):
 
 
 class _ShuffleSampler:
-    """A seeded permutation per epoch (when batches need not be balanced)."""
+    """A seeded permutation per epoch (when batches need not be balanced);
+    ``_epoch_batches`` slices it per DDP rank."""
 
-    def __init__(self, n: int, seed: int, rank: int, world_size: int):
-        self.n, self.seed, self.rank, self.world_size, self.epoch = n, seed, rank, world_size, 0
+    def __init__(self, n: int, seed: int):
+        self.n, self.seed, self.epoch = n, seed, 0
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = epoch
 
     def epoch_indices(self) -> np.ndarray:
         return np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
-
-    def __len__(self) -> int:
-        return self.n // self.world_size
 
 
 def _epoch_batches(sampler, epoch: int, batch: int, dist_info: _Distributed) -> list:
@@ -223,8 +222,6 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
                      config: TrainConfig) -> None:
-    from lfid.evaluate import code_version
-
     state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
              "scheduler": scheduler.state_dict(), "step": step,
              "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
@@ -350,7 +347,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     dev_data, test_data = (PhyreSamples(path, mode=config.input, num_frames=frames)
                            if path else None for path in (config.dev_data, config.test_data))
     sampler = (BalancedSampler(train_data.labels, seed=config.seed) if config.balanced
-               else _ShuffleSampler(len(train_data), config.seed, 0, 1))
+               else _ShuffleSampler(len(train_data), config.seed))
     per_rank_batch = max(1, config.batch_size // dist_info.world_size)
     steps_per_epoch = len(sampler.epoch_indices()) // dist_info.world_size // per_rank_batch
     if steps_per_epoch == 0:
@@ -366,8 +363,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
         raise LfidError(f"The model expects {model.image_size} px input but {config.train_data} "
                         f"holds {train_data.resolution} px frames; build the data at that "
                         f"resolution or pass image_size.")
-    optimizer = torch.optim.Adam([p for p in model.parameters() if p.requires_grad], lr=config.lr,
-                                 weight_decay=config.weight_decay)
+    trainable = [p for p in model.parameters() if p.requires_grad]  # a frozen predictor is not
+    optimizer = torch.optim.Adam(trainable, lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min) / config.lr)
     step = 0
@@ -392,7 +389,6 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     if dist_info.world_size > 1:
         forward_model = nn.parallel.DistributedDataParallel(
             forward_model, device_ids=[device.index] if device.type == "cuda" else None)
-    trainable = [p for p in model.parameters() if p.requires_grad]
 
     writer = None
     if config.tensorboard and dist_info.main:

@@ -33,7 +33,7 @@ import time
 import zlib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Optional
 
 import numpy as np
 from tqdm.auto import tqdm
@@ -42,7 +42,8 @@ from lfid.data.cache import StatusCache
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.sim.pool import SimulatorPool
-from lfid.tasks import check_eval_setup, get_fold, group_by_template
+from lfid.tasks import check_eval_setup, group_by_template, split_tasks
+from lfid.version import code_version
 
 FORMAT = 1
 ARRAYS = ("frames", "labels", "actions", "action_index", "task_index")
@@ -129,17 +130,6 @@ def _shard_name(k: int) -> str:
     return f"shard-{k:05d}"
 
 
-def resolve_tasks(config: DataConfig, cache_dir: Path, pool: SimulatorPool) -> list:
-    split = get_fold(config.eval_setup, config.fold, cache_dir, pool).split(config.split)
-    if config.tasks is None:
-        return sorted(split)
-    outside = sorted(set(config.tasks) - set(split))
-    if outside:
-        raise LfidError(f"Task {outside[0]} is not in the {config.split} split of "
-                        f"{config.eval_setup} fold {config.fold}.")
-    return sorted(config.tasks)
-
-
 def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
                   pool: SimulatorPool, cache_dir: Path, shard: tuple = (0, 1),
                   progress: bool = True) -> Optional[dict]:
@@ -147,7 +137,7 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
     if status_cache.num_actions != config.num_actions:
         raise LfidError(f"The status cache holds {status_cache.num_actions} actions per task but "
                         f"the data config wants {config.num_actions}; build a matching cache.")
-    tasks = resolve_tasks(config, cache_dir, pool)
+    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks, cache_dir, pool)
     missing = status_cache.missing(tasks)
     if missing:
         raise LfidError(f"{len(missing)} of the {len(tasks)} tasks (first: {missing[0]}) are not "
@@ -254,8 +244,6 @@ def _write_manifest(config: DataConfig, out_dir: Path, tasks: list, num_shards: 
             "tasks": len(ids), "positives": sum(r["positives"] for r in rows),
             "negatives": sum(r["negatives"] for r in rows),
             "tasks_without_positives": sum(r["positives"] == 0 for r in rows)}
-    from lfid.evaluate import code_version
-
     manifest = {"format": FORMAT, "config": json.loads(json.dumps(asdict(config))),
                 "tasks": tasks, "shards": shards, "counts": counts, "per_template": per_template,
                 "samples": sum(s["samples"] for s in shards),
