@@ -1,16 +1,31 @@
-"""The demo's fixed subset (its full run takes minutes: `make demo`)."""
+"""The demo's configuration (its full run takes minutes: `make demo`)."""
 
 from __future__ import annotations
 
-from lfid.demo import DemoConfig, _first_of_each_template
+from lfid.demo import DEMO_EXPERIMENT, DEMO_SCALE, run_demo
+from lfid.experiment import SCALES, first_per_template, load_experiment
 from lfid.tasks import template_of
 
 
 def test_demo_subset_covers_all_25_templates(fold0):
-    config = DemoConfig()
-    train = _first_of_each_template(fold0.train, config.train_per_template)
-    test = _first_of_each_template(fold0.test, config.test_per_template)
+    scale = SCALES[DEMO_SCALE]
+    train = first_per_template(fold0.train, scale.train_per_template, scale.templates)
+    test = first_per_template(fold0.test, scale.test_per_template, scale.templates)
     assert len({template_of(t) for t in train}) == 25 == len({template_of(t) for t in test})
-    assert len(train) == 25 * config.train_per_template and len(test) == 25 * config.test_per_template
+    assert len(train) == 25 * scale.train_per_template
+    assert len(test) == 25 * scale.test_per_template
     assert not set(train) & set(test)
-    assert all(any(t.startswith(p) for t in test) for p in config.heatmap_tasks)
+
+
+def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache_dir):
+    lines = []
+    assert run_demo(tmp_path, cache_dir, num_workers=1, dry_run=True, log=lines.append) is None
+    text = "\n".join(lines)
+    cells = {c.id: c for c in load_experiment(DEMO_EXPERIMENT).cells}
+    assert cells["vit"].model == "vit" and cells["vit"].input == "image"
+    assert cells["gd-nf4"].model == "timesformer" and cells["gd-nf4"].num_frames == 4
+    assert cells["random"].scorer == "random"
+    for stage in ("would evaluate: random-within0-", "would train: vit-within0-",
+                  "would train: timesformer-nf4-within0-", "would build data: within0-train-"):
+        assert stage in text
+    assert not any(tmp_path.iterdir())  # a dry run writes nothing

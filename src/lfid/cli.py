@@ -180,8 +180,48 @@ def cmd_demo(args: argparse.Namespace) -> None:
     from lfid.demo import run_demo
 
     cache_dir = args.cache_dir or default_cache_dir()
-    report = run_demo(args.out or cache_dir.parent / "demo", cache_dir, num_workers=args.workers)
-    print(report.read_text())
+    report = run_demo(args.home or cache_dir.parent, cache_dir, num_workers=args.workers,
+                      dry_run=args.dry_run)
+    if report is not None:
+        print(report.read_text())
+        print(f"report: {report}")
+
+
+def _csv(text: Optional[str]) -> Optional[tuple]:
+    return tuple(part.strip() for part in text.split(",") if part.strip()) if text else None
+
+
+def cmd_experiment(args: argparse.Namespace) -> None:
+    from lfid.experiment import SCALES, load_experiment, run_experiment
+    from lfid.report.experiments import write_report
+    from lfid.sim.pool import SimulatorPool
+
+    experiment = load_experiment(args.experiment)
+    folds = _csv(args.folds)
+    try:
+        folds = tuple(int(f) for f in folds) if folds else None
+    except ValueError:
+        raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got {args.folds!r}.") from None
+    cache_dir = args.cache_dir or default_cache_dir()
+    home = args.home or cache_dir.parent
+    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+        folder, _ = run_experiment(experiment, SCALES[args.preset], home, cache_dir, pool,
+                                   setups=_csv(args.setups), folds=folds,
+                                   progress=not args.quiet, dry_run=args.dry_run)
+    if not args.dry_run:
+        report = write_report([folder / "record.json"], folder / "report.md")
+        print(f"report: {report}")
+
+
+def cmd_report(args: argparse.Namespace) -> None:
+    from lfid.report.experiments import write_report
+
+    home = args.home or default_cache_dir().parent
+    records = args.records or sorted((home / "experiments").glob("*/record.json"))
+    if not records:
+        raise LfidError(f"No experiment records under {home / 'experiments'}; run "
+                        f"`lfid experiment` first or pass record.json paths.")
+    report = write_report(records, args.out or home / "experiments" / "report.md")
     print(f"report: {report}")
 
 
@@ -242,13 +282,14 @@ def cmd_train(args: argparse.Namespace) -> None:
                                 ("lr_min", args.lr_min), ("seed", args.seed),
                                 ("precision", args.precision), ("grad_clip", args.grad_clip),
                                 ("log_every", args.log_every),
-                                ("checkpoint_every", args.checkpoint_every)) if v is not None}
+                                ("checkpoint_every", args.checkpoint_every),
+                                ("augment", args.augment)) if v is not None}
     config = preset_config(
         args.preset, train_data=str(args.train_data),
         dev_data=str(args.dev_data) if args.dev_data else None,
         test_data=str(args.test_data) if args.test_data else None, model=args.model,
         model_config=model_config, input=args.input, num_frames=args.num_frames,
-        balanced=not args.no_balanced, augment=args.augment, compile=args.compile,
+        balanced=not args.no_balanced, compile=args.compile,
         tensorboard=args.tensorboard, **fields)
     out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.preset}"
     summary = train(config, out, resume=args.resume, progress=not args.quiet)
@@ -436,7 +477,8 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--compile", action="store_true", help="torch.compile the model")
     train_cmd.add_argument("--no-balanced", action="store_true",
                            help="plain shuffled batches instead of half solved, half unsolved")
-    train_cmd.add_argument("--augment", action="store_true", help="random left-right mirroring")
+    train_cmd.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
+                           help="random left-right mirroring (default: the preset's; cpu mirrors)")
     train_cmd.add_argument("--seed", type=int, default=None)
     train_cmd.add_argument("--log-every", type=_positive_int, default=None)
     train_cmd.add_argument("--checkpoint-every", type=_positive_int, default=None)
@@ -447,10 +489,39 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.set_defaults(handler=cmd_train)
 
     demo = commands.add_parser("demo", help="the CPU demo: cache, data, ViT and GD, evaluation, report")
-    demo.add_argument("--out", type=Path, default=None, help="demo folder (default $LFID_HOME/demo)")
+    demo.add_argument("--home", type=Path, default=None,
+                      help="where the store and experiments live (default $LFID_HOME)")
+    demo.add_argument("--dry-run", action="store_true",
+                      help="check the demo's configuration and list what would run")
     demo.add_argument("--workers", type=_positive_int, default=None)
     demo.add_argument("--cache-dir", type=Path, default=None)
     demo.set_defaults(handler=cmd_demo)
+
+    experiment = commands.add_parser(
+        "experiment", help="run an experiment file: cache, data, train, evaluate per cell; report")
+    experiment.add_argument("experiment",
+                            help="a YAML file, or a name in configs/experiments (exp1 .. exp4, demo)")
+    experiment.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
+                            help="the scale: cpu (tiny models, task subset) or paper")
+    experiment.add_argument("--setups", default=None,
+                            help="comma-separated: within, cross (default: the file's)")
+    experiment.add_argument("--folds", default=None,
+                            help="comma-separated folds, e.g. 0,1,2 (default: the file's)")
+    experiment.add_argument("--home", type=Path, default=None,
+                            help="where the store and experiments live (default $LFID_HOME)")
+    experiment.add_argument("--dry-run", action="store_true",
+                            help="validate the file and list the stages that would run")
+    experiment.add_argument("--quiet", action="store_true", help="no progress bars")
+    _add_pool_args(experiment)
+    experiment.set_defaults(handler=cmd_experiment)
+
+    report = commands.add_parser("report", help="Markdown + PNG report from stored experiment records")
+    report.add_argument("records", type=Path, nargs="*",
+                        help="record.json files (default: every experiment under $LFID_HOME)")
+    report.add_argument("--home", type=Path, default=None)
+    report.add_argument("--out", type=Path, default=None,
+                        help="Markdown path (default $LFID_HOME/experiments/report.md)")
+    report.set_defaults(handler=cmd_report)
 
     heatmap = commands.add_parser("heatmap", help="P(success | action) maps: truth beside a model")
     _add_task_args(heatmap, default_split="test")

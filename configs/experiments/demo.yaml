@@ -1,0 +1,29 @@
+# The CPU demo (`make demo`): LfI and GD against random on within fold 0,
+# at the cpu scale (10 train and 2 test tasks of each of the 25 templates).
+# Its cells are exp1's ViT and exp2's 4-frame TimeSformer, so the
+# experiments reuse what the demo trained.
+name: demo
+title: "lfid CPU demo: LfI (ViT) and GD (TimeSformer, 4 frames) against random"
+question: >-
+  The whole pipeline on a laptop: status cache, datasets, training, the
+  official AUCCESS protocol, heat maps.
+setups: [within]
+folds: [0]
+figures: [heatmaps]
+cells:
+  - id: random
+    label: random
+    scorer: random
+    published: RAND
+  - id: vit
+    label: ViT (LfI)
+    published: ViT
+    model: vit
+    heatmaps: true
+  - id: gd-nf4
+    label: TimeSformer, 4 simulator frames (GD)
+    published: TimeSformer, 4 simulator frames
+    model: timesformer
+    input: clip
+    num_frames: 4
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}

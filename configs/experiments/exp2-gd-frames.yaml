@@ -1,0 +1,39 @@
+# Experiment 2 (paper Table 2, Fig. TSF): ground-truth dynamics. TimeSformer
+# sees 1, 2, 4 or 8 simulator frames taken 1 s apart.
+name: exp2
+title: "Exp. 2: LfD with ground-truth dynamics (TimeSformer, 1-8 frames)"
+question: >-
+  How much does seeing the true future help? The upper bound of reasoning
+  from dynamics, as a function of the frames seen.
+setups: [within, cross]
+folds: [0]
+figures: [frames_curve]
+cells:
+  - id: random
+    label: random
+    scorer: random
+    published: RAND
+  - &gd
+    id: gd-nf1
+    label: TimeSformer, 1 frame
+    published: TimeSformer, 1 frame
+    model: timesformer
+    input: clip
+    num_frames: 1
+    # The tiny TimeSformer stays on the ln 2 plateau at the cpu recipe's lr 1e-3.
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}
+  - <<: *gd
+    id: gd-nf2
+    label: TimeSformer, 2 simulator frames
+    published: TimeSformer, 2 simulator frames
+    num_frames: 2
+  - <<: *gd
+    id: gd-nf4
+    label: TimeSformer, 4 simulator frames
+    published: TimeSformer, 4 simulator frames
+    num_frames: 4
+  - <<: *gd
+    id: gd-nf8
+    label: TimeSformer, 8 simulator frames
+    published: TimeSformer, 8 simulator frames
+    num_frames: 8

@@ -1,0 +1,50 @@
+# Experiment 3 (paper Tables 2 and 3): approximate dynamics. PredRNN-v2
+# predicts 3 frames from the first; TimeSformer classifies [first, predicted].
+# Serial: the predictor is trained first, then frozen. Parallel: both
+# networks are trained together on the summed losses.
+name: exp3
+title: "Exp. 3: LfD with approximate dynamics (PredRNN-v2 + TimeSformer)"
+question: >-
+  Does a learned dynamics predictor help the classifier, compared with one
+  frame (no dynamics) and four simulator frames (perfect dynamics)?
+setups: [within, cross]
+folds: [0]
+figures: [losses]
+cells:
+  - id: gd-nf1
+    label: TimeSformer, 1 frame
+    published: TimeSformer, 1 frame
+    model: timesformer
+    input: clip
+    num_frames: 1
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}
+  - id: predrnn
+    label: PredRNN-v2 alone (serial, part 1)
+    model: predrnn
+    input: clip
+    num_frames: 4
+    evaluate: false
+    train: {cpu: {lr: 1.0e-3, epochs: 8}}
+  - id: ad-serial
+    label: PredRNN + TimeSformer, serial
+    published: PredRNN + TimeSformer, serial
+    model: ad
+    input: clip
+    num_frames: 4
+    predictor_from: predrnn
+    model_config: {freeze_predictor: true}
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}
+  - id: ad-parallel
+    label: PredRNN + TimeSformer, parallel
+    published: PredRNN + TimeSformer, parallel
+    model: ad
+    input: clip
+    num_frames: 4
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}
+  - id: gd-nf4
+    label: TimeSformer, 4 simulator frames
+    published: TimeSformer, 4 simulator frames
+    model: timesformer
+    input: clip
+    num_frames: 4
+    train: {cpu: {lr: 3.0e-4, epochs: 8}}

@@ -1,0 +1,452 @@
+"""Experiments: the paper's four, one YAML file each, run cell by cell.
+
+An experiment file (``configs/experiments/*.yaml``) lists *cells*: a baseline
+(``scorer: random``) or a model that is trained and evaluated (``model:``).
+A *scale* (``cpu`` or ``paper``) fixes what every cell shares: the task
+subset, the data presets, the model and training recipes and the number of
+candidates. For each eval setup and fold a model cell chains
+
+    status cache -> datasets (train; test for the losses) -> train -> evaluate
+
+Every artifact lives in a store folder named by a hash of the config that
+made it (``<home>/store``), so a cell that two experiments share (exp1's and
+exp4's ViT) is trained once, and a rerun finds everything done. Each stage
+resumes by itself (the cache per task, a dataset per shard, training from its
+checkpoint, evaluation per task), so an interrupted experiment, run again,
+finishes only what is missing. The experiment's record (``record.json``)
+holds everything the report shows, so ``lfid report`` renders from stored
+results alone.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import time
+from dataclasses import asdict, dataclass, field, fields, replace
+from pathlib import Path
+from typing import Callable, Optional
+
+from lfid.data.build import DataConfig, build_dataset, preset as data_preset
+from lfid.data.cache import StatusCache, build_status_cache
+from lfid.errors import LfidError
+from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer, evaluate
+from lfid.files import read_json, write_json_atomic
+from lfid.report.published import PUBLISHED
+from lfid.tasks import EVAL_SETUPS, FOLDS, get_fold, group_by_template
+from lfid.train import TRAIN_PRESETS, TrainConfig, preset_config, train
+from lfid.version import code_version
+
+SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template"}
+SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
+FIGURES = ("frames_curve", "losses", "heatmaps")
+RECORD = "record.json"
+
+
+@dataclass(frozen=True)
+class Scale:
+    """What a preset fixes for every cell of an experiment.
+
+    train_per_template, test_per_template: the first N tasks of each template
+        of the fold's train / test split; None = the whole split.
+    image_data, clip_data: data presets (``lfid.data.build.PRESETS``) for cells
+        that read first frames / clips; equal presets share one dataset.
+    test_samples: solved and unsolved actions per test task (each) in the test
+        dataset that the test losses (paper Table 3) are measured on.
+    templates: keep only these templates (None = all 25).
+    num_actions: standard actions per task in the status cache and datasets
+        (None = the data preset's).
+    """
+
+    name: str
+    train_per_template: Optional[int]
+    test_per_template: Optional[int]
+    candidates: int
+    image_data: str
+    clip_data: str
+    test_samples: int
+    model_preset: str
+    train_preset: str
+    templates: Optional[tuple] = None
+    num_actions: Optional[int] = None
+
+    def describe(self, resolution: int) -> str:
+        tasks = lambda n: "all" if n is None else f"{n} per template"  # noqa: E731
+        return (f"preset {self.name}: {resolution} px, {self.model_preset} models, train tasks "
+                f"{tasks(self.train_per_template)}, test tasks {tasks(self.test_per_template)}, "
+                f"{self.candidates} candidates per task")
+
+
+SCALES = {
+    # Laptop scale: tiny models at 64 px on 10 train tasks and 2 test tasks of
+    # each template; one 8-frame dataset serves LfI and LfD cells alike.
+    "cpu": Scale("cpu", train_per_template=10, test_per_template=2, candidates=1000,
+                 image_data="cpu", clip_data="cpu", test_samples=20, model_preset="cpu",
+                 train_preset="cpu"),
+    # The paper's scale: every task of the fold, 224 px, pretrained models,
+    # 10,000 candidates, the authors' data presets (100k-action cache).
+    "paper": Scale("paper", train_per_template=None, test_per_template=None, candidates=10_000,
+                   image_data="paper-lfi", clip_data="paper-lfd", test_samples=10,
+                   model_preset="paper", train_preset="paper"),
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One row of an experiment's table.
+
+    scorer: "random" for a baseline (nothing trained); otherwise ``model``.
+    published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
+    train: per scale name, TrainConfig fields that override the scale's recipe.
+    predictor_from: the id of an earlier cell whose trained run is this
+        cell's ``pretrained`` predictor (the serial AD schedule).
+    evaluate: False for a cell that has no logit to rank by (PredRNN alone).
+    heatmaps: draw P(success | action) maps for the report (image scorers).
+    """
+
+    id: str
+    label: str
+    published: Optional[str] = None
+    scorer: Optional[str] = None
+    seed: int = 0
+    model: Optional[str] = None
+    input: str = "image"
+    num_frames: int = 1
+    model_config: dict = field(default_factory=dict)
+    train: dict = field(default_factory=dict)
+    predictor_from: Optional[str] = None
+    evaluate: bool = True
+    heatmaps: bool = False
+
+    def __post_init__(self):
+        if (self.scorer is None) == (self.model is None):
+            raise LfidError(f"Cell {self.id!r} needs exactly one of scorer (a baseline) or model.")
+        if self.scorer not in (None, "random"):
+            raise LfidError(f"Cell {self.id!r}: the only baseline scorer is random, "
+                            f"got {self.scorer!r}.")
+        if self.published is not None and self.published not in PUBLISHED:
+            raise LfidError(f"Cell {self.id!r}: no published row {self.published!r}; choose one "
+                            f"of: {', '.join(PUBLISHED)}.")
+        unknown = sorted(set(self.train) - set(TRAIN_PRESETS))
+        if unknown:
+            raise LfidError(f"Cell {self.id!r}: train overrides for unknown scale {unknown[0]!r}; "
+                            f"use {' or '.join(TRAIN_PRESETS)}.")
+        names = {f.name for f in fields(TrainConfig)}
+        for scale, overrides in self.train.items():
+            bad = sorted(set(overrides) - names)
+            if bad:
+                raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a training option.")
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """An experiment file, validated on creation.
+
+    published_rows: rows of published values only (exp1's LfD baselines).
+    figures: extra report parts: frames_curve (AUCCESS against frames),
+        losses (paper Table 3), heatmaps.
+    """
+
+    name: str
+    title: str
+    question: str
+    setups: tuple
+    folds: tuple
+    cells: tuple
+    published_rows: tuple = ()
+    figures: tuple = ()
+
+    def __post_init__(self):
+        for setup in self.setups:
+            if setup not in EVAL_SETUPS:
+                raise LfidError(f"Experiment {self.name}: unknown setup {setup!r}; use within or "
+                                f"cross.")
+        bad = [f for f in self.folds if f not in FOLDS]
+        if bad:
+            raise LfidError(f"Experiment {self.name}: fold {bad[0]!r} is not 0..9.")
+        seen = set()
+        for cell in self.cells:
+            if cell.id in seen:
+                raise LfidError(f"Experiment {self.name}: two cells are called {cell.id!r}.")
+            if cell.predictor_from is not None and cell.predictor_from not in seen:
+                raise LfidError(f"Cell {cell.id!r} takes its predictor from {cell.predictor_from!r}, "
+                                f"which must be an earlier cell.")
+            seen.add(cell.id)
+        for row in self.published_rows:
+            if row not in PUBLISHED:
+                raise LfidError(f"Experiment {self.name}: no published row {row!r}.")
+        for figure in self.figures:
+            if figure not in FIGURES:
+                raise LfidError(f"Experiment {self.name}: unknown figure {figure!r}; choose from "
+                                f"{', '.join(FIGURES)}.")
+
+
+def _setups(values) -> tuple:
+    return tuple(SETUP_ALIASES.get(v, v) for v in values)
+
+
+def experiment_from_dict(data: dict, source: str) -> Experiment:
+    """An Experiment from a parsed YAML mapping; errors name ``source``."""
+    if not isinstance(data, dict):
+        raise LfidError(f"{source} must hold a mapping with name, title and cells.")
+    known = {f.name for f in fields(Experiment)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise LfidError(f"{source}: unknown key {unknown[0]!r}; the keys are {', '.join(sorted(known))}.")
+    missing = [k for k in ("name", "title", "cells") if k not in data]
+    if missing:
+        raise LfidError(f"{source} lacks the key {missing[0]!r}.")
+    cell_keys = {f.name for f in fields(Cell)}
+    cells = []
+    for item in data["cells"]:
+        if not isinstance(item, dict) or "id" not in item or "label" not in item:
+            raise LfidError(f"{source}: every cell needs an id and a label.")
+        bad = sorted(set(item) - cell_keys)
+        if bad:
+            raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
+        cells.append(Cell(**item))
+    return Experiment(name=str(data["name"]), title=str(data["title"]),
+                      question=str(data.get("question", "")),
+                      setups=_setups(data.get("setups", ["within"])),
+                      folds=tuple(data.get("folds", [0])), cells=tuple(cells),
+                      published_rows=tuple(data.get("published_rows", ())),
+                      figures=tuple(data.get("figures", ())))
+
+
+def experiments_folder() -> Path:
+    """configs/experiments of this checkout (lfid is installed editable)."""
+    return Path(__file__).resolve().parents[2] / "configs" / "experiments"
+
+
+def load_experiment(path_or_name: str) -> Experiment:
+    """An experiment from a YAML path, or a name in configs/experiments (exp1 ... exp4, demo)."""
+    import yaml
+
+    path = Path(path_or_name)
+    if not path.exists():
+        candidates = sorted(experiments_folder().glob(f"{path_or_name}*.yaml"))
+        if len(candidates) != 1:
+            names = ", ".join(p.stem for p in sorted(experiments_folder().glob("*.yaml")))
+            raise LfidError(f"No experiment file {path_or_name!r}; pass a YAML path or one of: "
+                            f"{names}.")
+        path = candidates[0]
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise LfidError(f"{path} is not valid YAML ({str(error).splitlines()[0]}).") from None
+    return experiment_from_dict(data, str(path))
+
+
+def _digest(payload) -> str:
+    text = json.dumps(payload, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def first_per_template(task_ids, count: Optional[int],
+                       templates: Optional[tuple] = None) -> Optional[tuple]:
+    """The first ``count`` tasks of each template (of ``templates`` where
+    given); None where both are None (the whole split)."""
+    if count is None and templates is None:
+        return None
+    groups = group_by_template(task_ids)
+    return tuple(t for template, ids in groups.items()
+                 if templates is None or template in templates for t in ids[:count])
+
+
+@dataclass
+class Context:
+    """What every stage of one experiment run uses."""
+
+    scale: Scale
+    home: Path          # store/ and experiments/ live here
+    cache_dir: Path     # folds and task lists
+    status_root: Path   # status caches (one per number of actions)
+    pool: object        # a started SimulatorPool
+    log: Callable = print
+    progress: bool = True
+    dry_run: bool = False   # plan only: list the stages that would run
+    stages_run: list = field(default_factory=list)  # what this run computed (not reused)
+
+    def will(self, stage: str, name: str) -> bool:
+        """Record a stage about to run; False in a dry run (skip the work)."""
+        if self.dry_run and (stage, name) in self.stages_run:
+            return False  # planned already (two cells share one dataset)
+        self.stages_run.append((stage, name))
+        if self.dry_run:
+            self.log(f"  would {stage}: {name}")
+        else:
+            self.log(f"  {stage}: {name}")
+        return not self.dry_run
+
+    @property
+    def store(self) -> Path:
+        return self.home / "store"
+
+
+def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
+          tasks: Optional[tuple]) -> Path:
+    """The dataset a cell trains (split train) or is tested (split test) on."""
+    name = ctx.scale.image_data if cell.input == "image" else ctx.scale.clip_data
+    config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks)
+    if ctx.scale.num_actions is not None:
+        config = replace(config, num_actions=ctx.scale.num_actions)
+    if split == "test":
+        config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples)
+    folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{split}-{_digest(asdict(config))}"
+    if (folder / "manifest.json").exists() or not ctx.will("build data", folder.name):
+        return folder
+    cache = StatusCache(ctx.status_root, config.num_actions, create=True,
+                        phyre_version=ctx.pool.versions()["phyre"])
+    selected = tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(split)
+    if cache.missing(selected):
+        ctx.log(f"  status cache: {len(cache.missing(selected))} {split} tasks x "
+                f"{config.num_actions} actions")
+        build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
+    build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)
+    return folder
+
+
+def train_config(ctx: Context, cell: Cell, train_data: Path, test_data: Path,
+                 predictor: Optional[Path]) -> TrainConfig:
+    """The cell's TrainConfig at this scale: the scale's recipe, then the cell's overrides."""
+    model_config = {"preset": ctx.scale.model_preset, **cell.model_config}
+    if cell.model == "timesformer":
+        model_config.setdefault("num_frames", cell.num_frames)
+    if predictor is not None:
+        model_config["pretrained"] = str(predictor)
+    return preset_config(ctx.scale.train_preset, train_data=str(train_data),
+                         test_data=str(test_data), model=cell.model, model_config=model_config,
+                         input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
+                         **cell.train.get(ctx.scale.name, {}))
+
+
+def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
+    frames = f"-nf{cell.num_frames}" if cell.input == "clip" else ""
+    folder = ctx.store / "runs" / (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}"
+                                   f"{fold}-{_digest(asdict(config))}")
+    summary = read_json(folder / "summary.json")
+    if (summary is not None and not summary["interrupted"]) or not ctx.will("train", folder.name):
+        return folder
+    if train(config, folder, progress=ctx.progress)["interrupted"]:
+        raise KeyboardInterrupt  # the checkpoint is saved; a rerun resumes it
+    return folder
+
+
+def _evaluate(ctx: Context, cell: Cell, scorer, eval_setup: str, fold: int,
+              tasks: Optional[tuple]) -> dict:
+    config = EvalConfig(eval_setup=eval_setup, fold=fold, candidates=ctx.scale.candidates,
+                        tasks=tasks)
+    # Named by what is scored, not by the cell, so experiments share evaluations.
+    kind = scorer.name.split(":")[0]
+    folder = ctx.store / "eval" / f"{kind}-{SHORT[eval_setup]}{fold}-{config.fingerprint(scorer)}"
+    results = read_json(folder / RESULTS_NAME)
+    if results is None:
+        if not ctx.will("evaluate", folder.name):
+            return {"folder": str(folder)}
+        results = evaluate(scorer, config, ctx.pool, ctx.cache_dir, folder, progress=ctx.progress)
+    return {"folder": str(folder), **{k: results[k] for k in (
+        "auccess", "num_tasks", "solved", "candidates", "simulations_per_task", "seconds",
+        "per_template")}}
+
+
+def _heatmaps(ctx: Context, run: Path, test_tasks: tuple, eval_setup: str) -> Optional[str]:
+    from lfid.report.heatmap import task_map, write_heatmaps
+    from lfid.scoring import ModelScorer
+
+    out = run / "heatmaps.png"
+    if not out.exists():
+        scorer = ModelScorer(run)
+        if scorer.needs != NEEDS_FIRST_FRAMES:
+            return None
+        # One test task from each of four templates spread over the 25.
+        by_template = group_by_template(test_tasks)
+        picks = [ids[0] for ids in list(by_template.values())[::max(1, len(by_template) // 4)]][:4]
+        if ctx.will("draw heat maps", ", ".join(picks)):
+            write_heatmaps([task_map(t, ctx.pool, scorer) for t in picks], out,
+                           title=f"{SHORT[eval_setup]} test tasks: solving actions beside P > 0.8")
+    return str(out)
+
+
+def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, done: dict) -> dict:
+    """Run (or find done) one cell on one setup and fold; returns its record."""
+    split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
+    train_tasks = first_per_template(split.train, ctx.scale.train_per_template,
+                                     ctx.scale.templates)
+    test_tasks = first_per_template(split.test, ctx.scale.test_per_template, ctx.scale.templates)
+    record = {"cell": cell.id, "label": cell.label, "eval_setup": eval_setup, "fold": fold}
+    if cell.scorer == "random":
+        record["eval"] = _evaluate(ctx, cell, RandomScorer(seed=cell.seed), eval_setup, fold,
+                                   test_tasks)
+        return record
+    train_data = _data(ctx, cell, eval_setup, fold, "train", train_tasks)
+    test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
+    predictor = Path(done[cell.predictor_from]["run"]) if cell.predictor_from else None
+    config = train_config(ctx, cell, train_data, test_data, predictor)
+    run = _run(ctx, cell, config, eval_setup, fold)
+    record.update(run=str(run), train_data=str(train_data))
+    if ctx.dry_run and not (run / "summary.json").exists():
+        if cell.evaluate:
+            ctx.will("evaluate", f"{run.name} once trained")
+        return record
+    summary = read_json(run / "summary.json")
+    manifest = read_json(train_data / "manifest.json")
+    record.update(train_seconds=summary["seconds"], test=summary["test"],
+                  resolution=manifest["config"]["resolution"], train_tasks=len(manifest["tasks"]))
+    if cell.evaluate:
+        from lfid.scoring import ModelScorer
+
+        record["eval"] = _evaluate(ctx, cell, ModelScorer(run), eval_setup, fold, test_tasks)
+        if cell.heatmaps:
+            record["heatmaps"] = _heatmaps(ctx, run, test_tasks or split.test, eval_setup)
+    return record
+
+
+def experiment_folder(home: Path, experiment: Experiment, scale: Scale) -> Path:
+    return home / "experiments" / f"{experiment.name}-{scale.name}"
+
+
+def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path, pool,
+                   setups: Optional[tuple] = None, folds: Optional[tuple] = None,
+                   log: Callable = print, progress: bool = True, dry_run: bool = False,
+                   status_root: Optional[Path] = None) -> tuple:
+    """Run every missing cell; returns (the experiment's folder, stages run).
+
+    The record is rewritten after each finished cell, so an interruption
+    loses at most the cell in progress, and that one resumes from its stages.
+    dry_run: list the stages that would run, run none and write nothing.
+    status_root: where status caches live (default cache_dir/status).
+    """
+    setups = _setups(setups) if setups else experiment.setups
+    folds = tuple(folds) if folds else experiment.folds
+    experiment = replace(experiment, setups=setups, folds=folds)  # validates them
+    folder = experiment_folder(home, experiment, scale)
+    path = folder / RECORD
+    stored = read_json(path) or {}
+    records = {(r["cell"], r["eval_setup"], r["fold"]): r for r in stored.get("records", [])}
+    ctx = Context(scale=scale, home=Path(home), cache_dir=Path(cache_dir),
+                  status_root=Path(status_root or Path(cache_dir) / "status"), pool=pool, log=log,
+                  progress=progress, dry_run=dry_run)
+    started = time.perf_counter()
+    total = len(setups) * len(folds) * len(experiment.cells)
+    count = 0
+    for eval_setup in setups:
+        for fold in folds:
+            done = {}
+            for cell in experiment.cells:
+                count += 1
+                log(f"[{count}/{total}] {experiment.name} {cell.id}: {SHORT[eval_setup]} fold {fold}")
+                record = run_cell(ctx, cell, eval_setup, fold, done)
+                done[cell.id] = record
+                if not dry_run:
+                    records[(cell.id, eval_setup, fold)] = record
+                    write_json_atomic(path, _record(experiment, scale, records), indent=1)
+    verb = "would run" if dry_run else "run"
+    log(f"{experiment.name}: {len(ctx.stages_run)} stages {verb}, the rest reused, "
+        f"{time.perf_counter() - started:.0f} s")
+    return folder, ctx.stages_run
+
+
+def _record(experiment: Experiment, scale: Scale, records: dict) -> dict:
+    return {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
+            "scale": asdict(scale), "records": list(records.values()),
+            "code_version": code_version()}

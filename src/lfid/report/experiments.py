@@ -1,0 +1,231 @@
+"""The experiments report: Markdown and PNG, from stored records alone.
+
+For each experiment record (``record.json``, written by ``lfid experiment``)
+it writes the paper's table with our AUCCESS (mean ± std over the folds run)
+beside the published values and the scale each ran at; for exp2 the
+frames-vs-AUCCESS curve; for exp3 the test losses of paper Table 3; heat
+maps where a cell drew them; and per-template AUCCESS. Nothing is simulated
+or trained here.
+"""
+
+from __future__ import annotations
+
+import shutil
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from lfid.errors import LfidError
+from lfid.files import read_json
+from lfid.report.figures import save_figure
+from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
+
+SETUP_NAMES = {"ball_within_template": "within", "ball_cross_template": "cross"}
+
+
+def mean_std(values: Sequence[float], digits: int = 2) -> str:
+    """'m ± s (n folds)' over folds, s the sample std (n - 1); one fold gives
+    the value alone."""
+    if not values:
+        return "not run"
+    if len(values) == 1:
+        return f"{values[0]:.{digits}f}"
+    return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
+            f"({len(values)} folds)")
+
+
+class ExperimentRecord:
+    """One experiment's stored record, indexed by (cell, setup)."""
+
+    def __init__(self, path: Path):
+        data = read_json(Path(path))
+        if data is None or "records" not in data:
+            raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first.")
+        self.path = Path(path)
+        self.experiment, self.scale, self.records = data["experiment"], data["scale"], data["records"]
+        self.name = self.experiment["name"]
+        self.cells = self.experiment["cells"]
+        self.setups = [s for s in ("ball_within_template", "ball_cross_template")
+                       if any(r["eval_setup"] == s for r in self.records)]
+
+    def rows(self, cell: str, setup: str) -> list:
+        return sorted((r for r in self.records if r["cell"] == cell and r["eval_setup"] == setup),
+                      key=lambda r: r["fold"])
+
+    def auccess(self, cell: str, setup: str) -> list:
+        return [r["eval"]["auccess"] for r in self.rows(cell, setup) if "eval" in r]
+
+
+def _published(row: Optional[str], setup: str) -> str:
+    value = PUBLISHED[row].value(setup) if row else None
+    return value.text() if value is not None else "–"
+
+
+def _scale_lines(record: ExperimentRecord) -> list:
+    scale = record.scale
+    lines = []
+    for setup in record.setups:
+        rows = [r for r in record.records if r["eval_setup"] == setup]
+        trained = next((r for r in rows if "train_tasks" in r), None)
+        evaluated = next((r for r in rows if "eval" in r), None)
+        folds = sorted({r["fold"] for r in rows})
+        parts = [f"preset `{scale['name']}`", f"{scale['model_preset']} models"]
+        if trained:
+            parts.append(f"{trained['resolution']} px, {trained['train_tasks']} train tasks")
+        if evaluated:
+            parts.append(f"{evaluated['eval']['num_tasks']} test tasks x "
+                         f"{evaluated['eval']['candidates']} candidates")
+        parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))}")
+        lines.append(f"- {SETUP_NAMES[setup]}: " + ", ".join(parts))
+    return lines
+
+
+def _main_table(record: ExperimentRecord) -> list:
+    header = ["method"]
+    for setup in record.setups:
+        name = SETUP_NAMES[setup]
+        header += [f"{name}: ours", f"{name}: published"]
+    header += ["train s", "eval s"]
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    for cell in record.cells:
+        if not cell.get("evaluate", True):
+            continue
+        values = [cell["label"]]
+        for setup in record.setups:
+            values += [mean_std(record.auccess(cell["id"], setup)),
+                       _published(cell.get("published"), setup)]
+        rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
+        values += [f"{sum(r.get('train_seconds', 0) for r in rows):.0f}" if any(
+                       "train_seconds" in r for r in rows) else "–",
+                   f"{sum(r['eval']['seconds'] for r in rows if 'eval' in r):.0f}"]
+        lines.append("| " + " | ".join(values) + " |")
+    for name in record.experiment.get("published_rows", []):
+        row = PUBLISHED[name]
+        values = [f"{name} ({row.mechanism}, {row.source})"]
+        for setup in record.setups:
+            values += ["–", _published(name, setup)]
+        lines.append("| " + " | ".join(values + ["–", "–"]) + " |")
+    return lines
+
+
+def _frames_curve(record: ExperimentRecord, out_dir: Path) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    cells = [c for c in record.cells if c.get("model") == "timesformer"]
+    if not cells:
+        return []
+    figure, axis = plt.subplots(figsize=(4.2, 3.0))
+    for setup, colour in zip(record.setups, ("#1f77b4", "#d62728")):
+        points = [(c["num_frames"], record.auccess(c["id"], setup)) for c in cells]
+        points = [(n, np.mean(v), np.std(v)) for n, v in points if v]
+        if points:
+            n, m, s = map(np.array, zip(*points))
+            axis.errorbar(n, m, yerr=s, marker="o", color=colour, label=f"{SETUP_NAMES[setup]}: ours")
+        published = [(c["num_frames"], PUBLISHED[c["published"]].value(setup)) for c in cells
+                     if c.get("published")]
+        published = [(n, v.mean) for n, v in published if v is not None]
+        if published:
+            axis.plot(*zip(*published), marker="s", linestyle="--", color=colour, alpha=0.6,
+                      label=f"{SETUP_NAMES[setup]}: paper")
+    axis.set_xscale("log", base=2)
+    axis.set_xticks([1, 2, 4, 8], ["1", "2", "4", "8"])
+    axis.set_xlabel("simulator frames seen (1 s apart)")
+    axis.set_ylabel("AUCCESS")
+    axis.legend(fontsize=6)
+    path = save_figure(figure, f"{record.name}: AUCCESS against frames (GD)",
+                       out_dir / f"{record.name}-frames.png")
+    return ["", f"![AUCCESS against frames]({path.name})"]
+
+
+def _losses_table(record: ExperimentRecord) -> list:
+    lines = ["", "Test losses (paper Table 3): ours beside the published values.", "",
+             "| schedule | setup | BCE: ours | BCE: published | dynamics: ours | "
+             "dynamics: published |", "|---|---|---|---|---|---|"]
+    for cell in record.cells:
+        published = PUBLISHED_LOSSES.get(cell.get("published"))
+        if published is None:
+            continue
+        for index, setup in enumerate(("ball_within_template", "ball_cross_template")):
+            if setup not in record.setups:
+                continue
+            tests = [r["test"] for r in record.rows(cell["id"], setup) if r.get("test")]
+            ours = {k: mean_std([t[k] for t in tests if k in t], digits=4)
+                    for k in ("bce", "dynamics")}
+            lines.append(f"| {cell['label']} | {SETUP_NAMES[setup]} | {ours['bce']} | "
+                         f"{published['bce'][index]:.4f} | {ours['dynamics']} | "
+                         f"{published['dynamics'][index]:.4f} |")
+    return lines
+
+
+def _per_template(record: ExperimentRecord) -> list:
+    lines = []
+    cells = [c for c in record.cells if c.get("evaluate", True)]
+    for setup in record.setups:
+        per_cell = {}
+        for cell in cells:
+            rows = [r["eval"]["per_template"] for r in record.rows(cell["id"], setup) if "eval" in r]
+            per_cell[cell["id"]] = {t: np.mean([row[t] for row in rows if t in row])
+                                    for t in sorted({t for row in rows for t in row})}
+        templates = sorted({t for v in per_cell.values() for t in v})
+        if not templates:
+            continue
+        lines += ["", f"Per-template AUCCESS, {SETUP_NAMES[setup]} (test templates, mean over "
+                  "folds):", "", "| template | " + " | ".join(c["label"] for c in cells) + " |",
+                  "|---|" + "---|" * len(cells)]
+        for template in templates:
+            values = [f"{per_cell[c['id']][template]:.1f}" if template in per_cell[c["id"]]
+                      else "–" for c in cells]
+            lines.append(f"| {template} | " + " | ".join(values) + " |")
+    return lines
+
+
+def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
+    lines = []
+    for r in record.records:
+        source = r.get("heatmaps")
+        if source and Path(source).exists():
+            name = f"{record.name}-{r['cell']}-{SETUP_NAMES[r['eval_setup']]}{r['fold']}-heatmaps.png"
+            if Path(source).resolve() != (out_dir / name).resolve():
+                shutil.copyfile(source, out_dir / name)
+            lines += ["", f"Heat maps, {r['label']}, {SETUP_NAMES[r['eval_setup']]} fold "
+                      f"{r['fold']}: solving actions (truth) beside those the model rates above "
+                      f"0.8 (x, y: ball position in scene pixels, origin bottom left).", "",
+                      f"![heat maps]({name})"]
+    return lines
+
+
+def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
+    """The Markdown lines of one experiment (figures written into ``out_dir``)."""
+    lines = [f"## {record.experiment['title']}", ""]
+    if record.experiment.get("question"):
+        lines += [record.experiment["question"], ""]
+    lines += _scale_lines(record) + [""] + _main_table(record)
+    figures = record.experiment.get("figures", [])
+    if "frames_curve" in figures:
+        lines += _frames_curve(record, out_dir)
+    if "losses" in figures:
+        lines += _losses_table(record)
+    lines += _heatmaps(record, out_dir)
+    lines += _per_template(record)
+    return lines
+
+
+def write_report(record_paths: Sequence[Path], out_md: Path) -> Path:
+    """Render the experiments' records into one Markdown file (figures beside it)."""
+    if not record_paths:
+        raise LfidError("No experiment records to report on; run `lfid experiment` first.")
+    out_md = Path(out_md)
+    out_md.parent.mkdir(parents=True, exist_ok=True)
+    lines = ["# lfid: experiments report", "",
+             "Our AUCCESS beside the published values (`ball` tier, PHYRE-B). Published values "
+             "are means over folds 0-9 at the paper's scale; ours are at the scale listed under "
+             "each experiment, so at preset `cpu` they check the pipeline, not the paper's "
+             "numbers.", ""]
+    for path in record_paths:
+        lines += experiment_section(ExperimentRecord(path), out_md.parent) + [""]
+    out_md.write_text("\n".join(lines))
+    return out_md

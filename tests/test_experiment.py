@@ -1,0 +1,138 @@
+"""Experiment files and the runner: one tiny cell end to end on the real
+simulator, a rerun that does no work, and the report from stored records."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from dataclasses import replace
+
+import pytest
+
+from lfid.errors import LfidError
+from lfid.experiment import (RECORD, SCALES, experiment_folder, experiment_from_dict,
+                             experiments_folder, load_experiment, run_experiment)
+from lfid.report.experiments import write_report
+
+TINY_SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), train_per_template=2,
+                     test_per_template=1, candidates=60, num_actions=200, test_samples=4)
+TINY = {
+    "name": "tiny", "title": "Tiny", "question": "Does the runner chain every stage?",
+    "setups": ["within"], "folds": [0], "figures": ["heatmaps"],
+    "cells": [
+        {"id": "random", "label": "random", "scorer": "random", "published": "RAND"},
+        {"id": "vit", "label": "ViT (LfI)", "published": "ViT", "model": "vit", "heatmaps": True,
+         "train": {"cpu": {"max_steps": 4, "batch_size": 8, "epochs": 1}}},
+    ],
+}
+
+
+@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "demo"])
+def test_every_experiment_file_loads_and_names_published_rows(name):
+    experiment = load_experiment(name)
+    assert experiment.cells and experiment.setups
+    assert all(c.published or c.model == "predrnn" for c in experiment.cells)
+
+
+def test_experiment_files_cover_the_paper():
+    names = sorted(p.stem for p in experiments_folder().glob("*.yaml"))
+    assert [n for n in names if n.startswith("exp")] == [
+        "exp1-vit-vs-lfd", "exp2-gd-frames", "exp3-ad", "exp4-lfi-models"]
+    exp2 = load_experiment("exp2")
+    assert [c.num_frames for c in exp2.cells if c.model == "timesformer"] == [1, 2, 4, 8]
+    exp3 = {c.id: c for c in load_experiment("exp3").cells}
+    assert exp3["ad-serial"].predictor_from == "predrnn"
+    assert exp3["ad-serial"].model_config == {"freeze_predictor": True}
+    assert not exp3["ad-parallel"].model_config.get("freeze_predictor")
+
+
+@pytest.mark.parametrize("change, message", [
+    ({"cells": [{"id": "a", "label": "a"}]}, "exactly one of scorer"),
+    ({"colour": "red"}, "unknown key 'colour'"),
+    ({"setups": ["sideways"]}, "unknown setup"),
+    ({"cells": [{"id": "a", "label": "a", "model": "vit", "train": {"cpu": {"lrr": 1}}}]},
+     "'lrr' is not a training option"),
+    ({"cells": [{"id": "a", "label": "a", "model": "ad", "predictor_from": "b"}]},
+     "must be an earlier cell"),
+    ({"cells": [{"id": "a", "label": "a", "scorer": "random", "published": "Oracle"}]},
+     "no published row"),
+])
+def test_bad_experiment_files_fail_with_one_sentence(change, message):
+    with pytest.raises(LfidError, match=message):
+        experiment_from_dict({**TINY, **change}, "tiny.yaml")
+
+
+def test_unknown_experiment_name_lists_the_files():
+    with pytest.raises(LfidError, match="exp1-vit-vs-lfd"):
+        load_experiment("exp9")
+
+
+def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
+    experiment = experiment_from_dict(TINY, "tiny.yaml")
+    home = tmp_path / "home"
+    status = tmp_path / "status"
+    log = []
+    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=log.append,
+                                    progress=False, status_root=status)
+    kinds = [s for s, _ in stages]
+    assert kinds.count("build data") == 2 and kinds.count("train") == 1
+    assert kinds.count("evaluate") == 2 and kinds.count("draw heat maps") == 1
+    record = json.loads((folder / RECORD).read_text())
+    rows = {r["cell"]: r for r in record["records"]}
+    assert set(rows) == {"random", "vit"}
+    for row in rows.values():
+        assert row["eval"]["num_tasks"] == 2 and row["eval"]["candidates"] == 60
+        assert 0 <= row["eval"]["auccess"] <= 100
+        assert set(row["eval"]["per_template"]) == {"00000", "00002"}
+    vit = rows["vit"]
+    assert vit["train_tasks"] == 4 and vit["resolution"] == 64
+    assert set(vit["test"]) >= {"bce", "accuracy"}  # test losses come from the test dataset
+    for path in (vit["run"] + "/checkpoints/last.pt", vit["run"] + "/summary.json",
+                 vit["eval"]["folder"] + "/results.json", vit["heatmaps"]):
+        assert (tmp_path / path).exists()
+    results = json.loads((tmp_path / vit["eval"]["folder"] / "results.json").read_text())
+    assert results["auccess"] == vit["eval"]["auccess"]
+
+    before = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
+    again, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                                   log=log.append, progress=False, status_root=status)
+    assert again == folder and stages == []
+    after = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
+    assert after == before  # nothing in the store was rewritten
+
+    # The report needs the record alone (and the heat map it points at, if any).
+    shutil.rmtree(home / "store")
+    report = write_report([folder / RECORD], tmp_path / "report" / "report.md")
+    text = report.read_text()
+    assert "| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " | 84.16 ± 0.30 |" in text
+    assert "| random | " in text and "13.70 ± 0.50" in text
+    assert "Per-template AUCCESS, within" in text and "| 00002 |" in text
+    assert "preset `cpu`" in text and "4 train tasks" in text and "2 test tasks x 60" in text
+
+
+def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, monkeypatch):
+    """An experiment stopped in training (Ctrl-C saves a checkpoint) finishes
+    on the next run from that checkpoint, keeping the cells already done."""
+    import lfid.experiment as runner
+    from lfid.train import train as real_train
+
+    experiment = experiment_from_dict(
+        {**TINY, "figures": [], "cells": [TINY["cells"][0], {**TINY["cells"][1], "heatmaps": False}]},
+        "tiny.yaml")
+    home, status = tmp_path / "home", tmp_path / "status"
+    monkeypatch.setattr(runner, "train", lambda config, out, progress: real_train(
+        config, out, progress=progress, stop_after_steps=2))
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=lambda _: None,
+                       progress=False, status_root=status)
+    record = json.loads((experiment_folder(home, experiment, TINY_SCALE) / RECORD).read_text())
+    assert [r["cell"] for r in record["records"]] == ["random"]
+    monkeypatch.setattr(runner, "train", real_train)
+    _, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=lambda _: None,
+                               progress=False, status_root=status)
+    assert [s for s, _ in stages] == ["train", "evaluate"]
+    run = next(r for r in json.loads((experiment_folder(home, experiment, TINY_SCALE) / RECORD)
+                                     .read_text())["records"] if r["cell"] == "vit")["run"]
+    metrics = [json.loads(line) for line in open(f"{run}/metrics.jsonl")]
+    assert json.loads(open(f"{run}/summary.json").read())["steps"] == 4
+    assert [m["step"] for m in metrics if m["split"] == "train"][-1] == 4
