@@ -192,8 +192,10 @@ def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
             if Path(source).resolve() != (out_dir / name).resolve():
                 shutil.copyfile(source, out_dir / name)
             lines += ["", f"Heat maps, {r['label']}, {SETUP_NAMES[r['eval_setup']]} fold "
-                      f"{r['fold']}: solving actions (truth) beside those the model rates above "
-                      f"0.8 (x, y: ball position in scene pixels, origin bottom left).", "",
+                      f"{r['fold']}: left, the actions that solve the task (red) among the valid "
+                      f"ones (grey); right, the model's P(success) for each valid action (blue, "
+                      f"darker = higher, shades spread over the task's range), red where above 0.8. Each dot is an action's ball position (x, y in "
+                      f"scene pixels, origin bottom left).", "",
                       f"![heat maps]({name})"]
     return lines
 

@@ -62,8 +62,9 @@ def task_map(task_id: str, pool: SimulatorPool, scorer=None, num_actions: int = 
 
 def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.8,
                    title: str = "") -> Path:
-    """One row per task: the scene with the solving actions (truth), and with
-    the actions the model rates above ``threshold`` (prediction)."""
+    """One row per task: the scene with the solving actions (truth, red), and
+    the model's P(success) for every valid action (blue shades over the
+    task's 1st-99th percentile) with those above ``threshold`` in red."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -83,7 +84,18 @@ def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.
             axis.imshow(to_rgb(item.scene), origin="lower", extent=(0, 256, 0, 256),
                         interpolation="nearest", alpha=0.45)
             valid = item.statuses != 0
-            axis.scatter(*item.positions[valid].T, s=1, c="#bbbbbb", linewidths=0)
+            if col == 0:
+                axis.scatter(*item.positions[valid].T, s=1, c="#bbbbbb", linewidths=0)
+            else:
+                # The whole predicted map, its shades spread over this task's
+                # 1st-99th percentile: the ranking is what AUCCESS scores, and a
+                # model that is rarely sure (a tiny CPU one) still shows it.
+                values = item.likelihood[valid]
+                low, high = np.percentile(values, [1, 99])
+                shown = axis.scatter(*item.positions[valid].T, s=1, c=values, cmap="Blues",
+                                     vmin=low, vmax=max(high, low + 1e-6), linewidths=0)
+                figure.colorbar(shown, ax=axis, fraction=0.046, pad=0.02).ax.tick_params(
+                    labelsize=5)
             axis.scatter(*item.positions[chosen].T, s=3, c="#d62728", linewidths=0)
             axis.set_xlim(0, 256)
             axis.set_ylim(0, 256)
