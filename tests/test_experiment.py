@@ -136,3 +136,53 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
     metrics = [json.loads(line) for line in open(f"{run}/metrics.jsonl")]
     assert json.loads(open(f"{run}/summary.json").read())["steps"] == 4
     assert [m["step"] for m in metrics if m["split"] == "train"][-1] == 4
+
+
+def _stored_record(tmp_path, experiment_name: str) -> "Path":
+    """A record.json as `lfid experiment` writes it, for two folds, with
+    hand-picked values (no simulator, no store)."""
+    from dataclasses import asdict
+
+    experiment = load_experiment(experiment_name)
+    records = []
+    for fold, base in ((0, 20.0), (1, 30.0)):
+        for index, cell in enumerate(experiment.cells):
+            row = {"cell": cell.id, "label": cell.label, "eval_setup": "ball_within_template",
+                   "fold": fold, "train_seconds": 10.0, "resolution": 64, "train_tasks": 250,
+                   "test": {"bce": 0.5 + fold / 10, "dynamics": 0.01, "accuracy": 0.7}}
+            if cell.evaluate:
+                row["eval"] = {"auccess": base + index, "num_tasks": 50, "candidates": 1000,
+                               "seconds": 5.0, "per_template": {"00000": base, "00001": index}}
+            records.append(row)
+    path = tmp_path / experiment_name / RECORD
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps({"experiment": json.loads(json.dumps(asdict(experiment))),
+                                "scale": asdict(SCALES["cpu"]), "records": records}))
+    return path
+
+
+def test_report_tables_from_stored_records_alone(tmp_path):
+    paths = [_stored_record(tmp_path, name) for name in ("exp1", "exp2", "exp3", "exp4")]
+    report = write_report(paths, tmp_path / "out" / "report.md")
+    text = report.read_text()
+    for title in ("Exp. 1", "Exp. 2", "Exp. 3", "Exp. 4"):
+        assert f"## {title}" in text
+    # exp1: random is cell 0, the ViT cell 1: folds give 20, 30 and 21, 31.
+    assert "| random | 25.00 ± 7.07 (2 folds) | 13.70 ± 0.50 |" in text
+    assert "| ViT (LfI) | 26.00 ± 7.07 (2 folds) | 84.16 ± 0.30 |" in text
+    assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 |" in text
+    assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (2 folds) | ~95 |" in text  # cell 4
+    assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
+    # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
+    assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 folds) | 0.1285 | "
+            "0.0100 ± 0.0000 (2 folds) | 0.0003 |") in text
+    assert "PredRNN-v2 alone" not in text.split("Test losses")[0]  # no AUCCESS row for it
+    assert "| 00000 | 25.0 | 25.0 |" in text  # per-template, mean over folds
+    assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1" in text
+
+
+def test_report_refuses_a_file_that_is_not_a_record(tmp_path):
+    path = tmp_path / "results.json"
+    path.write_text(json.dumps({"auccess": 1.0}))
+    with pytest.raises(LfidError, match="not an experiment record"):
+        write_report([path], tmp_path / "report.md")
