@@ -170,7 +170,7 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     # exp1: random is cell 0, the ViT cell 1: folds give 20, 30 and 21, 31.
     assert "| random | 25.00 ± 7.07 (2 folds) | 13.70 ± 0.50 |" in text
     assert "| ViT (LfI) | 26.00 ± 7.07 (2 folds) | 84.16 ± 0.30 |" in text
-    assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 |" in text
+    assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 (fold 0: 85.49) |" in text
     assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (2 folds) | ~95 |" in text  # cell 4
     assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.

@@ -15,14 +15,18 @@ from typing import Optional
 
 @dataclass(frozen=True)
 class Published:
+    """mean (± std) over folds 0-9; fold0: the fold-0 value where the source gives it."""
+
     mean: float
     std: Optional[float] = None
     approximate: bool = False
+    fold0: Optional[float] = None
 
     def text(self) -> str:
         if self.approximate:
             return f"~{self.mean:.0f}"
-        return f"{self.mean:.2f}" + (f" ± {self.std:.2f}" if self.std is not None else "")
+        return (f"{self.mean:.2f}" + (f" ± {self.std:.2f}" if self.std is not None else "")
+                + (f" (fold 0: {self.fold0:.2f})" if self.fold0 is not None else ""))
 
 
 @dataclass(frozen=True)
@@ -41,9 +45,10 @@ _ROWS = (
     PublishedRow("RAND", "-", "PHYRE paper", Published(13.7, 0.5), Published(13.0, 5.0)),
     PublishedRow("DQN", "LfI (ResNet18 + FiLM action)", "PHYRE paper", Published(77.6, 1.1),
                  Published(36.8, 9.7)),
-    PublishedRow("Dec [Joint]", "LfD (pixel, AD)", "phyre-fwd", Published(80.0), Published(40.3)),
-    PublishedRow("RPIN", "LfD (object, AD)", "RPIN model zoo", Published(85.2, 0.7),
-                 Published(42.2, 7.1)),
+    PublishedRow("Dec [Joint]", "LfD (pixel, AD)", "phyre-fwd", Published(80.0, fold0=79.73),
+                 Published(40.3, fold0=52.64)),
+    PublishedRow("RPIN", "LfD (object, AD)", "RPIN model zoo", Published(85.2, 0.7, fold0=85.49),
+                 Published(42.2, 7.1, fold0=50.86)),
     PublishedRow("ViT", "LfI", "paper Table 1/4", Published(84.16, 0.30), Published(56.31, 1.95)),
     PublishedRow("Swin", "LfI", "paper Table 4", Published(84.71, 0.33), Published(54.92, 2.30)),
     PublishedRow("BEiT", "LfI", "paper Table 4", Published(83.59, 0.09), Published(54.07, 1.88)),
