@@ -363,7 +363,8 @@ def _heatmaps(ctx: Context, run: Path, test_tasks: tuple, eval_setup: str) -> Op
         picks = [ids[0] for ids in list(by_template.values())[::max(1, len(by_template) // 4)]][:4]
         if ctx.will("draw heat maps", ", ".join(picks)):
             write_heatmaps([task_map(t, ctx.pool, scorer) for t in picks], out,
-                           title=f"{SHORT[eval_setup]} test tasks: solving actions beside P > 0.8")
+                           title=f"{SHORT[eval_setup]} test tasks: solving actions (left) beside "
+                                 f"the model's P(success) (right)")
     return str(out)
 
 
