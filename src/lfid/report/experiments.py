@@ -206,6 +206,10 @@ def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     if record.experiment.get("question"):
         lines += [record.experiment["question"], ""]
     lines += _scale_lines(record) + [""] + _main_table(record)
+    train_s = sum(r.get("train_seconds", 0) for r in record.records)
+    eval_s = sum(r["eval"]["seconds"] for r in record.records if "eval" in r)
+    lines += ["", f"Recorded compute, every cell, setup and fold above (shared cells counted in "
+              f"each experiment): training {train_s:.0f} s, evaluation {eval_s:.0f} s."]
     figures = record.experiment.get("figures", [])
     if "frames_curve" in figures:
         lines += _frames_curve(record, out_dir)
