@@ -52,7 +52,8 @@ class Scale:
     image_data, clip_data: data presets (``lfid.data.build.PRESETS``) for cells
         that read first frames / clips; equal presets share one dataset.
     test_samples: solved and unsolved actions per test task (each) in the test
-        dataset that the test losses (paper Table 3) are measured on.
+        dataset that the test losses (paper Table 3) are measured on, drawn
+        from the first ``candidates`` actions.
     templates: keep only these templates (None = all 25).
     num_actions: standard actions per task in the status cache and datasets
         (None = the data preset's).
@@ -290,19 +291,24 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks)
     if ctx.scale.num_actions is not None:
         config = replace(config, num_actions=ctx.scale.num_actions)
-    if split == "test":
-        config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples)
+    if split == "test":  # a few samples per task, from the candidates the evaluation ranks
+        config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples,
+                         num_actions=min(config.num_actions, ctx.scale.candidates))
     folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{split}-{_digest(asdict(config))}"
-    if (folder / "manifest.json").exists() or not ctx.will("build data", folder.name):
+    if (folder / "manifest.json").exists():
         return folder
-    cache = StatusCache(ctx.status_root, config.num_actions, create=True,
-                        phyre_version=ctx.pool.versions()["phyre"])
     selected = tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(split)
-    if cache.missing(selected):
-        ctx.log(f"  status cache: {len(cache.missing(selected))} {split} tasks x "
-                f"{config.num_actions} actions")
+    exists = (ctx.status_root / f"actions-{config.num_actions}" / "manifest.json").exists()
+    cache = (StatusCache(ctx.status_root, config.num_actions, create=True,
+                         phyre_version=ctx.pool.versions()["phyre"])
+             if exists or not ctx.dry_run else None)  # a dry run creates nothing
+    missing = cache.missing(selected) if cache is not None else list(selected)
+    if missing and ctx.will("build the status cache", f"{len(missing)} {split} tasks x "
+                            f"{config.num_actions} actions ({len(missing) * config.num_actions:,} "
+                            f"simulations unless phyre's own cache is on disk)"):
         build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
-    build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)
+    if ctx.will("build data", folder.name):
+        build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)
     return folder
 
 
