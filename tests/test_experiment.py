@@ -176,7 +176,7 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
     assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 folds) | 0.1285 | "
             "0.0100 ± 0.0000 (2 folds) | 0.0003 |") in text
-    assert "PredRNN-v2 alone" not in text.split("Test losses")[0]  # no AUCCESS row for it
+    assert "| PredRNN-v2 alone (serial, part 1) | no classifier | – |" in text
     assert "| 00000 | 25.0 | 25.0 |" in text  # per-template, mean over folds
     assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1" in text
 

@@ -89,12 +89,11 @@ def _main_table(record: ExperimentRecord) -> list:
     header += ["train s", "eval s"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for cell in record.cells:
-        if not cell.get("evaluate", True):
-            continue
         values = [cell["label"]]
         for setup in record.setups:
-            values += [mean_std(record.auccess(cell["id"], setup)),
-                       _published(cell.get("published"), setup)]
+            ours = (mean_std(record.auccess(cell["id"], setup)) if cell.get("evaluate", True)
+                    else "no classifier")  # PredRNN alone: trained, not ranked
+            values += [ours, _published(cell.get("published"), setup)]
         rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
         values += [f"{sum(r.get('train_seconds', 0) for r in rows):.0f}" if any(
                        "train_seconds" in r for r in rows) else "–",
