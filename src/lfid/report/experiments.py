@@ -97,7 +97,8 @@ def _main_table(record: ExperimentRecord) -> list:
         rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
         values += [f"{sum(r.get('train_seconds', 0) for r in rows):.0f}" if any(
                        "train_seconds" in r for r in rows) else "–",
-                   f"{sum(r['eval']['seconds'] for r in rows if 'eval' in r):.0f}"]
+                   f"{sum(r['eval']['seconds'] for r in rows if 'eval' in r):.0f}" if any(
+                       "eval" in r for r in rows) else "–"]
         lines.append("| " + " | ".join(values) + " |")
     for name in record.experiment.get("published_rows", []):
         row = PUBLISHED[name]
