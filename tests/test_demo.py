@@ -3,18 +3,27 @@
 from __future__ import annotations
 
 from lfid.demo import DEMO_EXPERIMENT, DEMO_SCALE, run_demo
-from lfid.experiment import SCALES, first_per_template, load_experiment
+from lfid.experiment import SCALES, load_experiment, spread_over_templates
 from lfid.tasks import template_of
 
 
 def test_demo_subset_covers_all_25_templates(fold0):
     scale = SCALES[DEMO_SCALE]
-    train = first_per_template(fold0.train, scale.train_per_template, scale.templates)
-    test = first_per_template(fold0.test, scale.test_per_template, scale.templates)
+    train = spread_over_templates(fold0.train, scale.train_tasks, scale.templates)
+    test = spread_over_templates(fold0.test, scale.test_tasks, scale.templates)
     assert len({template_of(t) for t in train}) == 25 == len({template_of(t) for t in test})
-    assert len(train) == 25 * scale.train_per_template
-    assert len(test) == 25 * scale.test_per_template
+    assert (len(train), len(test)) == (250, 50)  # 10 and 2 of each template
     assert not set(train) & set(test)
+
+
+def test_cpu_scale_spreads_cross_template_tasks_over_the_split_templates(pool, cache_dir):
+    from lfid.tasks import get_fold
+
+    fold = get_fold("ball_cross_template", 0, cache_dir, pool)
+    test = spread_over_templates(fold.test, SCALES["cpu"].test_tasks)
+    counts = {t: sum(template_of(x) == t for x in test) for t in {template_of(x) for x in test}}
+    assert len(counts) == len({template_of(x) for x in fold.test}) == 5
+    assert set(counts.values()) == {10} and len(test) == 50
 
 
 def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache_dir):

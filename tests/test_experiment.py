@@ -14,8 +14,8 @@ from lfid.experiment import (RECORD, SCALES, experiment_folder, experiment_from_
                              experiments_folder, load_experiment, run_experiment)
 from lfid.report.experiments import write_report
 
-TINY_SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), train_per_template=2,
-                     test_per_template=1, candidates=60, num_actions=200, test_samples=4)
+TINY_SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), train_tasks=4,
+                     test_tasks=2, candidates=60, num_actions=200, test_samples=4)
 TINY = {
     "name": "tiny", "title": "Tiny", "question": "Does the runner chain every stage?",
     "setups": ["within"], "folds": [0], "figures": ["heatmaps"],

@@ -47,8 +47,10 @@ RECORD = "record.json"
 class Scale:
     """What a preset fixes for every cell of an experiment.
 
-    train_per_template, test_per_template: the first N tasks of each template
-        of the fold's train / test split; None = the whole split.
+    train_tasks, test_tasks: about this many tasks of the fold's train / test
+        split, spread evenly over its templates (the first N of each, N =
+        tasks // templates: within-template splits hold 25 templates, a
+        cross-template test split 5); None = the whole split.
     image_data, clip_data: data presets (``lfid.data.build.PRESETS``) for cells
         that read first frames / clips; equal presets share one dataset.
     test_samples: solved and unsolved actions per test task (each) in the test
@@ -60,8 +62,8 @@ class Scale:
     """
 
     name: str
-    train_per_template: Optional[int]
-    test_per_template: Optional[int]
+    train_tasks: Optional[int]
+    test_tasks: Optional[int]
     candidates: int
     image_data: str
     clip_data: str
@@ -71,22 +73,27 @@ class Scale:
     templates: Optional[tuple] = None
     num_actions: Optional[int] = None
 
-    def describe(self, resolution: int) -> str:
-        tasks = lambda n: "all" if n is None else f"{n} per template"  # noqa: E731
-        return (f"preset {self.name}: {resolution} px, {self.model_preset} models, train tasks "
-                f"{tasks(self.train_per_template)}, test tasks {tasks(self.test_per_template)}, "
-                f"{self.candidates} candidates per task")
+    def __post_init__(self):
+        for name in ("train_tasks", "test_tasks", "num_actions"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise LfidError(f"Scale {self.name}: {name} must be a positive integer or None, "
+                                f"got {value!r}.")
+        if not isinstance(self.candidates, int) or not 1 <= self.candidates <= 100_000:
+            raise LfidError(f"Scale {self.name}: candidates must be from 1 to 100000, "
+                            f"got {self.candidates!r}.")
 
 
 SCALES = {
-    # Laptop scale: tiny models at 64 px on 10 train tasks and 2 test tasks of
-    # each template; one 8-frame dataset serves LfI and LfD cells alike.
-    "cpu": Scale("cpu", train_per_template=10, test_per_template=2, candidates=1000,
+    # Laptop scale: tiny models at 64 px on about 250 train and 50 test tasks
+    # (within: 10 and 2 of each template); one 8-frame dataset serves LfI and
+    # LfD cells alike.
+    "cpu": Scale("cpu", train_tasks=250, test_tasks=50, candidates=1000,
                  image_data="cpu", clip_data="cpu", test_samples=20, model_preset="cpu",
                  train_preset="cpu"),
     # The paper's scale: every task of the fold, 224 px, pretrained models,
     # 10,000 candidates, the authors' data presets (100k-action cache).
-    "paper": Scale("paper", train_per_template=None, test_per_template=None, candidates=10_000,
+    "paper": Scale("paper", train_tasks=None, test_tasks=None, candidates=10_000,
                    image_data="paper-lfi", clip_data="paper-lfd", test_samples=10,
                    model_preset="paper", train_preset="paper"),
 }
@@ -243,15 +250,19 @@ def _digest(payload) -> str:
     return hashlib.sha256(text.encode()).hexdigest()[:10]
 
 
-def first_per_template(task_ids, count: Optional[int],
-                       templates: Optional[tuple] = None) -> Optional[tuple]:
-    """The first ``count`` tasks of each template (of ``templates`` where
-    given); None where both are None (the whole split)."""
-    if count is None and templates is None:
+def spread_over_templates(task_ids, total: Optional[int],
+                          templates: Optional[tuple] = None) -> Optional[tuple]:
+    """About ``total`` of ``task_ids``: the first total // T of each of their
+    T templates (of ``templates`` where given); None where both are None
+    (the whole split)."""
+    if total is None and templates is None:
         return None
-    groups = group_by_template(task_ids)
-    return tuple(t for template, ids in groups.items()
-                 if templates is None or template in templates for t in ids[:count])
+    groups = {t: ids for t, ids in group_by_template(task_ids).items()
+              if templates is None or t in templates}
+    if not groups:
+        raise LfidError(f"None of the templates {', '.join(templates)} is in this split.")
+    count = None if total is None else max(1, total // len(groups))
+    return tuple(t for ids in groups.values() for t in ids[:count])
 
 
 @dataclass
@@ -377,9 +388,8 @@ def _heatmaps(ctx: Context, run: Path, test_tasks: tuple, eval_setup: str) -> Op
 def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, done: dict) -> dict:
     """Run (or find done) one cell on one setup and fold; returns its record."""
     split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
-    train_tasks = first_per_template(split.train, ctx.scale.train_per_template,
-                                     ctx.scale.templates)
-    test_tasks = first_per_template(split.test, ctx.scale.test_per_template, ctx.scale.templates)
+    train_tasks = spread_over_templates(split.train, ctx.scale.train_tasks, ctx.scale.templates)
+    test_tasks = spread_over_templates(split.test, ctx.scale.test_tasks, ctx.scale.templates)
     record = {"cell": cell.id, "label": cell.label, "eval_setup": eval_setup, "fold": fold}
     if cell.scorer == "random":
         record["eval"] = _evaluate(ctx, cell, RandomScorer(seed=cell.seed), eval_setup, fold,
