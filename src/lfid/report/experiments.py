@@ -86,7 +86,7 @@ def _main_table(record: ExperimentRecord) -> list:
     for setup in record.setups:
         name = SETUP_NAMES[setup]
         header += [f"{name}: ours", f"{name}: published"]
-    header += ["train s", "eval s"]
+    header += ["train s (all runs)", "eval s (all runs)"]
     lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
     for cell in record.cells:
         values = [cell["label"]]
