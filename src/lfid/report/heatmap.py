@@ -77,7 +77,7 @@ def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.
         panels = [("solved (truth)", item.statuses == 1)]
         if columns == 2:
             predicted = np.nan_to_num(item.likelihood, nan=0.0) > threshold
-            panels.append((f"P > {threshold:g} (model)", predicted))
+            panels.append((f"model P(success); red: P > {threshold:g},", predicted))
         for col, (name, chosen) in enumerate(panels):
             axis = axes[row, col]
             # origin="lower": row 0 of the scene at the bottom, like the ball's y.
