@@ -6,6 +6,7 @@ from __future__ import annotations
 import json
 import shutil
 from dataclasses import replace
+from pathlib import Path
 
 import pytest
 
@@ -138,7 +139,7 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
     assert [m["step"] for m in metrics if m["split"] == "train"][-1] == 4
 
 
-def _stored_record(tmp_path, experiment_name: str) -> "Path":
+def _stored_record(tmp_path: Path, experiment_name: str) -> Path:
     """A record.json as `lfid experiment` writes it, for two folds, with
     hand-picked values (no simulator, no store)."""
     from dataclasses import asdict

@@ -27,7 +27,7 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Optional
 
-from lfid.data.build import DataConfig, build_dataset, preset as data_preset
+from lfid.data.build import build_dataset, preset as data_preset
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.errors import LfidError
 from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer, evaluate
