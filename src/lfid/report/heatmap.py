@@ -74,10 +74,10 @@ def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.
     figure, axes = plt.subplots(len(maps), columns, figsize=(3.2 * columns, 3.2 * len(maps)),
                                 squeeze=False)
     for row, item in enumerate(maps):
-        panels = [("solved (truth)", item.statuses == 1)]
+        panels = [("solved (truth):", item.statuses == 1)]
         if columns == 2:
             predicted = np.nan_to_num(item.likelihood, nan=0.0) > threshold
-            panels.append((f"model P(success); red: P > {threshold:g},", predicted))
+            panels.append((f"model P(success); P > {threshold:g} (red):", predicted))
         for col, (name, chosen) in enumerate(panels):
             axis = axes[row, col]
             # origin="lower": row 0 of the scene at the bottom, like the ball's y.
@@ -102,7 +102,7 @@ def write_heatmaps(maps: Sequence[TaskMap], out_png: Path, threshold: float = 0.
             axis.set_xticks([0, 128, 256])
             axis.set_yticks([0, 128, 256])
             axis.tick_params(labelsize=6)
-            axis.set_title(f"{item.task_id}: {name}, {int(chosen.sum())} of "
+            axis.set_title(f"{item.task_id}: {name} {int(chosen.sum())} of "
                            f"{int(valid.sum())} valid", fontsize=7)
     return save_figure(figure, title or "ball positions (x, y in scene pixels) of the first "
                        f"{len(maps[0].statuses)} standard actions", out_png)
