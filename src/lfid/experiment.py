@@ -385,11 +385,13 @@ def _heatmaps(ctx: Context, run: Path, test_tasks: tuple, eval_setup: str) -> Op
     return str(out)
 
 
-def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, done: dict) -> dict:
-    """Run (or find done) one cell on one setup and fold; returns its record."""
-    split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
-    train_tasks = spread_over_templates(split.train, ctx.scale.train_tasks, ctx.scale.templates)
-    test_tasks = spread_over_templates(split.test, ctx.scale.test_tasks, ctx.scale.templates)
+def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: Optional[tuple],
+             test_tasks: Optional[tuple], done: dict) -> dict:
+    """Run (or find done) one cell on one setup and fold; returns its record.
+
+    train_tasks, test_tasks: the scale's subsets of the fold (None = a whole split).
+    done: the records of this setup and fold's earlier cells, by cell id.
+    """
     record = {"cell": cell.id, "label": cell.label, "eval_setup": eval_setup, "fold": fold}
     if cell.scorer == "random":
         record["eval"] = _evaluate(ctx, cell, RandomScorer(seed=cell.seed), eval_setup, fold,
@@ -414,7 +416,8 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, done: dict) -
 
         record["eval"] = _evaluate(ctx, cell, ModelScorer(run), eval_setup, fold, test_tasks)
         if cell.heatmaps:
-            record["heatmaps"] = _heatmaps(ctx, run, test_tasks or split.test, eval_setup)
+            record["heatmaps"] = _heatmaps(ctx, run, test_tasks or get_fold(
+                eval_setup, fold, ctx.cache_dir, ctx.pool).test, eval_setup)
     return record
 
 
@@ -448,11 +451,14 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     count = 0
     for eval_setup in setups:
         for fold in folds:
+            split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
+            train_tasks = spread_over_templates(split.train, scale.train_tasks, scale.templates)
+            test_tasks = spread_over_templates(split.test, scale.test_tasks, scale.templates)
             done = {}
             for cell in experiment.cells:
                 count += 1
                 log(f"[{count}/{total}] {experiment.name} {cell.id}: {SHORT[eval_setup]} fold {fold}")
-                record = run_cell(ctx, cell, eval_setup, fold, done)
+                record = run_cell(ctx, cell, eval_setup, fold, train_tasks, test_tasks, done)
                 done[cell.id] = record
                 if not dry_run:
                     records[(cell.id, eval_setup, fold)] = record
