@@ -19,7 +19,7 @@ TINY_SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), tr
                      test_tasks=2, candidates=60, num_actions=200, test_samples=4)
 TINY = {
     "name": "tiny", "title": "Tiny", "question": "Does the runner chain every stage?",
-    "setups": ["within"], "folds": [0], "figures": ["heatmaps"],
+    "setups": ["within"], "folds": [0],
     "cells": [
         {"id": "random", "label": "random", "scorer": "random", "published": "RAND"},
         {"id": "vit", "label": "ViT (LfI)", "published": "ViT", "model": "vit", "heatmaps": True,
@@ -118,7 +118,7 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
     from lfid.train import train as real_train
 
     experiment = experiment_from_dict(
-        {**TINY, "figures": [], "cells": [TINY["cells"][0], {**TINY["cells"][1], "heatmaps": False}]},
+        {**TINY, "cells": [TINY["cells"][0], {**TINY["cells"][1], "heatmaps": False}]},
         "tiny.yaml")
     home, status = tmp_path / "home", tmp_path / "status"
     monkeypatch.setattr(runner, "train", lambda config, out, progress: real_train(

@@ -9,7 +9,6 @@ question: >-
   official AUCCESS protocol, heat maps.
 setups: [within]
 folds: [0]
-figures: [heatmaps]
 cells:
   - id: random
     label: random

@@ -8,7 +8,6 @@ question: >-
 setups: [within, cross]
 folds: [0]
 published_rows: [DQN, "Dec [Joint]", RPIN]
-figures: [heatmaps]
 cells:
   - id: random
     label: random

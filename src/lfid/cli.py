@@ -77,11 +77,9 @@ def cmd_showcase(args: argparse.Namespace) -> None:
 
 def _subset(fold_split, per_template: Optional[int]) -> Optional[tuple]:
     """The first ``per_template`` tasks of each template (a CPU-scale subset)."""
-    from lfid.tasks import group_by_template
+    from lfid.tasks import first_per_template
 
-    if per_template is None:
-        return None
-    return tuple(t for ids in group_by_template(fold_split).values() for t in ids[:per_template])
+    return None if per_template is None else first_per_template(fold_split, per_template)
 
 
 def _add_task_args(parser: argparse.ArgumentParser, default_split: str) -> None:

@@ -18,7 +18,7 @@ from typing import Optional
 
 from lfid.data.show import write_sample_grid
 from lfid.experiment import RECORD, SCALES, load_experiment, run_experiment
-from lfid.files import read_json, write_json_atomic
+from lfid.files import write_json_atomic
 from lfid.report.experiments import ExperimentRecord, experiment_section
 from lfid.sim.pool import SimulatorPool
 
@@ -49,11 +49,8 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
               "1 s steps of the rollout; each row's title gives its task, action and label):", "", f"![samples]({samples.name})", ""]
     report = folder / "report.md"
     report.write_text("\n".join(lines))
-    previous = read_json(folder / "demo.json") or {}
     write_json_atomic(folder / "demo.json", {
         "seconds": round(time.perf_counter() - started, 1), "stages_run": len(stages),
-        "first_run_seconds": previous.get("first_run_seconds",
-                                          round(time.perf_counter() - started, 1)),
         "auccess": {r["label"]: r["eval"]["auccess"] for r in record.records if "eval" in r}},
         indent=1)
     return report

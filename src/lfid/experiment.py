@@ -33,13 +33,14 @@ from lfid.errors import LfidError
 from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer, evaluate
 from lfid.files import read_json, write_json_atomic
 from lfid.report.published import PUBLISHED
-from lfid.tasks import EVAL_SETUPS, FOLDS, get_fold, group_by_template
+from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, group_by_template,
+                        template_of)
 from lfid.train import TRAIN_PRESETS, TrainConfig, preset_config, train
 from lfid.version import code_version
 
 SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template"}
 SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
-FIGURES = ("frames_curve", "losses", "heatmaps")
+FIGURES = ("frames_curve", "losses")
 RECORD = "record.json"
 
 
@@ -152,7 +153,7 @@ class Experiment:
 
     published_rows: rows of published values only (exp1's LfD baselines).
     figures: extra report parts: frames_curve (AUCCESS against frames),
-        losses (paper Table 3), heatmaps.
+        losses (paper Table 3); heat maps come from cells with ``heatmaps``.
     """
 
     name: str
@@ -257,12 +258,12 @@ def spread_over_templates(task_ids, total: Optional[int],
     (the whole split)."""
     if total is None and templates is None:
         return None
-    groups = {t: ids for t, ids in group_by_template(task_ids).items()
-              if templates is None or t in templates}
-    if not groups:
+    present = {template_of(t) for t in task_ids}
+    chosen = present if templates is None else present & set(templates)
+    if not chosen:
         raise LfidError(f"None of the templates {', '.join(templates)} is in this split.")
-    count = None if total is None else max(1, total // len(groups))
-    return tuple(t for ids in groups.values() for t in ids[:count])
+    count = None if total is None else max(1, total // len(chosen))
+    return first_per_template(task_ids, count, chosen)
 
 
 @dataclass
@@ -366,13 +367,12 @@ def _evaluate(ctx: Context, cell: Cell, scorer, eval_setup: str, fold: int,
         "per_template")}}
 
 
-def _heatmaps(ctx: Context, run: Path, test_tasks: tuple, eval_setup: str) -> Optional[str]:
+def _heatmaps(ctx: Context, scorer, test_tasks: tuple, eval_setup: str) -> Optional[str]:
+    """Heat maps of a run's ModelScorer, drawn once into its run folder."""
     from lfid.report.heatmap import task_map, write_heatmaps
-    from lfid.scoring import ModelScorer
 
-    out = run / "heatmaps.png"
+    out = scorer.run / "heatmaps.png"
     if not out.exists():
-        scorer = ModelScorer(run)
         if scorer.needs != NEEDS_FIRST_FRAMES:
             return None
         # One test task from each of four templates spread over the 25.
@@ -414,9 +414,10 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     if cell.evaluate:
         from lfid.scoring import ModelScorer
 
-        record["eval"] = _evaluate(ctx, cell, ModelScorer(run), eval_setup, fold, test_tasks)
+        scorer = ModelScorer(run)
+        record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         if cell.heatmaps:
-            record["heatmaps"] = _heatmaps(ctx, run, test_tasks or get_fold(
+            record["heatmaps"] = _heatmaps(ctx, scorer, test_tasks or get_fold(
                 eval_setup, fold, ctx.cache_dir, ctx.pool).test, eval_setup)
     return record
 

@@ -65,6 +65,15 @@ def group_by_template(task_ids: Iterable[str]) -> dict:
     return groups
 
 
+def first_per_template(task_ids: Iterable[str], count: Optional[int],
+                       templates: Optional[Iterable[str]] = None) -> tuple:
+    """The first ``count`` tasks (all where None) of each template, keeping
+    only ``templates`` where given; sorted by template, then id."""
+    keep = None if templates is None else set(templates)
+    return tuple(t for template, ids in group_by_template(task_ids).items()
+                 if keep is None or template in keep for t in ids[:count])
+
+
 def check_eval_setup(eval_setup: str, fold: int) -> None:
     if eval_setup not in EVAL_SETUPS:
         raise LfidError(f"Unknown eval setup {eval_setup!r}; choose one of {', '.join(EVAL_SETUPS)}.")
