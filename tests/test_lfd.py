@@ -48,6 +48,24 @@ def test_parallel_schedule_updates_both_networks(tiny_data, tmp_path):
         assert changed, f"nothing under {prefix} was updated"
 
 
+def test_both_schedules_use_reverse_scheduled_sampling():
+    """Parallel AD trains its predictor with RSS too: early in the run some
+    inputs are true frames (the dynamics loss differs from the autoregressive
+    one); past the window it predicts from its own frames, as when scored."""
+    torch.manual_seed(0)
+    model = build_model("ad", preset="cpu")
+    clips, labels = torch.rand(16, 4, 3, 64, 64), torch.ones(16)
+    model.eval()
+    with torch.no_grad():
+        autoregressive = model.objective(clips, labels, 0.0)["dynamics"]
+    model.train()
+    with torch.no_grad():
+        late = model.objective(clips, labels, 1.0)["dynamics"]
+        early = model.objective(clips, labels, 0.0)["dynamics"]
+    torch.testing.assert_close(late, autoregressive)
+    assert not torch.isclose(early, autoregressive), "no true frame was fed early in the run"
+
+
 def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path, fold0):
     train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "predrnn", progress=False)
     train(_config(tiny_data, "ad", {"pretrained": str(tmp_path / "predrnn"),

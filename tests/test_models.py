@@ -19,7 +19,7 @@ def _check_forward_backward(model, x):
     assert torch.isfinite(logits).all()
     if hasattr(model, "objective"):  # ad: trained on true clips, scored from first frames
         clips = torch.rand(x.shape[0], 4, 3, x.shape[-1], x.shape[-1])
-        model.objective(clips, torch.ones(x.shape[0]), 0)["loss"].backward()
+        model.objective(clips, torch.ones(x.shape[0]), 0.0)["loss"].backward()
     else:
         logits.sum().backward()
     missing = [n for n, p in model.named_parameters() if p.requires_grad and p.grad is None]
@@ -33,7 +33,10 @@ CLASSIFIERS = [n for n in list_models() if n != "predrnn"]  # predrnn: tests/tes
 def test_every_registered_classifier_at_cpu_size(name):
     torch.manual_seed(0)
     model = build_model(name, preset="cpu")
-    assert model.lfid_config == {"name": name, "preset": "cpu"}
+    assert {"name": name, "preset": "cpu"}.items() <= model.lfid_config.items()
+    twin = rebuild(model.lfid_config)  # what a checkpoint is loaded into
+    assert {k: v.shape for k, v in twin.state_dict().items()} == \
+        {k: v.shape for k, v in model.state_dict().items()}
     size = model.image_size
     reads = getattr(model, "scoring_input", model.input_kind)  # ad: first frames -> own clip
     shape = (2, 3, size, size) if reads == "image" else (2, 4, 3, size, size)
@@ -49,6 +52,40 @@ def test_any_timm_model_by_name():
     _check_forward_backward(model, torch.rand(2, 3, 64, 64))
     with pytest.raises(LfidError, match="timm has no model"):
         build_model("timm:not_a_model")
+
+
+@pytest.mark.parametrize("name", ["timm:resnet18", "timm:vit_tiny_patch16_224"])
+def test_timm_models_take_both_presets(name):
+    """A CNN (no img_size argument) and a transformer, neither registered:
+    cpu is 64 px and random, paper 224 px and normalised like its weights."""
+    cpu = build_model(name, preset="cpu")
+    assert cpu.image_size == 64 and cpu.normalize.stats() == ((0.0,) * 3, (1.0,) * 3)
+    _check_forward_backward(cpu, torch.rand(2, 3, 64, 64))
+    paper = build_model(name, preset="paper", pretrained=None)
+    assert paper.image_size == 224
+    mean, std = paper.normalize.stats()
+    assert mean == pytest.approx(paper.backbone.pretrained_cfg["mean"])
+    assert std == pytest.approx(paper.backbone.pretrained_cfg["std"])
+
+
+def test_paper_weights_are_pinned_and_normalised_their_way():
+    from lfid.models.classifiers import PAPER_TIMM_NAMES
+
+    assert PAPER_TIMM_NAMES == {"vit": "vit_base_patch16_224.augreg_in21k_ft_in1k",
+                                "swin": "swin_base_patch4_window7_224.ms_in22k_ft_in1k",
+                                "beit": "beit_base_patch16_224.in22k_ft_in22k_in1k"}
+    vit = build_model("vit", preset="paper", pretrained=None).eval()
+    assert vit.backbone.pretrained_cfg["tag"] == "augreg_in21k_ft_in1k"
+    assert vit.normalize.stats() == ((0.5,) * 3, (0.5,) * 3)
+    x = torch.rand(1, 3, 224, 224)
+    with torch.no_grad():  # the model normalises itself: [0, 1] in, (x - mean) / std to the backbone
+        torch.testing.assert_close(vit(x), vit.backbone((x - 0.5) / 0.5).squeeze(-1))
+    swin = build_model("swin", preset="paper", pretrained=None)
+    assert swin.normalize.stats()[0] == pytest.approx((0.485, 0.456, 0.406))
+    tsf = build_model("timesformer", preset="paper", num_frames=4, pretrained=None)
+    assert tsf.normalize.stats()[0] == pytest.approx((0.45,) * 3)
+    assert tsf.normalize.stats()[1] == pytest.approx((0.225,) * 3)
+    assert tsf.sequence_frames == 8
 
 
 def test_unknown_name_lists_the_valid_ones():
@@ -100,30 +137,78 @@ def test_pretrained_errors_are_clear(tmp_path):
     assert "pass --pretrained PATH" in done.stdout
 
 
-@pytest.mark.parametrize("frames", [1, 2, 8])
-def test_timesformer_takes_1_2_4_8_frames(frames):
-    model = build_model("timesformer", preset="cpu", num_frames=4)
-    assert model(torch.rand(2, frames, 3, 64, 64)).shape == (2,)
+@pytest.mark.parametrize("frames", [1, 2, 4, 8])
+def test_timesformer_pads_1_2_4_8_frames_to_its_sequence(frames):
+    """An 8-frame network takes every clip length; a shorter clip is the same
+    as that clip padded with its last frame (the paper's input)."""
+    torch.manual_seed(0)
+    model = build_model("timesformer", preset="cpu", num_frames=frames, sequence_frames=8).eval()
+    clip = torch.rand(2, frames, 3, 64, 64)
+    padded = torch.cat([clip] + [clip[:, -1:]] * (8 - frames), dim=1)
+    with torch.no_grad():
+        torch.testing.assert_close(model(clip), model(padded))
     with pytest.raises(LfidError, match="1, 2, 4 or 8 frames"):
         build_model("timesformer", num_frames=3)
 
 
-def test_timesformer_pretrained_from_a_local_folder(tmp_path):
+def _tiny_kinetics_folder(folder, frames=8):
     """A folder in the layout of the Kinetics checkpoint (save_pretrained),
-    with a 600-class head, made here: the body loads, the head is new."""
+    8 frames and a 600-class head, tiny and random: made here."""
     from transformers import TimesformerConfig, TimesformerForVideoClassification
 
     from lfid.models.timesformer import CPU_ARCHITECTURE
 
+    torch.manual_seed(1)
     source = TimesformerForVideoClassification(TimesformerConfig(
-        num_labels=600, num_frames=4, attention_type="divided_space_time", **CPU_ARCHITECTURE))
-    source.save_pretrained(tmp_path)
-    model = build_model("timesformer", preset="cpu", num_frames=4, pretrained=str(tmp_path))
-    loaded = model.network.state_dict()
-    for key, value in source.state_dict().items():
+        num_labels=600, num_frames=frames, attention_type="divided_space_time",
+        **CPU_ARCHITECTURE))
+    source.save_pretrained(folder)
+    return source.state_dict()
+
+
+@pytest.mark.parametrize("frames", [1, 2, 4, "ad"])
+def test_timesformer_keeps_every_pretrained_tensor_at_any_frame_count(tmp_path, frames):
+    """Built for 1, 2, 4 frames or as AD's classifier from an 8-frame
+    checkpoint, every tensor but the new head equals the saved one (the time
+    embeddings (1, 8, D) included: they are not re-initialised)."""
+    saved = _tiny_kinetics_folder(tmp_path)
+    if frames == "ad":
+        model = build_model("ad", preset="cpu", classifier_pretrained=str(tmp_path))
+        network = model.classifier.network
+    else:
+        model = build_model("timesformer", preset="cpu", num_frames=frames,
+                            pretrained=str(tmp_path))
+        network = model.network
+    assert network.config.num_frames == 8
+    loaded = network.state_dict()
+    assert set(loaded) == set(saved)
+    for key, value in saved.items():
         if key.startswith("classifier."):
             assert loaded[key].shape[0] == 1
         else:
-            torch.testing.assert_close(loaded[key], value)
+            assert torch.equal(loaded[key], value), key
+    # A rebuild (random init, then the checkpoint's state) has the same shapes
+    # without the folder.
+    twin = rebuild(model.lfid_config)
+    assert {k: v.shape for k, v in twin.state_dict().items()} == \
+        {k: v.shape for k, v in model.state_dict().items()}
+
+
+def test_timesformer_pretrained_errors(tmp_path):
     with pytest.raises(LfidError, match="does not exist"):
         build_model("timesformer", pretrained=str(tmp_path / "missing"))
+    _tiny_kinetics_folder(tmp_path)
+    with pytest.raises(LfidError, match="sequence_frames 8, not 4"):
+        build_model("timesformer", preset="cpu", pretrained=str(tmp_path), sequence_frames=4)
+
+
+def test_rebuilding_a_paper_ad_model_never_touches_the_network():
+    """rebuild clears every weights source (pretrained, classifier_pretrained):
+    the checkpoint's state dict replaces them, so scoring works offline."""
+    code = ("from lfid.models import rebuild\n"
+            "m = rebuild({'name': 'ad', 'preset': 'paper', 'pretrained': '/no/such/predrnn/run',"
+            " 'classifier_pretrained': 'default'})\n"
+            "print('built', m.classifier.sequence_frames, m.image_size)\n")
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
+                          env=dict(os.environ, HF_HUB_OFFLINE="1"), timeout=300)
+    assert "built 8 224" in done.stdout, done.stderr[-1500:]

@@ -7,6 +7,7 @@ import pytest
 import torch
 
 from lfid.data.dataset import PhyreSamples
+from lfid.errors import LfidError
 from lfid.models.predrnn import (SamplingSchedule, build_predrnn, decoupling_loss, from_patches,
                                  to_patches)
 
@@ -40,17 +41,25 @@ def test_decoupling_loss_is_0_for_orthogonal_and_1_for_parallel_increments():
 
 
 def test_sampling_schedule_values():
-    schedule = SamplingSchedule(start=100, stop=200, alpha=10.0)
+    """The window is a fraction of the run (progress in [0, 1])."""
+    schedule = SamplingSchedule(start=0.2, stop=0.6, alpha=0.05)
     assert schedule.encoder_probability(0) == 0.5 and schedule.decoder_probability(0) == 0.5
-    assert schedule.decoder_probability(150) == pytest.approx(0.25)
-    assert schedule.encoder_probability(110) == pytest.approx(1 - 0.5 * torch.e ** -1)
-    assert schedule.encoder_probability(250) == 1.0 and schedule.decoder_probability(250) == 0.0
+    assert schedule.decoder_probability(0.4) == pytest.approx(0.25)
+    assert schedule.encoder_probability(0.25) == pytest.approx(1 - 0.5 * torch.e ** -1)
+    assert schedule.encoder_probability(0.7) == 1.0 and schedule.decoder_probability(0.7) == 0.0
     model = build_predrnn(preset="cpu", input_frames=2, predict_frames=3)
-    mask = model.sampling_mask(20000, 250, schedule, torch.Generator().manual_seed(0))
+    mask = model.sampling_mask(20000, 0.7, schedule, torch.Generator().manual_seed(0))
     assert mask.shape == (20000, 3)
     assert mask[:, 0].all() and not mask[:, 1:].any()  # encoder: truth; decoder: predictions
     mask = model.sampling_mask(20000, 0, schedule, torch.Generator().manual_seed(0))
     assert abs(mask.float().mean().item() - 0.5) < 0.02
+    # PredRNN-v2's defaults, as fractions of its 80k-iteration run: a run of
+    # any length ends autoregressive, as it is scored.
+    default = SamplingSchedule()
+    assert (default.start, default.stop) == (25 / 80, 50 / 80)
+    assert default.decoder_probability(0.63) == 0.0
+    with pytest.raises(LfidError, match="fractions of the run"):
+        SamplingSchedule(start=2500, stop=5000)
 
 
 def test_a_tiny_model_overfits_real_rollouts(tiny_data):

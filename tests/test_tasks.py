@@ -7,6 +7,7 @@ import json
 import pytest
 
 from lfid.errors import LfidError
+from lfid.phyre_b import ball_task_ids
 from lfid.tasks import EVAL_SETUPS, all_task_ids, get_fold, group_by_template, template_of
 
 
@@ -17,6 +18,8 @@ def test_fold_cache_equals_phyre(pool, phyre_direct, tmp_path, monkeypatch, eval
     for split in ("train", "dev", "test"):
         assert getattr(fold, split) == tuple(truth[f"fold:{eval_setup}:0:{split}"].tolist())
     assert (len(fold.train), len(fold.dev), len(fold.test)) == (1600, 400, 500)
+    # The packaged task ids (what the pool validates against) are phyre's.
+    assert ball_task_ids() == tuple(sorted(fold.train + fold.dev + fold.test))
     cached = json.loads((tmp_path / "folds" / f"{eval_setup}-0.json").read_text())
     assert cached["test"] == list(fold.test)
     # A second read comes from the JSON file: no simulator is reachable now.

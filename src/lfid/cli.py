@@ -28,6 +28,19 @@ def _positive_int(text: str) -> int:
     return value
 
 
+def _grad_clip(text: str):
+    """--grad-clip: a positive float, or 'none' for no clipping."""
+    if text.lower() == "none":
+        return "none"
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a positive number or none, got {text!r}")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number or none, got {text!r}")
+    return value
+
+
 def _add_pool_args(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--workers", type=_positive_int, default=None,
                         help="simulator worker processes (default: all cores)")
@@ -189,6 +202,18 @@ def _csv(text: Optional[str]) -> Optional[tuple]:
     return tuple(part.strip() for part in text.split(",") if part.strip()) if text else None
 
 
+def _family_sources(items: Optional[Sequence[str]]) -> dict:
+    """['vit=hub', 'timesformer=/w/k600'] -> {'vit': 'hub', 'timesformer': '/w/k600'}."""
+    sources = {}
+    for item in items or ():
+        family, sep, source = item.partition("=")
+        if not sep or not family or not source:
+            raise LfidError(f"--pretrained takes FAMILY=SOURCE (for example vit=hub or "
+                            f"timesformer=/weights/k600), got {item!r}.")
+        sources[family.strip()] = None if source.strip() == "none" else source.strip()
+    return sources
+
+
 def cmd_experiment(args: argparse.Namespace) -> None:
     from lfid.experiment import SCALES, load_experiment, run_experiment
     from lfid.report.experiments import write_report
@@ -200,12 +225,14 @@ def cmd_experiment(args: argparse.Namespace) -> None:
         folds = tuple(int(f) for f in folds) if folds else None
     except ValueError:
         raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got {args.folds!r}.") from None
+    pretrained = _family_sources(args.pretrained)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
     with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
         folder, _ = run_experiment(experiment, SCALES[args.preset], home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
-                                   progress=not args.quiet, dry_run=args.dry_run)
+                                   progress=not args.quiet, dry_run=args.dry_run,
+                                   pretrained=pretrained, compile=args.compile)
     if not args.dry_run:
         report = write_report([folder / "record.json"], folder / "report.md")
         print(f"report: {report}")
@@ -278,10 +305,14 @@ def cmd_train(args: argparse.Namespace) -> None:
     fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
                                 ("batch_size", args.batch_size), ("lr", args.lr),
                                 ("lr_min", args.lr_min), ("seed", args.seed),
-                                ("precision", args.precision), ("grad_clip", args.grad_clip),
+                                ("precision", args.precision),
+                                ("grad_clip", None if args.grad_clip == "none" else args.grad_clip),
+                                ("micro_batch", args.micro_batch),
+                                ("grad_checkpointing", args.grad_checkpointing),
                                 ("log_every", args.log_every),
                                 ("checkpoint_every", args.checkpoint_every),
-                                ("augment", args.augment)) if v is not None}
+                                ("augment", args.augment)) if v is not None
+              or (k == "grad_clip" and args.grad_clip == "none")}
     config = preset_config(
         args.preset, train_data=str(args.train_data),
         dev_data=str(args.dev_data) if args.dev_data else None,
@@ -297,21 +328,26 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
-    from lfid.evaluate import MemorizeScorer, RandomScorer
+    from lfid.evaluate import (MemorizeScorer, RandomScorer, ShuffledRandomScorer,
+                               memorize_training_split)
 
     if args.run is not None:
         from lfid.scoring import ModelScorer
 
         return ModelScorer(args.run)
     if args.scorer == "random":
-        return RandomScorer(seed=args.seed)
+        return RandomScorer()
+    if args.scorer == "random-shuffled":
+        return ShuffledRandomScorer(seed=args.seed)
     if args.scorer == "mem":
         from lfid.data.cache import StatusCache
 
         cache = StatusCache(args.status_cache or cache_dir / "status", args.candidates)
-        train = fold.train_and_dev
+        learned_from = memorize_training_split(args.split)
+        train = fold.split(learned_from)
         return MemorizeScorer.from_statuses(train, cache.matrix(train), test_tasks,
-                                            source={"status_cache": str(cache.folder)})
+                                            source={"status_cache": str(cache.folder),
+                                                    "learned_from": learned_from})
     raise LfidError(f"Unknown scorer {args.scorer!r}.")
 
 
@@ -369,10 +405,12 @@ def build_parser() -> argparse.ArgumentParser:
     showcase.set_defaults(handler=cmd_showcase)
 
     evaluate = commands.add_parser("evaluate", help="AUCCESS of a scorer with the official protocol")
-    evaluate.add_argument("--scorer", default="random", choices=("random", "mem"),
-                          help="random: PHYRE's RAND baseline; mem: PHYRE's memorisation "
-                               "baseline (needs a status cache of the fold's train+dev tasks "
-                               "with --candidates actions)")
+    evaluate.add_argument("--scorer", default="random", choices=("random", "random-shuffled", "mem"),
+                          help="random: PHYRE's RAND baseline as PHYRE ran it (the standard "
+                               "order, no seed); random-shuffled: a fresh order per task "
+                               "(--seed); mem: PHYRE's memorisation baseline, learned from "
+                               "train+dev for --split test, train for dev (needs a status "
+                               "cache of those tasks with --candidates actions)")
     evaluate.add_argument("--run", type=Path, default=None,
                           help="score with a trained model: a run folder from `lfid train`")
     evaluate.add_argument("--status-cache", type=Path, default=None,
@@ -385,7 +423,7 @@ def build_parser() -> argparse.ArgumentParser:
                           help="first K standard actions scored per task (default 10000)")
     evaluate.add_argument("--tasks-per-template", type=_positive_int, default=None,
                           help="evaluate only the first N tasks of each template (CPU scale)")
-    evaluate.add_argument("--seed", type=int, default=0, help="seed of the random scorer")
+    evaluate.add_argument("--seed", type=int, default=0, help="seed of random-shuffled")
     evaluate.add_argument("--shard", default=None,
                           help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
                                "under torchrun, else all)")
@@ -470,7 +508,15 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--batch-size", type=_positive_int, default=None)
     train_cmd.add_argument("--lr", type=float, default=None)
     train_cmd.add_argument("--lr-min", type=float, default=None)
-    train_cmd.add_argument("--grad-clip", type=float, default=None)
+    train_cmd.add_argument("--grad-clip", type=_grad_clip, default=None,
+                           help="clip the gradient norm to this, or none (default: the preset's: "
+                                "none for paper, 1.0 for cpu)")
+    train_cmd.add_argument("--micro-batch", type=_positive_int, default=None,
+                           help="samples per forward/backward on each process; gradients are "
+                                "accumulated to the batch (default: the preset's for the model)")
+    train_cmd.add_argument("--grad-checkpointing", action=argparse.BooleanOptionalAction,
+                           default=None, help="recompute activations in the backward pass "
+                                              "(default: the preset's for the model)")
     train_cmd.add_argument("--precision", default=None, choices=("auto", "bf16", "fp32"))
     train_cmd.add_argument("--compile", action="store_true", help="torch.compile the model")
     train_cmd.add_argument("--no-balanced", action="store_true",
@@ -504,7 +550,15 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--setups", default=None,
                             help="comma-separated: within, cross (default: the file's)")
     experiment.add_argument("--folds", default=None,
-                            help="comma-separated folds, e.g. 0,1,2 (default: the file's)")
+                            help="comma-separated folds, e.g. 0,1,2 (default: all ten at "
+                                 "--preset paper, the file's at cpu)")
+    experiment.add_argument("--pretrained", action="append", default=None, metavar="FAMILY=SOURCE",
+                            help="weights for every cell of a model family: hub, none, or a "
+                                 "local file or folder, e.g. vit=/weights/vit.safetensors or "
+                                 "timesformer=/weights/k600 (AD cells take timesformer's); "
+                                 "repeat per family")
+    experiment.add_argument("--compile", action="store_true",
+                            help="torch.compile every trained cell")
     experiment.add_argument("--home", type=Path, default=None,
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",

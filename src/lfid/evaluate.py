@@ -64,11 +64,31 @@ class Scorer(Protocol):
 
 @dataclass
 class RandomScorer:
-    """PHYRE's RAND baseline: the candidates in a random order, seeded per
-    (seed, task), so the order of a task is the same however tasks are sharded."""
+    """PHYRE's RAND baseline exactly as PHYRE ran it (its RandomAgent): every
+    task tries the standard action list in its own order (the same order for
+    all tasks), so the attempts are the first 100 valid actions. No seed: the
+    standard list is itself PHYRE's seeded random sample. The published 13.7
+    (within) is this agent."""
+
+    name: str = "random"
+    needs: str = NEEDS_NOTHING
+
+    def describe(self) -> dict:
+        return {"name": self.name, "order": "standard"}
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        return -np.asarray(candidate_indices, dtype=np.float64)
+
+
+@dataclass
+class ShuffledRandomScorer:
+    """A random baseline that draws a fresh order per task, seeded per
+    (seed, task), so the order of a task is the same however tasks are
+    sharded. On the same tasks it scores about 3 points above PHYRE's RAND
+    (measured: 15.8 against 13.3 on within fold 0)."""
 
     seed: int = 0
-    name: str = "random"
+    name: str = "random-shuffled"
     needs: str = NEEDS_NOTHING
 
     def describe(self) -> dict:
@@ -94,11 +114,12 @@ def memorize_scores(statuses: np.ndarray) -> np.ndarray:
 
 @dataclass
 class MemorizeScorer:
-    """PHYRE's memorisation baseline (MEM): candidates ranked by their
-    ``memorize_scores`` on the training tasks; the same order for every task,
-    or, as PHYRE does when every test template is a training template (the
-    within-template setup), one order per template from that template's
-    training tasks.
+    """PHYRE's memorisation baseline (MEM, its MemoizeAgent): candidates
+    ranked by their ``memorize_scores`` on the training tasks; the same order
+    for every task, or, as PHYRE does when the test templates are exactly the
+    training templates (the within-template setup), one order per template
+    from that template's training tasks. PHYRE ranks all 100k actions; this
+    one ranks the first K of its status cache (``describe()['actions']``).
 
     scores: template -> float (K,); the key "*" serves every other template.
     """
@@ -116,7 +137,7 @@ class MemorizeScorer:
         train_templates = np.array([template_of(t) for t in train_task_ids])
         test_templates = {template_of(t) for t in test_task_ids}
         scores = {"*": memorize_scores(train_statuses)}
-        template_aware = test_templates <= set(train_templates)
+        template_aware = test_templates == set(train_templates)
         if template_aware:
             for template in sorted(test_templates):
                 scores[template] = memorize_scores(train_statuses[train_templates == template])
@@ -125,6 +146,17 @@ class MemorizeScorer:
 
     def describe(self) -> dict:
         return {"name": self.name, "actions": int(len(self.scores["*"])), **self.source}
+
+
+def memorize_training_split(split: str) -> str:
+    """The fold split MEM learns from when ``split`` is evaluated: train + dev
+    for the test split, as PHYRE does; train alone for dev; never the
+    evaluated split itself."""
+    if split == "test":
+        return "train+dev"
+    if split == "dev":
+        return "train"
+    raise LfidError(f"MEM is evaluated on the dev or test split, not {split!r}.")
 
     def score(self, task_ids, candidate_indices, actions, inputs):
         known = len(self.scores["*"])

@@ -30,7 +30,8 @@ from typing import Callable, Optional
 from lfid.data.build import build_dataset, preset as data_preset
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.errors import LfidError
-from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer, evaluate
+from lfid.evaluate import (NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer,
+                           ShuffledRandomScorer, evaluate)
 from lfid.files import read_json, write_json_atomic
 from lfid.report.published import PUBLISHED
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, group_by_template,
@@ -39,6 +40,12 @@ from lfid.train import TRAIN_PRESETS, TrainConfig, preset_config, train
 from lfid.version import code_version
 
 SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template"}
+BASELINES = ("random", "random-shuffled")
+# The papers train on 80% of the tasks: the fold's train and dev splits. In
+# the cross-template setup, phyre's dev split is 4 whole templates, so
+# training on train alone would see 16 of the 20 training templates. No run
+# here needs a dev loss (the test losses of Table 3 come from the test split).
+TRAIN_SPLIT = "train+dev"
 SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
 FIGURES = ("frames_curve", "losses")
 RECORD = "record.json"
@@ -60,6 +67,8 @@ class Scale:
     templates: keep only these templates (None = all 25).
     num_actions: standard actions per task in the status cache and datasets
         (None = the data preset's).
+    folds: the folds run when the command line names none (None = the
+        experiment file's, the CPU default); the paper averages folds 0-9.
     """
 
     name: str
@@ -73,6 +82,7 @@ class Scale:
     train_preset: str
     templates: Optional[tuple] = None
     num_actions: Optional[int] = None
+    folds: Optional[tuple] = None
 
     def __post_init__(self):
         for name in ("train_tasks", "test_tasks", "num_actions"):
@@ -93,10 +103,11 @@ SCALES = {
                  image_data="cpu", clip_data="cpu", test_samples=20, model_preset="cpu",
                  train_preset="cpu"),
     # The paper's scale: every task of the fold, 224 px, pretrained models,
-    # 10,000 candidates, the authors' data presets (100k-action cache).
+    # 10,000 candidates, the authors' data presets (100k-action cache), all
+    # ten folds.
     "paper": Scale("paper", train_tasks=None, test_tasks=None, candidates=10_000,
                    image_data="paper-lfi", clip_data="paper-lfd", test_samples=10,
-                   model_preset="paper", train_preset="paper"),
+                   model_preset="paper", train_preset="paper", folds=FOLDS),
 }
 
 
@@ -104,7 +115,9 @@ SCALES = {
 class Cell:
     """One row of an experiment's table.
 
-    scorer: "random" for a baseline (nothing trained); otherwise ``model``.
+    scorer: a baseline (nothing trained): "random" (PHYRE's RandomAgent, the
+        standard order) or "random-shuffled" (a seeded order per task);
+        otherwise ``model``.
     published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
     train: per scale name, TrainConfig fields that override the scale's recipe.
     predictor_from: the id of an earlier cell whose trained run is this
@@ -130,9 +143,9 @@ class Cell:
     def __post_init__(self):
         if (self.scorer is None) == (self.model is None):
             raise LfidError(f"Cell {self.id!r} needs exactly one of scorer (a baseline) or model.")
-        if self.scorer not in (None, "random"):
-            raise LfidError(f"Cell {self.id!r}: the only baseline scorer is random, "
-                            f"got {self.scorer!r}.")
+        if self.scorer not in (None, *BASELINES):
+            raise LfidError(f"Cell {self.id!r}: the baseline scorers are "
+                            f"{', '.join(BASELINES)}, got {self.scorer!r}.")
         if self.published is not None and self.published not in PUBLISHED:
             raise LfidError(f"Cell {self.id!r}: no published row {self.published!r}; choose one "
                             f"of: {', '.join(PUBLISHED)}.")
@@ -278,6 +291,8 @@ class Context:
     log: Callable = print
     progress: bool = True
     dry_run: bool = False   # plan only: list the stages that would run
+    pretrained: dict = field(default_factory=dict)  # model family -> weights source
+    compile: bool = False   # torch.compile every trained cell
     stages_run: list = field(default_factory=list)  # what this run computed (not reused)
 
     def will(self, stage: str, name: str) -> bool:
@@ -306,7 +321,8 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     if split == "test":  # a few samples per task, from the candidates the evaluation ranks
         config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples,
                          num_actions=min(config.num_actions, ctx.scale.candidates))
-    folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{split}-{_digest(asdict(config))}"
+    label = split.replace("+", "")
+    folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{label}-{_digest(asdict(config))}"
     if (folder / "manifest.json").exists():
         return folder
     selected = tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(split)
@@ -330,12 +346,18 @@ def train_config(ctx: Context, cell: Cell, train_data: Path, test_data: Path,
     model_config = {"preset": ctx.scale.model_preset, **cell.model_config}
     if cell.model == "timesformer":
         model_config.setdefault("num_frames", cell.num_frames)
+    # --pretrained FAMILY=SOURCE: an AD cell's classifier is a TimeSformer.
+    if cell.model == "ad" and "timesformer" in ctx.pretrained:
+        model_config["classifier_pretrained"] = ctx.pretrained["timesformer"]
+    elif cell.model in ctx.pretrained:
+        model_config["pretrained"] = ctx.pretrained[cell.model]
     if predictor is not None:
         model_config["pretrained"] = str(predictor)
+    extra = {"compile": True} if ctx.compile else {}
     return preset_config(ctx.scale.train_preset, train_data=str(train_data),
                          test_data=str(test_data), model=cell.model, model_config=model_config,
                          input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
-                         **cell.train.get(ctx.scale.name, {}))
+                         **{**extra, **cell.train.get(ctx.scale.name, {})})
 
 
 def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
@@ -393,11 +415,11 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     done: the records of this setup and fold's earlier cells, by cell id.
     """
     record = {"cell": cell.id, "label": cell.label, "eval_setup": eval_setup, "fold": fold}
-    if cell.scorer == "random":
-        record["eval"] = _evaluate(ctx, cell, RandomScorer(seed=cell.seed), eval_setup, fold,
-                                   test_tasks)
+    if cell.scorer is not None:
+        scorer = RandomScorer() if cell.scorer == "random" else ShuffledRandomScorer(seed=cell.seed)
+        record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         return record
-    train_data = _data(ctx, cell, eval_setup, fold, "train", train_tasks)
+    train_data = _data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks)
     test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
     predictor = Path(done[cell.predictor_from]["run"]) if cell.predictor_from else None
     config = train_config(ctx, cell, train_data, test_data, predictor)
@@ -429,16 +451,21 @@ def experiment_folder(home: Path, experiment: Experiment, scale: Scale) -> Path:
 def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path, pool,
                    setups: Optional[tuple] = None, folds: Optional[tuple] = None,
                    log: Callable = print, progress: bool = True, dry_run: bool = False,
-                   status_root: Optional[Path] = None) -> tuple:
+                   status_root: Optional[Path] = None, pretrained: Optional[dict] = None,
+                   compile: bool = False) -> tuple:
     """Run every missing cell; returns (the experiment's folder, stages run).
 
     The record is rewritten after each finished cell, so an interruption
     loses at most the cell in progress, and that one resumes from its stages.
+    folds: default the scale's (paper: all ten), else the experiment file's.
     dry_run: list the stages that would run, run none and write nothing.
     status_root: where status caches live (default cache_dir/status).
+    pretrained: model family (vit, swin, beit, timesformer, ...) -> weights
+        source (hub or a local file or folder) for every cell of that family.
+    compile: torch.compile every trained cell.
     """
     setups = _setups(setups) if setups else experiment.setups
-    folds = tuple(folds) if folds else experiment.folds
+    folds = tuple(folds) if folds else (scale.folds or experiment.folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
     folder = experiment_folder(home, experiment, scale)
     path = folder / RECORD
@@ -446,14 +473,16 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     records = {(r["cell"], r["eval_setup"], r["fold"]): r for r in stored.get("records", [])}
     ctx = Context(scale=scale, home=Path(home), cache_dir=Path(cache_dir),
                   status_root=Path(status_root or Path(cache_dir) / "status"), pool=pool, log=log,
-                  progress=progress, dry_run=dry_run)
+                  progress=progress, dry_run=dry_run, pretrained=dict(pretrained or {}),
+                  compile=compile)
     started = time.perf_counter()
     total = len(setups) * len(folds) * len(experiment.cells)
     count = 0
     for eval_setup in setups:
         for fold in folds:
             split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
-            train_tasks = spread_over_templates(split.train, scale.train_tasks, scale.templates)
+            train_tasks = spread_over_templates(split.split(TRAIN_SPLIT), scale.train_tasks,
+                                                scale.templates)
             test_tasks = spread_over_templates(split.test, scale.test_tasks, scale.templates)
             done = {}
             for cell in experiment.cells:

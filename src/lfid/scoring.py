@@ -27,10 +27,14 @@ class ModelScorer:
     Args:
         run: a run folder (or checkpoint file) written by ``lfid train``.
         batch_size: candidates per forward pass.
-        precision: "auto" (bf16 on GPUs that support it), "bf16" or "fp32".
+        precision: "fp32" (default) or "bf16"/"auto" (bf16 on GPUs that
+            support it). Scores are ranked, so they are computed in fp32: in
+            bf16, logits between 4 and 8 step by 0.03 and many of the 10,000
+            candidates tie, leaving the order to the candidate index. The
+            precision is part of the evaluation's fingerprint.
     """
 
-    def __init__(self, run: Path, batch_size: int = 256, precision: str = "auto"):
+    def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32"):
         self.device = pick_device()
         self.model, self.config = load_model(run, device=self.device)
         self.run = Path(run)
@@ -45,7 +49,8 @@ class ModelScorer:
 
     def describe(self) -> dict:
         return {"name": self.name, "run": str(self.run), "model": self.model.lfid_config,
-                "input": self.config.input, "num_frames": self.config.num_frames}
+                "input": self.config.input, "num_frames": self.config.num_frames,
+                "precision": self.precision}
 
     def _colour_frames(self, inputs) -> np.ndarray:
         """uint8 (N, T, R, R) model inputs from the pool's FirstFrames/Rollouts

@@ -16,16 +16,16 @@ import numpy as np
 
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
+# The constants and functions that need no simulator live below this module
+# and the simulator pool (which validates task ids against them).
+from lfid.phyre_b import (MAX_RADIUS, MIN_RADIUS, SCENE_SIZE, STANDARD_ACTION_SEED,  # noqa: F401
+                          ball_task_ids, standard_actions, template_of)
 
 if TYPE_CHECKING:
     from lfid.sim.pool import SimulatorPool
 
 EVAL_SETUPS = ("ball_within_template", "ball_cross_template")
 FOLDS = tuple(range(10))
-STANDARD_ACTION_SEED = 42
-SCENE_SIZE = 256
-# phyre.action_mappers.BallScaler: radius = 2 + a2 * (256 // 8 - 2) pixels.
-MIN_RADIUS, MAX_RADIUS = 2, SCENE_SIZE // 8
 
 
 @dataclass(frozen=True)
@@ -50,11 +50,6 @@ class Fold:
         if name not in splits:
             raise LfidError(f"Unknown split {name!r}; choose one of {', '.join(splits)}.")
         return splits[name]
-
-
-def template_of(task_id: str) -> str:
-    """'00012:345' -> '00012'."""
-    return task_id.split(":")[0]
 
 
 def group_by_template(task_ids: Iterable[str]) -> dict:
@@ -119,32 +114,10 @@ def split_tasks(eval_setup: str, fold: int, split: str, subset: Optional[Iterabl
     return sorted(set(subset))
 
 
-def all_task_ids(cache_dir: Path, pool: Optional["SimulatorPool"] = None) -> tuple:
+def all_task_ids(cache_dir: Optional[Path] = None, pool: Optional["SimulatorPool"] = None) -> tuple:
     """All 2500 PHYRE-B task ids (25 templates x 100), sorted: every fold
-    splits exactly these."""
-    fold = get_fold(EVAL_SETUPS[0], 0, cache_dir, pool)
-    return tuple(sorted(fold.train + fold.dev + fold.test))
+    splits exactly these (``lfid.phyre_b.ball_task_ids``; a test pins them to
+    phyre's folds). The arguments are accepted for older callers and unused."""
+    return ball_task_ids()
 
 
-def standard_actions(count: int, seed: int = STANDARD_ACTION_SEED) -> np.ndarray:
-    """float32 (count, 3): the first ``count`` actions of PHYRE's standard list.
-
-    phyre samples ``rng.uniform(size=3)`` from ``RandomState(seed)`` until the
-    ball lies inside the scene (radius <= x, y <= 256 - radius, in pixels), and
-    its 100k cache stores the float32 cast. Drawing blocks of triples consumes
-    the same stream, so filtering blocks gives the identical list, vectorised.
-    """
-    if isinstance(count, bool) or not isinstance(count, (int, np.integer)) or count < 0:
-        raise LfidError(f"The action count must be a non-negative integer, got {count!r}.")
-    rng = np.random.RandomState(seed)
-    kept, have = [], 0
-    while have < count:
-        block = rng.uniform(size=(max(1024, int((count - have) * 1.3)), 3))
-        # Same float64 arithmetic as phyre's BallScaler and _is_inside_scene.
-        x = block[:, 0] * (SCENE_SIZE - 1)
-        y = block[:, 1] * (SCENE_SIZE - 1)
-        r = block[:, 2] * (MAX_RADIUS - MIN_RADIUS) + MIN_RADIUS
-        inside = (r <= x) & (x <= SCENE_SIZE - r) & (r <= y) & (y <= SCENE_SIZE - r)
-        kept.append(block[inside])
-        have += int(inside.sum())
-    return np.concatenate(kept)[:count].astype(np.float32)

@@ -3,9 +3,14 @@
 BCE with logits, Adam, and a cosine schedule from ``lr`` to ``lr_min`` over
 the whole run, stepped once per optimizer step (the authors' code stepped a
 10-step cosine per batch, so its learning rate oscillated). Optional bf16
-autocast, torch.compile, gradient clipping, and a guard that stops on a
-non-finite loss. Launched by ``torchrun``, it runs DDP (NCCL on GPUs, gloo on
-CPU) with each process drawing its own slice of the seeded sampler.
+autocast, torch.compile, gradient clipping (off in the paper's recipe, which
+has none), gradient checkpointing and micro-batches with gradient
+accumulation (the same mathematics as one batch: an 8-frame TimeSformer-base
+batch of 128 does not fit an 80 GB GPU in one piece), and a guard that stops
+on a non-finite loss. Launched by ``torchrun``, it runs DDP (NCCL on GPUs,
+gloo on CPU) with each process drawing its own slice of the seeded sampler;
+the ranks agree at every step on whether to stop (a signal or a non-finite
+loss seen by any one of them), so none is left waiting in an all-reduce.
 
 A run is a folder::
 
@@ -13,6 +18,7 @@ A run is a folder::
     metrics.jsonl       one JSON line per log step (loss, lr, samples/s) and per dev evaluation
     checkpoints/last.pt written atomically: model, optimizer, scheduler, step,
                         RNG states, the model's construction config, the TrainConfig
+                        (tensors and plain data only: lfid.checkpoints)
     summary.json        written when the run ends
 
 ``resume="auto"`` continues from ``checkpoints/last.pt``: batches are a pure
@@ -41,6 +47,8 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm.auto import tqdm
 
+from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
+                              rng_states, save_checkpoint)
 from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
@@ -49,7 +57,6 @@ from lfid.version import code_version
 
 INPUTS = ("image", "clip")
 PRECISIONS = ("auto", "bf16", "fp32")
-CHECKPOINT = "last.pt"
 
 
 @dataclass(frozen=True)
@@ -61,6 +68,12 @@ class TrainConfig:
     batch_size: the global batch; each DDP process takes batch_size / world.
     max_steps: stop after this many optimizer steps (the schedule still spans
         them); None = epochs x steps per epoch.
+    grad_clip: clip the gradient norm to this; None = no clipping.
+    micro_batch: samples per forward/backward pass on each process; the
+        gradients of batch_size / world / micro_batch passes are accumulated
+        into one optimizer step. None = the whole per-process batch at once.
+    grad_checkpointing: recompute activations in the backward pass (timm's
+        and transformers' own switches) to fit large batches in memory.
     """
 
     train_data: str
@@ -76,7 +89,9 @@ class TrainConfig:
     lr: float = 1e-4
     lr_min: float = 1e-6
     weight_decay: float = 0.0
-    grad_clip: Optional[float] = 1.0
+    grad_clip: Optional[float] = None
+    micro_batch: Optional[int] = None
+    grad_checkpointing: bool = False
     balanced: bool = True
     augment: bool = False
     precision: str = "auto"
@@ -108,15 +123,31 @@ class TrainConfig:
                             "<predrnn run> (the serial schedule's first part).")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
+        if self.micro_batch is not None and (
+                isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
+                or not 1 <= self.micro_batch <= self.batch_size):
+            raise LfidError(f"micro_batch must be an integer from 1 to batch_size "
+                            f"({self.batch_size}), got {self.micro_batch!r}.")
 
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
-# batches) and a CPU recipe for tiny models. The CPU recipe mirrors scenes
-# (physics and PHYRE's goals are left-right symmetric): on the demo's subset
-# it took the tiny ViT from 12.9 to 20.3 AUCCESS (random: 11.7).
+# batches, no gradient clipping) and a CPU recipe for tiny models. The CPU
+# recipe mirrors scenes (physics and PHYRE's goals are left-right symmetric):
+# on the demo's subset it took the tiny ViT from 12.9 to 20.3 AUCCESS (random:
+# 11.7); it clips gradients at 1.0 for its 10x larger learning rate.
 TRAIN_PRESETS = {
-    "paper": dict(epochs=10, batch_size=128, lr=1e-4, lr_min=1e-6),
-    "cpu": dict(epochs=10, batch_size=32, lr=1e-3, lr_min=1e-5, augment=True),
+    "paper": dict(epochs=10, batch_size=128, lr=1e-4, lr_min=1e-6, grad_clip=None),
+    "cpu": dict(epochs=10, batch_size=32, lr=1e-3, lr_min=1e-5, augment=True, grad_clip=1.0),
+}
+# Per-model memory settings of a recipe (the mathematics stay one batch of
+# batch_size). TimeSformer-base on 8 x 224 px clips takes about 1 GB of
+# activations per clip in eager attention, so a batch of 128 is checkpointed
+# and accumulated from micro-batches of 32 to fit one 80 GB GPU; ViT, Swin
+# and BEiT at batch 128 fit as they are.
+MODEL_TRAIN_DEFAULTS = {
+    "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
+              "ad": dict(grad_checkpointing=True, micro_batch=32)},
+    "cpu": {},
 }
 
 
@@ -201,19 +232,10 @@ def prefetched(loads):
         yield pending.result()
 
 
-def load_checkpoint(path: Path, map_location="cpu") -> dict:
-    try:
-        return torch.load(path, map_location=map_location, weights_only=False)
-    except (OSError, RuntimeError, EOFError) as error:
-        raise LfidError(f"Checkpoint {path} is unreadable ({error}).") from None
-
-
 def load_model(path: Path, device: str = "cpu") -> tuple:
     """(model in eval mode, TrainConfig) from a run folder or checkpoint file,
     with no command line: the checkpoint holds the construction config."""
-    path = Path(path)
-    if path.is_dir():
-        path = path / "checkpoints" / CHECKPOINT
+    path = checkpoint_path(Path(path))
     if not path.exists():
         raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
     state = load_checkpoint(path)
@@ -224,24 +246,19 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
                      config: TrainConfig) -> None:
-    state = {"model": model.state_dict(), "optimizer": optimizer.state_dict(),
-             "scheduler": scheduler.state_dict(), "step": step,
-             "rng": {"torch": torch.get_rng_state(), "numpy": np.random.get_state(),
-                     "python": random.getstate(),
-                     "cuda": torch.cuda.get_rng_state_all() if torch.cuda.is_available() else None},
-             "model_config": model.lfid_config, "train_config": asdict(config),
-             "code_version": code_version()}
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(state, tmp)
-    os.replace(tmp, path)
+    save_checkpoint(path, {
+        "model": model.state_dict(), "optimizer": optimizer.state_dict(),
+        "scheduler": scheduler.state_dict(), "step": step, "rng": rng_states(),
+        "model_config": model.lfid_config, "train_config": asdict(config),
+        "code_version": code_version()})
 
 
 class TrainingObjective(nn.Module):
     """What one training step optimises, as a module so DDP wraps it.
 
-    A model with ``objective(x, y, step)`` (PredRNN, the AD pipeline) defines
-    its own losses; any other model gets BCE with logits on ``model(x)``.
+    A model with ``objective(x, y, progress)`` (PredRNN, the AD pipeline)
+    defines its own losses (progress = steps done / total steps, for reverse
+    scheduled sampling); any other model gets BCE with logits on ``model(x)``.
     Returns a dict: "loss" (optimised), "logits" (or None) and float
     components that the run logs ("bce", "dynamics", ...).
     """
@@ -250,10 +267,10 @@ class TrainingObjective(nn.Module):
         super().__init__()
         self.model, self.precision, self.device = model, precision, device
 
-    def forward(self, x: torch.Tensor, y: torch.Tensor, step: int = 0) -> dict:
+    def forward(self, x: torch.Tensor, y: torch.Tensor, progress: float = 1.0) -> dict:
         with autocast_for(self.precision, self.device):
             if hasattr(self.model, "objective"):
-                out = self.model.objective(x, y, step)
+                out = self.model.objective(x, y, progress)
             else:
                 out = {"logits": self.model(x)}
         if out.get("logits") is not None:
@@ -263,6 +280,45 @@ class TrainingObjective(nn.Module):
             out.setdefault("loss", out["bce"])
         out["loss"] = out["loss"].float()
         return out
+
+
+def accumulate_gradients(forward_model: nn.Module, x: torch.Tensor, y: torch.Tensor,
+                         progress: float, micro_batch: Optional[int]) -> dict:
+    """Forward and backward one batch (B, ...) in micro-batches of at most
+    ``micro_batch`` samples, accumulating into ``.grad``.
+
+    Each micro-batch's loss is weighted by its share of the batch, so the
+    accumulated gradient is that of the batch's mean loss, as in one pass.
+    Under DDP the gradients are all-reduced once, on the last micro-batch.
+    Returns the batch's loss (a float tensor) and its logged components,
+    weighted alike; the caller zeroes gradients before and steps after.
+    """
+    size = len(y)
+    step = micro_batch or size
+    starts = list(range(0, size, step))
+    totals: dict = {}
+    for number, start in enumerate(starts):
+        xm, ym = x[start:start + step], y[start:start + step]
+        last = number == len(starts) - 1
+        sync = nullcontext() if last or not hasattr(forward_model, "no_sync") \
+            else forward_model.no_sync()
+        with sync:
+            out = forward_model(xm, ym, progress)
+            share = len(ym) / size
+            (out["loss"] * share).backward()
+        for key in ("loss", "bce", "dynamics"):
+            if out.get(key) is not None:
+                totals[key] = totals.get(key, 0.0) + out[key].detach().float() * share
+    return totals
+
+
+def agree(dist_info: "_Distributed", device: torch.device, *flags: bool) -> tuple:
+    """Each flag OR-ed over every DDP rank (one tiny all-reduce); as is on one process."""
+    if dist_info.world_size == 1:
+        return tuple(bool(f) for f in flags)
+    tensor = torch.tensor([float(f) for f in flags], device=device)
+    torch.distributed.all_reduce(tensor, op=torch.distributed.ReduceOp.MAX)
+    return tuple(bool(v) for v in tensor.tolist())
 
 
 @torch.no_grad()
@@ -329,14 +385,14 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     out_dir = Path(out_dir)
     device = pick_device()
     dist_info = _init_distributed(device)
-    checkpoint_path = out_dir / "checkpoints" / CHECKPOINT
+    last = out_dir / "checkpoints" / CHECKPOINT
     stored = read_json(out_dir / "config.json")
     wanted = json.loads(json.dumps(asdict(config)))
     if stored is not None and stored != wanted:
         changed = sorted(k for k in wanted if stored.get(k) != wanted.get(k))
         raise LfidError(f"{out_dir} holds a run with another config (differs in "
                         f"{', '.join(changed)}); choose another --out.")
-    if checkpoint_path.exists() and resume == "never":
+    if last.exists() and resume == "never":
         raise LfidError(f"{out_dir} already holds a checkpoint; pass --resume auto to continue it "
                         f"or choose another --out.")
 
@@ -370,20 +426,21 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min) / config.lr)
     step = 0
-    if checkpoint_path.exists():
-        state = load_checkpoint(checkpoint_path, map_location=device)
+    if last.exists():
+        state = load_checkpoint(last, map_location=device)
         model.load_state_dict(state["model"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         step = int(state["step"])
-        torch.set_rng_state(state["rng"]["torch"])
-        np.random.set_state(state["rng"]["numpy"])
-        random.setstate(state["rng"]["python"])
-        if state["rng"]["cuda"] is not None and torch.cuda.is_available():
-            torch.cuda.set_rng_state_all(state["rng"]["cuda"])
+        restore_rng_states(state["rng"])
     if dist_info.main:
         out_dir.mkdir(parents=True, exist_ok=True)
         write_json_atomic(out_dir / "config.json", wanted, indent=1)
+    if config.grad_checkpointing:
+        if not hasattr(model, "set_grad_checkpointing"):
+            raise LfidError(f"{config.model} has no gradient checkpointing; drop "
+                            f"--grad-checkpointing.")
+        model.set_grad_checkpointing(True)
     objective = TrainingObjective(model, config.precision, device)
     forward_model = objective
     if config.compile:
@@ -414,7 +471,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
 
     def save() -> None:
         if dist_info.main:
-            _save_checkpoint(checkpoint_path, model, optimizer, scheduler, step, config)
+            _save_checkpoint(last, model, optimizer, scheduler, step, config)
 
     started, interrupted = time.perf_counter(), False
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
@@ -429,14 +486,19 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
             batches = _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]
             for x, y in prefetched(lambda b=b: train_data.__getitems__(b) for b in batches):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
-                out = forward_model(x, y, step)
-                loss = out["loss"]
-                if not torch.isfinite(loss):
-                    raise LfidError(
-                        f"The loss became {loss.item()} at step {step} (lr "
-                        f"{scheduler.get_last_lr()[0]:.2e}); lower --lr or set --grad-clip.")
                 optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                out = accumulate_gradients(forward_model, x, y, step / total_steps,
+                                           config.micro_batch)
+                loss = out["loss"]
+                # Every rank learns whether any rank saw a non-finite loss or a
+                # stop request, so all leave together (none hangs in an all-reduce).
+                nonfinite, stopping = agree(dist_info, device, not torch.isfinite(loss).item(),
+                                            stop.requested)
+                if nonfinite:
+                    raise LfidError(
+                        f"The loss became non-finite ({loss.item()} on rank {dist_info.rank}) at "
+                        f"step {step} (lr {scheduler.get_last_lr()[0]:.2e}); lower --lr or set "
+                        f"--grad-clip.")
                 if config.grad_clip is not None:
                     nn.utils.clip_grad_norm_(trainable, config.grad_clip)
                 optimizer.step()
@@ -462,7 +524,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                 finished = step == total_steps
                 if step % config.checkpoint_every == 0 or finished:
                     save()
-                if stop.requested or (stop_after_steps is not None and step >= stop_after_steps):
+                if stopping or (stop_after_steps is not None and step >= stop_after_steps):
                     save()
                     interrupted = True
                     break
@@ -486,15 +548,17 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                "seconds": round(time.perf_counter() - started, 2), "device": str(device),
                "world_size": dist_info.world_size,
                "parameters": sum(p.numel() for p in model.parameters()),
-               "checkpoint": str(checkpoint_path), "test": test_metrics}
+               "checkpoint": str(last), "test": test_metrics}
     if dist_info.main:
         write_json_atomic(out_dir / "summary.json", summary, indent=1)
     return summary
 
 
 def preset_config(preset: str, **fields) -> TrainConfig:
-    """A TrainConfig from a recipe preset ('paper' or 'cpu') and explicit fields."""
+    """A TrainConfig from a recipe preset ('paper' or 'cpu'), the preset's
+    memory settings for the model (MODEL_TRAIN_DEFAULTS), and explicit fields."""
     if preset not in TRAIN_PRESETS:
         raise LfidError(f"Unknown training preset {preset!r}; choose paper or cpu.")
+    model_defaults = MODEL_TRAIN_DEFAULTS[preset].get(fields.get("model", TrainConfig.model), {})
     return replace(TrainConfig(train_data=fields.pop("train_data")),
-                   **{**TRAIN_PRESETS[preset], **fields})
+                   **{**TRAIN_PRESETS[preset], **model_defaults, **fields})

@@ -2,8 +2,14 @@
 any other timm model, with one logit for P(success | first frame).
 
 Presets: ``paper`` is the published architecture at 224 px with ImageNet
-weights; ``cpu`` is the same family at 64 px with tiny widths and depths and
-random weights, for tests, CI and the demo.
+weights, inputs normalised with those weights' own mean and std (timm's
+pretrained config); ``cpu`` is the same family at 64 px with tiny widths and
+depths and random weights, for tests, CI and the demo. ``timm:<name>`` takes
+the same two presets for any timm model.
+
+The paper's weights are pinned by tag: timm's default tag for a bare name has
+changed since 2022 (``vit_base_patch16_224`` now means augreg2), so a bare
+name would not rebuild the paper's numbers.
 """
 
 from __future__ import annotations
@@ -15,13 +21,15 @@ import torch
 import torch.nn as nn
 
 from lfid.errors import LfidError
+from lfid.models.normalize import normalizer
 from lfid.models.registry import register_model
 
 PAPER_TIMM_NAMES = {
-    "vit": "vit_base_patch16_224",
-    "swin": "swin_base_patch4_window7_224",
-    "beit": "beit_base_patch16_224",
+    "vit": "vit_base_patch16_224.augreg_in21k_ft_in1k",
+    "swin": "swin_base_patch4_window7_224.ms_in22k_ft_in1k",
+    "beit": "beit_base_patch16_224.in22k_ft_in22k_in1k",
 }
+PRESET_IMAGE_SIZE = {"paper": 224, "cpu": 64}
 # Tiny versions of the same families, 64 px, built with timm's own arguments.
 CPU_ARCHITECTURES = {
     "vit": dict(img_size=64, patch_size=8, embed_dim=64, depth=2, num_heads=2),
@@ -33,17 +41,26 @@ PRESETS = ("paper", "cpu")
 
 
 class LogitClassifier(nn.Module):
-    """Wraps a timm model made with ``num_classes=1``: (B, 3, H, W) -> (B,) logits."""
+    """Wraps a timm model made with ``num_classes=1``: (B, 3, H, W) in [0, 1]
+    -> (B,) logits; ``stats`` (mean, std) normalise the input (None: as is)."""
 
     input_kind = "image"
 
-    def __init__(self, backbone: nn.Module, image_size: int):
+    def __init__(self, backbone: nn.Module, image_size: int, stats: Optional[tuple] = None):
         super().__init__()
         self.backbone = backbone
+        self.normalize = normalizer(stats)
         self.image_size = image_size
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return self.backbone(images).squeeze(-1)
+        return self.backbone(self.normalize(images)).squeeze(-1)
+
+    def set_grad_checkpointing(self, enable: bool = True) -> None:
+        try:
+            self.backbone.set_grad_checkpointing(enable)
+        except (AttributeError, NotImplementedError, AssertionError):
+            raise LfidError(f"{type(self.backbone).__name__} has no gradient checkpointing in "
+                            f"timm; drop --grad-checkpointing.") from None
 
 
 def _create(timm_name: str, pretrained: Optional[str], architecture: dict) -> nn.Module:
@@ -59,6 +76,8 @@ def _create(timm_name: str, pretrained: Optional[str], architecture: dict) -> nn
     if pretrained == "hub":
         try:
             return timm.create_model(timm_name, pretrained=True, **kwargs)
+        except TypeError:
+            raise  # an argument the architecture does not take, not a download failure
         except Exception as error:  # offline: huggingface_hub or urllib errors
             raise LfidError(
                 f"Could not download pretrained weights for {timm_name} ({type(error).__name__}); "
@@ -94,22 +113,37 @@ def _create(timm_name: str, pretrained: Optional[str], architecture: dict) -> nn
     return model
 
 
-def build_timm_classifier(timm_name: str, image_size: int = 64,
-                          pretrained: Optional[str] = None, **architecture) -> nn.Module:
+def build_timm_classifier(timm_name: str, preset: str = "cpu", image_size: Optional[int] = None,
+                          pretrained: Optional[str] = "default", **architecture) -> nn.Module:
     """Any timm model as an LfI classifier: (B, 3, image_size, image_size) -> (B,).
 
     Args:
-        timm_name: a timm model name.
-        image_size: input side in pixels (the dataset's resolution).
-        pretrained: None (random init), "hub" (timm downloads), or a local
-            weights file or folder.
+        timm_name: a timm model name (with a pretrained tag where it matters).
+        preset: "paper" (224 px, pretrained weights, their mean/std) or "cpu"
+            (64 px, random init, inputs in [0, 1] as they are).
+        image_size: input side in pixels (the dataset's resolution); default by preset.
+        pretrained: "default" (by preset), None (random init), "hub" (timm
+            downloads), or a local weights file or folder.
         architecture: extra timm keyword arguments (embed_dim, depth, ...).
     """
+    if preset not in PRESETS:
+        raise LfidError(f"Unknown preset {preset!r} for {timm_name}; choose paper or cpu.")
+    size = image_size or architecture.pop("img_size", None) or PRESET_IMAGE_SIZE[preset]
+    architecture.pop("img_size", None)
+    if pretrained == "default":  # the paper's models start from ImageNet weights
+        pretrained = "hub" if preset == "paper" else None
     try:
-        backbone = _create(timm_name, pretrained, dict(architecture, img_size=image_size))
-    except TypeError:  # convolutional models take any size and no img_size argument
+        backbone = _create(timm_name, pretrained, dict(architecture, img_size=size))
+    except TypeError as error:
+        if "img_size" not in str(error):
+            raise LfidError(f"timm cannot build {timm_name} with {architecture}: {error}") from None
+        # Convolutional networks take any input size and no img_size argument.
         backbone = _create(timm_name, pretrained, architecture)
-    return LogitClassifier(backbone, image_size)
+    # Pretrained weights expect their own input statistics; a random tiny model does not.
+    normalised = preset == "paper" or pretrained is not None
+    stats = (tuple(backbone.pretrained_cfg["mean"]), tuple(backbone.pretrained_cfg["std"])) \
+        if normalised and "mean" in backbone.pretrained_cfg else None
+    return LogitClassifier(backbone, size, stats)
 
 
 def _family_builder(family: str):
@@ -119,12 +153,8 @@ def _family_builder(family: str):
             raise LfidError(f"Unknown preset {preset!r} for {family}; choose paper or cpu.")
         architecture = dict(CPU_ARCHITECTURES[family]) if preset == "cpu" else {}
         architecture.update(overrides)
-        size = image_size or architecture.pop("img_size", None) or 224
-        architecture.pop("img_size", None)
-        if pretrained == "default":  # the paper's models start from ImageNet weights
-            pretrained = "hub" if preset == "paper" else None
-        return build_timm_classifier(PAPER_TIMM_NAMES[family], image_size=size,
-                                     pretrained=pretrained, **architecture)
+        return build_timm_classifier(PAPER_TIMM_NAMES[family], preset=preset,
+                                     image_size=image_size, pretrained=pretrained, **architecture)
 
     build.__doc__ = (f"{family}: timm {PAPER_TIMM_NAMES[family]}; preset 'paper' (224 px, "
                      f"ImageNet weights from the hub or a local file) or 'cpu' (tiny, 64 px, "

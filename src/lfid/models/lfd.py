@@ -9,10 +9,14 @@ Two schedules, both runs of the shared training loop:
         then trains TimeSformer on its predictions (the predictor's weights
         do not change: it is in eval mode and takes no gradient).
 
-Each model here defines ``objective(x, y, step)``, which the loop calls
-through a module so that DDP sees it: a dict with "loss" (what is optimised),
-"logits" where there are any, and float components that the run logs
-("bce", "dynamics", "decoupling"): the paper's Table 3 quantities.
+Both schedules train the predictor with reverse scheduled sampling (the
+paper uses it in both), over a window that is a fraction of the run.
+
+Each model here defines ``objective(x, y, progress)`` (progress = optimizer
+steps done / the run's total, in [0, 1]), which the loop calls through a
+module so that DDP sees it: a dict with "loss" (what is optimised), "logits"
+where there are any, and float components that the run logs ("bce",
+"dynamics", "decoupling"): the paper's Table 3 quantities.
 """
 
 from __future__ import annotations
@@ -24,6 +28,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
+from lfid.checkpoints import checkpoint_path, load_checkpoint
 from lfid.errors import LfidError
 from lfid.models.predrnn import PredRNN, SamplingSchedule, build_predrnn
 from lfid.models.registry import register_model
@@ -32,21 +37,31 @@ from lfid.models.timesformer import build_timesformer
 DECOUPLING_WEIGHT = 0.01  # PredRNN-v2's weight of the decoupling loss
 
 
-def predictor_objective(predictor: PredRNN, clips: torch.Tensor, step: int,
+def predict_from_truth(predictor: PredRNN, clips: torch.Tensor, progress: float,
+                       schedule: SamplingSchedule) -> tuple:
+    """True clips (B, T, 3, H, W) -> (predicted frames 1..S (B, S, 3, H, W),
+    decoupling loss, dynamics MSE against the true frames 1..S).
+
+    In training mode the inputs are drawn by reverse scheduled sampling at
+    this ``progress``; in eval mode the predictor sees the true input frames
+    and then only its own predictions (as when it is scored)."""
+    steps = predictor.input_frames + predictor.predict_frames
+    if clips.shape[1] < steps:
+        raise LfidError(f"PredRNN needs clips of {steps} frames; train with --input clip "
+                        f"--num-frames {steps}.")
+    use_truth = predictor.sampling_mask(len(clips), progress, schedule).to(clips.device) \
+        if predictor.training else None
+    predicted, decoupling = predictor(clips[:, :steps], use_truth=use_truth)
+    return predicted, decoupling, F.mse_loss(predicted, clips[:, 1:steps])
+
+
+def predictor_objective(predictor: PredRNN, clips: torch.Tensor, progress: float,
                         schedule: SamplingSchedule) -> dict:
     """PredRNN alone on true clips (B, T, 3, H, W): MSE of frames 1..T-1 plus
     the decoupling loss, inputs drawn by reverse scheduled sampling."""
-    if clips.shape[1] < predictor.input_frames + predictor.predict_frames:
-        raise LfidError(f"PredRNN needs clips of {predictor.input_frames + predictor.predict_frames}"
-                        f" frames; train with --input clip --num-frames "
-                        f"{predictor.input_frames + predictor.predict_frames}.")
-    steps = predictor.input_frames + predictor.predict_frames
-    use_truth = predictor.sampling_mask(len(clips), step, schedule).to(clips.device) \
-        if predictor.training else None
-    predicted, decoupling = predictor(clips[:, :steps], use_truth=use_truth)
-    dynamics = F.mse_loss(predicted, clips[:, 1:steps])
+    _, decoupling, dynamics = predict_from_truth(predictor, clips, progress, schedule)
     return {"loss": dynamics + DECOUPLING_WEIGHT * decoupling, "logits": None,
-                "dynamics": dynamics.detach(), "decoupling": decoupling.detach()}
+            "dynamics": dynamics.detach(), "decoupling": decoupling.detach()}
 
 
 class PredictorRun(nn.Module):
@@ -63,8 +78,8 @@ class PredictorRun(nn.Module):
         """(B, 3, H, W) -> predicted frames (B, predict, 3, H, W)."""
         return self.predictor(first[:, None])[0]
 
-    def objective(self, clips, labels, step) -> dict:
-        return predictor_objective(self.predictor, clips, step, self.schedule)
+    def objective(self, clips, labels, progress) -> dict:
+        return predictor_objective(self.predictor, clips, progress, self.schedule)
 
 
 class ApproxDynamicsClassifier(nn.Module):
@@ -78,11 +93,14 @@ class ApproxDynamicsClassifier(nn.Module):
     scoring_input = "image"
 
     def __init__(self, predictor: PredRNN, classifier: nn.Module, alpha: float = 1.0,
-                 beta: float = 1.0, freeze_predictor: bool = False):
+                 beta: float = 1.0, freeze_predictor: bool = False,
+                 schedule: SamplingSchedule = SamplingSchedule()):
         super().__init__()
         self.predictor, self.classifier = predictor, classifier
         self.alpha, self.beta, self.freeze_predictor = alpha, beta, freeze_predictor
+        self.schedule = schedule
         self.image_size = predictor.image_size
+        self.resolved_config = {"classifier_config": dict(getattr(classifier, "resolved_config", {}))}
         if freeze_predictor:
             self.predictor.requires_grad_(False)
 
@@ -102,11 +120,18 @@ class ApproxDynamicsClassifier(nn.Module):
         clip, _ = self.predict_clip(first)
         return self.classifier(clip)
 
-    def objective(self, clips, labels, step) -> dict:
-        steps = self.predictor.input_frames + self.predictor.predict_frames
-        with torch.set_grad_enabled(torch.is_grad_enabled() and not self.freeze_predictor):
-            clip, decoupling = self.predict_clip(clips[:, 0])
-        dynamics = F.mse_loss(clip[:, 1:], clips[:, 1:steps])
+    def set_grad_checkpointing(self, enable: bool = True) -> None:
+        self.classifier.set_grad_checkpointing(enable)
+
+    def objective(self, clips, labels, progress) -> dict:
+        if self.freeze_predictor:  # serial: the trained predictor, autoregressive as when scored
+            with torch.no_grad():
+                predicted, decoupling, dynamics = predict_from_truth(
+                    self.predictor, clips, progress, self.schedule)
+        else:  # parallel: trained jointly, with reverse scheduled sampling like the serial one
+            predicted, decoupling, dynamics = predict_from_truth(
+                self.predictor, clips, progress, self.schedule)
+        clip = torch.cat([clips[:, :1], predicted], dim=1)
         logits = self.classifier(clip).float()
         bce = F.binary_cross_entropy_with_logits(logits, labels)
         loss = bce if self.freeze_predictor else (
@@ -116,10 +141,7 @@ class ApproxDynamicsClassifier(nn.Module):
 
 
 def _predictor_state(run: str) -> dict:
-    from lfid.train import load_checkpoint
-
-    path = Path(run)
-    path = path / "checkpoints" / "last.pt" if path.is_dir() else path
+    path = checkpoint_path(Path(run))
     if not path.exists():
         raise LfidError(f"No predictor checkpoint at {path}; train one first with "
                         f"`lfid train --model predrnn --input clip --num-frames 4`.")
@@ -130,10 +152,11 @@ def _predictor_state(run: str) -> dict:
 
 
 @register_model("predrnn")
-def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: int = 2500,
-                        schedule_stop: int = 5000, **overrides) -> nn.Module:
+def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: float = 25 / 80,
+                        schedule_stop: float = 50 / 80, **overrides) -> nn.Module:
     """predrnn: PredRNN-v2 (written here) trained alone on rollouts (serial AD,
-    part 1); reverse scheduled sampling over ``schedule_start..stop`` steps."""
+    part 1); reverse scheduled sampling from ``schedule_start`` to
+    ``schedule_stop`` (fractions of the run)."""
     predictor = build_predrnn(preset=preset, pretrained=pretrained, **overrides)
     return PredictorRun(predictor, SamplingSchedule(start=schedule_start, stop=schedule_stop))
 
@@ -141,13 +164,19 @@ def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: in
 @register_model("ad")
 def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
              freeze_predictor: bool = False, alpha: float = 1.0, beta: float = 1.0,
-             classifier_pretrained: Optional[str] = "default", predict_frames: int = 3) -> nn.Module:
-    """ad: PredRNN-v2 -> TimeSformer on [first, predicted]; pretrained = a
-    predrnn run whose predictor weights to start from (serial schedule)."""
+             classifier_pretrained: Optional[str] = "default", predict_frames: int = 3,
+             schedule_start: float = 25 / 80, schedule_stop: float = 50 / 80,
+             classifier_config: Optional[dict] = None) -> nn.Module:
+    """ad: PredRNN-v2 -> TimeSformer on [first, predicted] (padded to the
+    TimeSformer's sequence, 8 at the paper preset); pretrained = a predrnn run
+    whose predictor weights to start from (serial schedule);
+    classifier_config: TimeSformer options (a rebuild passes the resolved ones)."""
     predictor = build_predrnn(preset=preset, predict_frames=predict_frames)
     if pretrained not in (None, "default"):
         predictor.load_state_dict(_predictor_state(pretrained))
-    classifier = build_timesformer(preset=preset, num_frames=1 + predict_frames,
-                                   image_size=predictor.image_size,
-                                   pretrained=classifier_pretrained)
-    return ApproxDynamicsClassifier(predictor, classifier, alpha, beta, freeze_predictor)
+    options = {"preset": preset, "num_frames": 1 + predict_frames,
+               "image_size": predictor.image_size, "pretrained": classifier_pretrained,
+               **(classifier_config or {})}
+    classifier = build_timesformer(**options)
+    schedule = SamplingSchedule(start=schedule_start, stop=schedule_stop)
+    return ApproxDynamicsClassifier(predictor, classifier, alpha, beta, freeze_predictor, schedule)

@@ -84,30 +84,42 @@ class SpatioTemporalLSTMCell(nn.Module):
 @dataclass(frozen=True)
 class SamplingSchedule:
     """Reverse scheduled sampling (PredRNN-v2): the chance that the next input
-    is the true frame rather than the model's own prediction.
+    is the true frame rather than the model's own prediction, as a function of
+    the run's progress (optimizer steps done / total steps, in [0, 1]).
 
     Input frames after the first (encoder, "reverse"): 0.5 until ``start``,
-    then rising as 1 - 0.5 exp(-(step - start) / ``alpha``) until ``stop``, 1 after.
+    then rising as 1 - 0.5 exp(-(progress - start) / ``alpha``) until ``stop``, 1 after.
     Frames the model must predict (decoder): 0.5 until ``start``, falling
-    linearly to 0 at ``stop``, 0 after (then it sees only its own predictions).
+    linearly to 0 at ``stop``, 0 after (then it sees only its own predictions,
+    as when it is scored).
+
+    The window is a fraction of the run, not a step count, so a short CPU run
+    reaches the autoregressive mode as a long one does. The defaults are
+    PredRNN-v2's own (r_sampling_step_1 = 25k, r_sampling_step_2 = 50k,
+    r_exp_alpha = 5k of an 80k-iteration run).
     """
 
-    start: int = 2500
-    stop: int = 5000
-    alpha: float = 500.0
+    start: float = 25 / 80
+    stop: float = 50 / 80
+    alpha: float = 5 / 80
 
-    def encoder_probability(self, step: int) -> float:
-        if step < self.start:
+    def __post_init__(self):
+        if not (0 <= self.start < self.stop <= 1 and self.alpha > 0):
+            raise LfidError(f"Sampling schedule needs 0 <= start < stop <= 1 and alpha > 0 "
+                            f"(fractions of the run), got {self}.")
+
+    def encoder_probability(self, progress: float) -> float:
+        if progress < self.start:
             return 0.5
-        if step < self.stop:
-            return 1.0 - 0.5 * math.exp(-(step - self.start) / self.alpha)
+        if progress < self.stop:
+            return 1.0 - 0.5 * math.exp(-(progress - self.start) / self.alpha)
         return 1.0
 
-    def decoder_probability(self, step: int) -> float:
-        if step < self.start:
+    def decoder_probability(self, progress: float) -> float:
+        if progress < self.start:
             return 0.5
-        if step < self.stop:
-            return 0.5 - 0.5 * (step - self.start) / (self.stop - self.start)
+        if progress < self.stop:
+            return 0.5 - 0.5 * (progress - self.start) / (self.stop - self.start)
         return 0.0
 
 
@@ -178,15 +190,15 @@ class PredRNN(nn.Module):
         predicted = from_patches(torch.stack(outputs, dim=1), self.patch)
         return predicted, torch.stack(decouple).mean()
 
-    def sampling_mask(self, batch: int, step: int, schedule: SamplingSchedule,
+    def sampling_mask(self, batch: int, progress: float, schedule: SamplingSchedule,
                       generator: torch.Generator | None = None) -> torch.Tensor:
-        """bool (batch, S - 1) for ``forward``: input frames after the first
-        are true with the schedule's encoder probability, frames to predict
-        with its decoder one."""
+        """bool (batch, S - 1) for ``forward`` at this point of the run
+        (progress in [0, 1]): input frames after the first are true with the
+        schedule's encoder probability, frames to predict with its decoder one."""
         steps = self.input_frames + self.predict_frames - 1
         probabilities = torch.tensor(
-            [schedule.encoder_probability(step) if j + 1 < self.input_frames
-             else schedule.decoder_probability(step) for j in range(steps - 1)])
+            [schedule.encoder_probability(progress) if j + 1 < self.input_frames
+             else schedule.decoder_probability(progress) for j in range(steps - 1)])
         return torch.rand(batch, steps - 1, generator=generator) < probabilities
 
 

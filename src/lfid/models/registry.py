@@ -5,8 +5,11 @@ builder takes keyword config and returns an ``nn.Module`` that maps its input
 to one logit per sample (B,), except ``predrnn``, a dynamics predictor that
 maps frames to frames (the AD pipeline wraps it). ``"timm:<name>"`` builds any timm image model.
 Every model also carries ``model.lfid_config``: the name and config it was
-built from, which checkpoints store so that a run can be rebuilt without a
-command line.
+built from, plus what the builder resolved from its weights (a model's
+``resolved_config``, such as TimeSformer's sequence length and architecture),
+which checkpoints store so that a run can be rebuilt without a command line
+and without the network: ``rebuild`` clears every source of pretrained
+weights, since the checkpoint's state dict replaces them.
 """
 
 from __future__ import annotations
@@ -47,11 +50,17 @@ def build_model(name: str, **config) -> nn.Module:
     else:
         raise LfidError(f"Unknown model {name!r}; choose one of {', '.join(list_models())} "
                         f"or timm:<any timm model name>.")
-    model.lfid_config = {"name": name, **config}
+    model.lfid_config = {"name": name, **config, **getattr(model, "resolved_config", {})}
     return model
 
 
+def is_weights_source(key: str) -> bool:
+    """Config keys that name pretrained weights: ``pretrained``, ``classifier_pretrained``..."""
+    return key == "pretrained" or key.endswith("_pretrained")
+
+
 def rebuild(lfid_config: dict) -> nn.Module:
-    """A model from its stored ``lfid_config`` (random weights; load a state dict next)."""
-    config = dict(lfid_config, pretrained=None)  # the checkpoint's weights replace them
+    """A model from its stored ``lfid_config`` (random weights; load a state
+    dict next). Never reads a hub or a file: every weights source is cleared."""
+    config = {k: (None if is_weights_source(k) else v) for k, v in lfid_config.items()}
     return build_model(config.pop("name"), **config)

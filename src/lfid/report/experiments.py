@@ -24,15 +24,21 @@ from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
 SETUP_NAMES = {"ball_within_template": "within", "ball_cross_template": "cross"}
 
 
+ALL_FOLDS = 10  # the papers average over folds 0-9
+RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same for every task); "
+             "a random order drawn per task (`random-shuffled`) scores about 3 points higher on "
+             "the same tasks (15.8 against 13.3 on within fold 0).")
+
+
 def mean_std(values: Sequence[float], digits: int = 2) -> str:
-    """'m ± s (n folds)' over folds, s the sample std (n - 1); one fold gives
-    the value alone."""
+    """'m ± s (k of 10 folds)' over folds, s the sample std (n - 1); one fold
+    gives the value and says so, all ten give 'm ± s'."""
     if not values:
         return "not run"
     if len(values) == 1:
-        return f"{values[0]:.{digits}f}"
-    return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
-            f"({len(values)} folds)")
+        return f"{values[0]:.{digits}f} (1 of {ALL_FOLDS} folds)"
+    text = f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}"
+    return text if len(values) == ALL_FOLDS else f"{text} ({len(values)} of {ALL_FOLDS} folds)"
 
 
 class ExperimentRecord:
@@ -76,7 +82,8 @@ def _scale_lines(record: ExperimentRecord) -> list:
         if evaluated:
             parts.append(f"{evaluated['eval']['num_tasks']} test tasks x "
                          f"{evaluated['eval']['candidates']} candidates")
-        parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))}")
+        parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))} "
+                     f"({len(folds)} of {ALL_FOLDS})")
         lines.append(f"- {SETUP_NAMES[setup]}: " + ", ".join(parts))
     return lines
 
@@ -206,6 +213,8 @@ def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     if record.experiment.get("question"):
         lines += [record.experiment["question"], ""]
     lines += _scale_lines(record) + [""] + _main_table(record)
+    if any(c.get("scorer") == "random" for c in record.cells):
+        lines += ["", RAND_NOTE]
     train_s = sum(r.get("train_seconds", 0) for r in record.records)
     eval_s = sum(r["eval"]["seconds"] for r in record.records if "eval" in r)
     lines += ["", f"Recorded compute, every cell, setup and fold above (shared cells counted in "

@@ -3,8 +3,9 @@ ours: ``../shared/REFERENCE.md`` section 3, with their sources.
 
 Values are means over folds 0-9 unless ``folds`` says otherwise; ``std`` is
 None where the source gives none, and a setup is missing where it gives no
-value. "~95" in the paper's frames figure is entered as 95.0 with
-``approximate`` set.
+value. ``approximate`` marks a value read off a figure (none at present: the
+8-frame TimeSformer is given in the paper's text as +23.11 within and +48.16
+cross over the 1-frame model, that is 96.64 and 94.18).
 """
 
 from __future__ import annotations
@@ -56,8 +57,8 @@ _ROWS = (
     PublishedRow("TimeSformer, 2 simulator frames", "LfD GD", "paper Fig. TSF"),
     PublishedRow("TimeSformer, 4 simulator frames", "LfD GD", "paper Table 2", Published(86.75),
                  Published(73.81)),
-    PublishedRow("TimeSformer, 8 simulator frames", "LfD GD", "paper Fig. TSF",
-                 Published(95.0, approximate=True), Published(95.0, approximate=True)),
+    PublishedRow("TimeSformer, 8 simulator frames", "LfD GD",
+                 "paper text: +23.11 / +48.16 over 1 frame", Published(96.64), Published(94.18)),
     PublishedRow("PredRNN + TimeSformer, parallel", "LfD AD", "paper Table 2", Published(75.22),
                  Published(46.42)),
     PublishedRow("PredRNN + TimeSformer, serial", "LfD AD", "paper Table 2", Published(64.90),

@@ -42,11 +42,11 @@ import numpy as np
 
 from lfid.errors import SimulatorError
 from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.phyre_b import SCENE_SIZE, ball_task_ids, standard_actions, template_of
 from lfid.sim import protocol
 from lfid.sim.environment import require_sim_python, venv_python
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
-SCENE_SIZE = 256
 # Chunk sizes per op: small enough to spread work over workers and to bound
 # the reply size (a rollout is up to 17 frames of 64 KiB), large enough that
 # the per-message cost vanishes next to simulation (~1.3 ms a pair).
@@ -323,8 +323,6 @@ class SimulatorPool:
 
     def templates(self, task_ids: Sequence[str]) -> list[str]:
         """The template id ('00000' .. '00024') of each task."""
-        from lfid.tasks import template_of
-
         return [template_of(t) for t in self._check_task_ids(task_ids)]
 
     def phyre_fold(self, eval_setup: str, fold: int) -> dict:
@@ -350,17 +348,13 @@ class SimulatorPool:
 
     def verify_one_action(self) -> int:
         """Simulate one valid action on one task; returns its status (setup's check)."""
-        from lfid.tasks import standard_actions
-
         task_id = sorted(self.known_task_ids())[0]
         return int(self.statuses([task_id], standard_actions(1))[0])
 
     def known_task_ids(self) -> frozenset:
         """All task ids of PHYRE's ball tier (cached on disk by lfid.tasks)."""
         if self._known_tasks is None:
-            from lfid.tasks import all_task_ids
-
-            self._known_tasks = frozenset(all_task_ids(self.cache_dir, pool=self))
+            self._known_tasks = frozenset(ball_task_ids())
         return self._known_tasks
 
     # --- validation (in this process, before anything is sent)
@@ -376,7 +370,7 @@ class SimulatorPool:
             if task_id not in known:
                 raise SimulatorError(
                     f"Unknown task id {task_id!r} at index {i}; PHYRE ball-tier ids look like "
-                    f"'00000:001' (template:task), see lfid.tasks.all_task_ids().")
+                    f"'00000:001' (template:task), see lfid.phyre_b.ball_task_ids().")
         return task_ids
 
     def _check_pairs(self, task_ids, actions) -> tuple[list[str], np.ndarray]:
