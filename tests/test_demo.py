@@ -9,7 +9,7 @@ from lfid.tasks import template_of
 
 def test_demo_subset_covers_all_25_templates(fold0):
     scale = SCALES[DEMO_SCALE]
-    train = spread_over_templates(fold0.train, scale.train_tasks, scale.templates)
+    train = spread_over_templates(fold0.train_and_dev, scale.train_tasks, scale.templates)
     test = spread_over_templates(fold0.test, scale.test_tasks, scale.templates)
     assert len({template_of(t) for t in train}) == 25 == len({template_of(t) for t in test})
     assert (len(train), len(test)) == (250, 50)  # 10 and 2 of each template
@@ -35,6 +35,6 @@ def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache
     assert cells["gd-nf4"].model == "timesformer" and cells["gd-nf4"].num_frames == 4
     assert cells["random"].scorer == "random"
     for stage in ("would evaluate: random-within0-", "would train: vit-within0-",
-                  "would train: timesformer-nf4-within0-", "would build data: within0-train-"):
+                  "would train: timesformer-nf4-within0-", "would build data: within0-traindev-"):
         assert stage in text
     assert not any(tmp_path.iterdir())  # a dry run writes nothing

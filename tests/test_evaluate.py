@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from lfid.errors import LfidError
-from lfid.evaluate import (NEEDS_FIRST_FRAMES, EvalConfig, RandomScorer, evaluate, merge_results,
-                           rank_candidates)
+from lfid.evaluate import (NEEDS_FIRST_FRAMES, EvalConfig, MemorizeScorer, RandomScorer,
+                           ShuffledRandomScorer, evaluate, memorize_scores,
+                           memorize_training_split, merge_results, rank_candidates)
 from lfid.tasks import standard_actions
 
 CANDIDATES = 300
@@ -73,11 +74,68 @@ def test_a_scorer_that_knows_the_answer_solves_at_the_first_attempt(pool, cache_
         assert key in on_disk
 
 
-def test_random_is_deterministic_and_the_seed_matters(pool, cache_dir, tmp_path, tasks):
-    runs = [evaluate(RandomScorer(seed=seed), _config(tasks), pool, cache_dir, tmp_path / str(i),
-                     progress=False) for i, seed in enumerate((0, 0, 1))]
+def test_random_is_phyres_random_agent(pool, cache_dir, tmp_path, tasks, truth):
+    """RAND as PHYRE ran it: each task tries the standard order, so it stops
+    at the first solving action among the first 100 valid ones."""
+    results = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    for task_id in tasks:
+        valid = truth[task_id][truth[task_id] != 0][:100]
+        solved = bool((valid == 1).any())
+        attempts = int(np.argmax(valid == 1)) + 1 if solved else len(valid)
+        assert results["tasks"][task_id]["attempts"] == attempts
+        assert results["tasks"][task_id]["solved"] == solved
+    assert results["scorer"] == {"name": "random", "order": "standard"}
+
+
+def test_shuffled_random_is_deterministic_and_the_seed_matters(pool, cache_dir, tmp_path, tasks):
+    runs = [evaluate(ShuffledRandomScorer(seed=seed), _config(tasks), pool, cache_dir,
+                     tmp_path / str(i), progress=False) for i, seed in enumerate((0, 0, 1))]
     assert runs[0]["tasks"] == runs[1]["tasks"]
     assert runs[0]["tasks"] != runs[2]["tasks"]
+
+
+def test_mem_is_template_aware_only_when_the_templates_are_the_same():
+    train = ["00000:001", "00000:002", "00001:001"]
+    statuses = np.array([[1, -1, 0], [1, -1, 0], [-1, 1, 0]], np.int8)
+    np.testing.assert_allclose(memorize_scores(statuses), [2 / 4, 1 / 4, 0.0])
+    same = MemorizeScorer.from_statuses(train, statuses, ["00000:009", "00001:009"])
+    assert same.source["template_aware"]
+    scores = same.score(["00001:009"] * 3, np.arange(3), None, None)
+    np.testing.assert_allclose(scores, [0.0, 0.5, 0.0])  # template 00001's own order
+    fewer = MemorizeScorer.from_statuses(train, statuses, ["00000:009"])  # a subset: not PHYRE's case
+    assert not fewer.source["template_aware"]
+    np.testing.assert_allclose(fewer.score(["00000:009"] * 3, np.arange(3), None, None),
+                               memorize_scores(statuses))
+    assert same.describe()["actions"] == 3  # K, said in the results
+    with pytest.raises(LfidError, match="knows the first 3 actions"):
+        same.score(["00000:009"], np.array([3]), None, None)
+
+
+def test_mem_never_learns_from_the_split_it_is_evaluated_on():
+    assert memorize_training_split("test") == "train+dev"
+    assert memorize_training_split("dev") == "train"
+    with pytest.raises(LfidError, match="not 'train'"):
+        memorize_training_split("train")
+
+
+def test_mem_through_the_protocol(pool, cache_dir, tmp_path, fold0, tasks, truth):
+    """MEM from real statuses of training tasks of the same templates, then
+    the official protocol: it tries its learned order on every task."""
+    templates = {t.split(":")[0] for t in tasks}
+    train = [t for t in fold0.train if t.split(":")[0] in templates][:24]
+    actions = standard_actions(CANDIDATES)
+    statuses = np.stack([pool.statuses([t] * CANDIDATES, actions) for t in train])
+    scorer = MemorizeScorer.from_statuses(train, statuses, tasks)
+    results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    for task_id in tasks:  # replay the learned order against the truth
+        order = rank_candidates(scorer.score([task_id] * CANDIDATES, np.arange(CANDIDATES),
+                                             None, None))
+        walked = truth[task_id][order]
+        valid = walked[walked != 0][:100]
+        solved = bool((valid == 1).any())
+        assert results["tasks"][task_id]["solved"] == solved
+        assert results["tasks"][task_id]["attempts"] == (
+            int(np.argmax(valid == 1)) + 1 if solved else len(valid))
 
 
 def test_shards_merge_to_the_unsharded_result(pool, cache_dir, tmp_path, tasks):
@@ -100,8 +158,11 @@ def test_an_interrupted_evaluation_resumes(pool, cache_dir, tmp_path, tasks):
     progress.write_text("\n".join(lines[:3]) + '\n{"task": "000')  # 2 tasks done, 1 line cut
     resumed = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
     assert resumed["tasks"] == whole["tasks"]
+    # The cut line is gone: every line of the file is whole JSON again.
+    assert all(json.loads(line) for line in progress.read_text().splitlines())
     with pytest.raises(LfidError, match="another configuration"):
-        evaluate(RandomScorer(seed=5), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+        evaluate(ShuffledRandomScorer(seed=5), _config(tasks), pool, cache_dir, tmp_path,
+                 progress=False)
 
 
 def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_path, tasks):

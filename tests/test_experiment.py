@@ -87,6 +87,8 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
         assert set(row["eval"]["per_template"]) == {"00000", "00002"}
     vit = rows["vit"]
     assert vit["train_tasks"] == 4 and vit["resolution"] == 64
+    manifest = json.loads((tmp_path / vit["train_data"] / "manifest.json").read_text())
+    assert manifest["config"]["split"] == "train+dev"  # the papers' 80 % of tasks
     assert set(vit["test"]) >= {"bce", "accuracy"}  # test losses come from the test dataset
     for path in (vit["run"] + "/checkpoints/last.pt", vit["run"] + "/summary.json",
                  vit["eval"]["folder"] + "/results.json", vit["heatmaps"]):
@@ -105,10 +107,50 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
     shutil.rmtree(home / "store")
     report = write_report([folder / RECORD], tmp_path / "report" / "report.md")
     text = report.read_text()
-    assert "| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " | 84.16 ± 0.30 |" in text
+    assert ("| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " (1 of 10 folds) | 84.16 ± 0.30 |"
+            in text)
+    assert "RAND is PHYRE's RandomAgent" in text
     assert "| random | " in text and "13.70 ± 0.50" in text
     assert "Per-template AUCCESS, within" in text and "| 00002 |" in text
     assert "preset `cpu`" in text and "4 train tasks" in text and "2 test tasks x 60" in text
+
+
+def test_cross_template_training_sees_every_training_template(pool, cache_dir):
+    """phyre's cross-template dev split is 4 whole templates: training on
+    train alone would see 16 of the 20; the runner trains on train + dev."""
+    from lfid.experiment import TRAIN_SPLIT, spread_over_templates
+    from lfid.tasks import get_fold, template_of
+
+    fold = get_fold("ball_cross_template", 0, cache_dir, pool)
+    assert len({template_of(t) for t in fold.train}) == 16
+    chosen = spread_over_templates(fold.split(TRAIN_SPLIT), SCALES["cpu"].train_tasks)
+    assert len({template_of(t) for t in chosen}) == 20
+
+
+def test_paper_scale_runs_ten_folds_unless_told():
+    from lfid.experiment import folds_to_run
+
+    exp1 = load_experiment("exp1")
+    assert folds_to_run(exp1, SCALES["paper"]) == tuple(range(10))
+    assert folds_to_run(exp1, SCALES["cpu"]) == exp1.folds == (0,)
+    assert folds_to_run(exp1, SCALES["paper"], (3,)) == (3,)
+
+
+def test_pretrained_and_compile_reach_every_cell(tmp_path):
+    from lfid.experiment import Context, train_config
+
+    ctx = Context(scale=SCALES["paper"], home=tmp_path, cache_dir=tmp_path, status_root=tmp_path,
+                  pool=None, pretrained={"vit": "/w/vit.pth", "timesformer": "/w/k600"},
+                  compile=True)
+    cells = {c.id: c for c in load_experiment("exp3").cells + load_experiment("exp1").cells}
+    vit = train_config(ctx, cells["vit"], tmp_path, tmp_path, None)
+    assert vit.model_config["pretrained"] == "/w/vit.pth" and vit.compile
+    gd = train_config(ctx, cells["gd-nf4"], tmp_path, tmp_path, None)
+    assert gd.model_config["pretrained"] == "/w/k600" and gd.micro_batch == 32
+    serial = train_config(ctx, cells["ad-serial"], tmp_path, tmp_path, tmp_path / "predrnn")
+    assert serial.model_config["classifier_pretrained"] == "/w/k600"
+    assert serial.model_config["pretrained"] == str(tmp_path / "predrnn")
+    assert vit.grad_clip is None  # the paper's recipe has no clipping
 
 
 def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, monkeypatch):
@@ -169,17 +211,17 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     for title in ("Exp. 1", "Exp. 2", "Exp. 3", "Exp. 4"):
         assert f"## {title}" in text
     # exp1: random is cell 0, the ViT cell 1: folds give 20, 30 and 21, 31.
-    assert "| random | 25.00 ± 7.07 (2 folds) | 13.70 ± 0.50 |" in text
-    assert "| ViT (LfI) | 26.00 ± 7.07 (2 folds) | 84.16 ± 0.30 |" in text
+    assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 |" in text
+    assert "| ViT (LfI) | 26.00 ± 7.07 (2 of 10 folds) | 84.16 ± 0.30 |" in text
     assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 (fold 0: 85.49) |" in text
-    assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (2 folds) | ~95 |" in text  # cell 4
+    assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (2 of 10 folds) | 96.64 |" in text  # cell 4
     assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
-    assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 folds) | 0.1285 | "
-            "0.0100 ± 0.0000 (2 folds) | 0.0003 |") in text
+    assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 of 10 folds) | 0.1285 | "
+            "0.0100 ± 0.0000 (2 of 10 folds) | 0.0003 |") in text
     assert "| PredRNN-v2 alone (serial, part 1) | no classifier | – |" in text
     assert "| 00000 | 25.0 | 25.0 |" in text  # per-template, mean over folds
-    assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1" in text
+    assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1 (2 of 10)" in text
 
 
 def test_report_refuses_a_file_that_is_not_a_record(tmp_path):

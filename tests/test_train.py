@@ -82,6 +82,112 @@ def test_two_process_gloo_ddp(tiny_data, tmp_path):
     assert summary["world_size"] == 2 and summary["steps"] == 3
 
 
+def _rank_pids(parent: int) -> dict:
+    """LOCAL_RANK -> pid of torchrun's worker processes."""
+    found = {}
+    for child in subprocess.run(["pgrep", "-P", str(parent)], capture_output=True,
+                                text=True).stdout.split():
+        try:
+            environ = open(f"/proc/{child}/environ", "rb").read().split(b"\0")
+        except OSError:
+            continue
+        for item in environ:
+            if item.startswith(b"LOCAL_RANK="):
+                found[int(item.split(b"=")[1])] = int(child)
+    return found
+
+
+def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
+    """SIGINT to rank 1 alone: both ranks agree to stop at the same step,
+    rank 0 saves, torchrun exits (no rank left blocking in an all-reduce),
+    and the same command resumes to the end."""
+    import signal
+    import time
+
+    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+               "--master_port", "29518", "-m", "lfid.cli", "train", "--model", "vit",
+               "--train-data", str(tiny_data["train"]), "--max-steps", "400", "--batch-size", "16",
+               "--log-every", "1", "--out", str(tmp_path), "--quiet"]
+    env = dict(os.environ, OMP_NUM_THREADS="1")
+    launcher = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                text=True, env=env)
+    metrics = tmp_path / "metrics.jsonl"
+    deadline = time.time() + 120
+    while time.time() < deadline and not (metrics.exists() and metrics.read_text().count("\n") >= 3):
+        time.sleep(0.2)
+    ranks = _rank_pids(launcher.pid)
+    assert 1 in ranks, f"no rank 1 among {ranks}"
+    os.kill(ranks[1], signal.SIGINT)
+    try:
+        out, err = launcher.communicate(timeout=120)
+    except subprocess.TimeoutExpired:
+        launcher.kill()
+        pytest.fail("a rank hung after another was interrupted")
+    assert launcher.returncode == 0, err[-2000:]
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["interrupted"] and 0 < summary["steps"] < 400
+    saved = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["step"]
+    assert saved == summary["steps"]
+    done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, done.stderr[-2000:]
+    resumed = json.loads((tmp_path / "summary.json").read_text())
+    assert not resumed["interrupted"] and resumed["steps"] == 400
+    steps = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
+    assert steps == list(range(1, 401)), "the resumed run ran only the remaining steps, once each"
+
+
+def test_micro_batches_accumulate_to_the_gradient_of_one_batch(tiny_data):
+    """4 x 32 accumulated equals one pass of 128, to float tolerance."""
+    from lfid.data.dataset import PhyreSamples
+    from lfid.models import build_model
+    from lfid.train import TrainingObjective, accumulate_gradients
+
+    data = PhyreSamples(tiny_data["train"])
+    x, y = data.__getitems__([i % len(data) for i in range(128)])
+    torch.manual_seed(0)
+    model = build_model("vit", preset="cpu")
+    objective = TrainingObjective(model, "fp32", torch.device("cpu"))
+    grads = []
+    for micro in (None, 32):
+        model.zero_grad(set_to_none=True)
+        out = accumulate_gradients(objective, x, y, 0.0, micro)
+        grads.append(({n: p.grad.clone() for n, p in model.named_parameters()}, out["loss"]))
+    (whole, loss_whole), (parts, loss_parts) = grads
+    torch.testing.assert_close(loss_parts, loss_whole)
+    for name in whole:
+        torch.testing.assert_close(parts[name], whole[name], rtol=1e-4, atol=1e-6)
+
+
+def test_a_micro_batched_checkpointed_run_trains(tiny_data, tmp_path):
+    summary = train(_config(tiny_data, max_steps=2, micro_batch=4, grad_checkpointing=True),
+                    tmp_path, progress=False)
+    assert summary["steps"] == 2 and not summary["interrupted"]
+    with pytest.raises(LfidError, match="micro_batch must be an integer from 1 to batch_size"):
+        _config(tiny_data, micro_batch=32)
+
+
+def test_recipes_clip_gradients_only_on_cpu(tiny_data):
+    from lfid.train import preset_config
+
+    paper = preset_config("paper", train_data="d")
+    assert paper.grad_clip is None and (paper.lr, paper.batch_size, paper.epochs) == (1e-4, 128, 10)
+    assert preset_config("cpu", train_data="d").grad_clip == 1.0
+    tsf = preset_config("paper", train_data="d", model="timesformer")
+    assert tsf.grad_checkpointing and tsf.micro_batch == 32 and tsf.batch_size == 128
+    assert not preset_config("paper", train_data="d", model="vit").grad_checkpointing
+
+
+def test_a_checkpoint_that_carries_code_is_refused(tmp_path):
+    """Checkpoints load with weights_only: a pickled callable is not run."""
+    path = tmp_path / "checkpoints" / "last.pt"
+    path.parent.mkdir(parents=True)
+    torch.save({"model": {}, "step": 0, "hook": os.system}, path)
+    with pytest.raises(LfidError, match="holds objects other than tensors"):
+        load_checkpoint(path)
+    with pytest.raises(LfidError, match="holds objects other than tensors"):
+        load_model(tmp_path)
+
+
 def test_train_then_evaluate_end_to_end(tiny_data, pool, cache_dir, tmp_path, fold0):
     train(_config(tiny_data, epochs=1), tmp_path / "run", progress=False)
     scorer = ModelScorer(tmp_path / "run")
@@ -143,3 +249,25 @@ def test_gd_timesformer_trains_and_its_scorer_sees_the_dataset_frames(tiny_data,
 def test_input_kind_must_match_the_model(tiny_data, tmp_path):
     with pytest.raises(LfidError, match="takes clip input"):
         train(_config(tiny_data, model="timesformer"), tmp_path, progress=False)
+
+
+@pytest.mark.parametrize("model, extra, clip", [
+    ("timm:resnet18", ["--grad-clip", "none"], None),
+    ("timm:vit_tiny_patch16_224", ["--grad-clip", "0.5"], 0.5),
+])
+def test_cli_trains_any_timm_model_and_sets_clipping_both_ways(tiny_data, tmp_path, model, extra,
+                                                               clip):
+    """Unregistered timm models (a CNN and a transformer) train one step from
+    the command line; --grad-clip none turns the cpu recipe's clipping off."""
+    out = tmp_path / "run"
+    done = subprocess.run([sys.executable, "-m", "lfid.cli", "train", "--model", model,
+                           "--train-data", str(tiny_data["train"]), "--max-steps", "1",
+                           "--batch-size", "8", "--out", str(out), "--quiet", *extra],
+                          capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    config = json.loads((out / "config.json").read_text())
+    assert config["model"] == model and config["grad_clip"] == clip
+    assert json.loads((out / "summary.json").read_text())["steps"] == 1
+    bad = subprocess.run([sys.executable, "-m", "lfid.cli", "train", "--train-data", "x",
+                          "--grad-clip", "-1"], capture_output=True, text=True)
+    assert bad.returncode == 2 and "positive number or none" in bad.stderr

@@ -148,16 +148,6 @@ class MemorizeScorer:
         return {"name": self.name, "actions": int(len(self.scores["*"])), **self.source}
 
 
-def memorize_training_split(split: str) -> str:
-    """The fold split MEM learns from when ``split`` is evaluated: train + dev
-    for the test split, as PHYRE does; train alone for dev; never the
-    evaluated split itself."""
-    if split == "test":
-        return "train+dev"
-    if split == "dev":
-        return "train"
-    raise LfidError(f"MEM is evaluated on the dev or test split, not {split!r}.")
-
     def score(self, task_ids, candidate_indices, actions, inputs):
         known = len(self.scores["*"])
         if int(candidate_indices.max()) >= known:
@@ -167,6 +157,17 @@ def memorize_training_split(split: str) -> str:
                 f"--candidates {known} or a status cache of more actions.")
         rows = [self.scores.get(template_of(t), self.scores["*"]) for t in task_ids]
         return np.array([row[i] for row, i in zip(rows, candidate_indices)], dtype=np.float64)
+
+
+def memorize_training_split(split: str) -> str:
+    """The fold split MEM learns from when ``split`` is evaluated: train + dev
+    for the test split, as PHYRE does; train alone for dev; never the
+    evaluated split itself."""
+    if split == "test":
+        return "train+dev"
+    if split == "dev":
+        return "train"
+    raise LfidError(f"MEM is evaluated on the dev or test split, not {split!r}.")
 
 
 @dataclass(frozen=True)
@@ -349,21 +350,42 @@ def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: Si
                 settle(task_id, state)
 
 
+def _header(line: str) -> Optional[dict]:
+    try:
+        header = json.loads(line)
+    except ValueError:
+        return None
+    return header if isinstance(header, dict) else None
+
+
 def _read_progress(path: Path, fingerprint: str) -> dict:
-    """Finished tasks of an earlier run with the same configuration."""
+    """Finished tasks of an earlier run with the same configuration.
+
+    A kill can cut the file at any byte. Whole lines before the cut are kept;
+    the file is rewritten (atomically) to exactly those lines, so the next
+    record starts on a line of its own instead of joining the cut one."""
     if not path.exists():
         return {}
-    lines = path.read_text().splitlines()
-    if not lines or json.loads(lines[0]).get("fingerprint") != fingerprint:
+    lines = path.read_text().split("\n")
+    header = _header(lines[0])
+    if header is None and len(lines) == 1:  # killed while writing the header itself
+        path.unlink()
+        return {}
+    if header is None or header.get("fingerprint") != fingerprint:
         raise LfidError(f"{path.parent} holds an evaluation with another configuration; "
                         f"choose another --out folder or delete that one.")
-    done = {}
-    for line in lines[1:]:
-        try:
-            row = json.loads(line)
-        except ValueError:
-            break  # a line cut by an interruption: that task is redone
+    done, kept = {}, [lines[0]]
+    # The last element is what follows the final newline: '' for a whole file.
+    for line in lines[1:-1]:
+        row = _header(line)
+        if row is None or "task" not in row:
+            break  # a cut line (only the last can be): that task is redone
         done[row["task"]] = row
+        kept.append(line)
+    if len(kept) != len(lines) - 1 or lines[-1] != "":
+        tmp = path.with_name(path.name + ".tmp")
+        tmp.write_text("\n".join(kept) + "\n")
+        os.replace(tmp, path)
     return done
 
 

@@ -444,6 +444,12 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     return record
 
 
+def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = None) -> tuple:
+    """The folds named on the command line, else the scale's (paper: 0-9),
+    else the experiment file's (the CPU default)."""
+    return tuple(folds) if folds else (scale.folds or experiment.folds)
+
+
 def experiment_folder(home: Path, experiment: Experiment, scale: Scale) -> Path:
     return home / "experiments" / f"{experiment.name}-{scale.name}"
 
@@ -465,7 +471,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     compile: torch.compile every trained cell.
     """
     setups = _setups(setups) if setups else experiment.setups
-    folds = tuple(folds) if folds else (scale.folds or experiment.folds)
+    folds = folds_to_run(experiment, scale, folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
     folder = experiment_folder(home, experiment, scale)
     path = folder / RECORD
