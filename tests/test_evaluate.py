@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from lfid.errors import LfidError
-from lfid.evaluate import (NEEDS_FIRST_FRAMES, EvalConfig, MemorizeScorer, RandomScorer,
+from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, EvalConfig, MemorizeScorer, RandomScorer,
                            ShuffledRandomScorer, evaluate, memorize_scores,
                            memorize_training_split, merge_results, rank_candidates)
 from lfid.tasks import standard_actions
@@ -151,18 +151,85 @@ def test_shards_merge_to_the_unsharded_result(pool, cache_dir, tmp_path, tasks):
         merge_results([tmp_path / "shard0" / "results.json"])
 
 
+class CountingRandom(RandomScorer):
+    """PHYRE's RAND (same fingerprint) that remembers which tasks it scored."""
+
+    def __init__(self):
+        super().__init__()
+        self.scored = set()
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        self.scored.update(task_ids)
+        return super().score(task_ids, candidate_indices, actions, inputs)
+
+
 def test_an_interrupted_evaluation_resumes(pool, cache_dir, tmp_path, tasks):
     whole = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
     progress = tmp_path / "progress.jsonl"
     lines = progress.read_text().splitlines()
+    finished = [json.loads(line)["task"] for line in lines[1:3]]
     progress.write_text("\n".join(lines[:3]) + '\n{"task": "000')  # 2 tasks done, 1 line cut
-    resumed = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    scorer = CountingRandom()
+    resumed = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
     assert resumed["tasks"] == whole["tasks"]
+    # The finished tasks were not evaluated again; the cut one and the rest were.
+    assert scorer.scored == set(tasks) - set(finished) and len(scorer.scored) == len(tasks) - 2
     # The cut line is gone: every line of the file is whole JSON again.
     assert all(json.loads(line) for line in progress.read_text().splitlines())
     with pytest.raises(LfidError, match="another configuration"):
         evaluate(ShuffledRandomScorer(seed=5), _config(tasks), pool, cache_dir, tmp_path,
                  progress=False)
+
+
+class _Recording:
+    """Ranks invalid candidates first (the trap: they must cost no attempt)
+    and records each task's scores, so a test can replay the order."""
+
+    def __init__(self):
+        self.scores = {}
+
+    def describe(self):
+        return {"name": self.name}
+
+    def keep(self, task_ids, candidate_indices, scores):
+        for task_id, index, value in zip(task_ids, candidate_indices, scores):
+            self.scores.setdefault(task_id, np.zeros(CANDIDATES))[index] = value
+        return scores
+
+
+class InvalidFirstFrames(_Recording):
+    name, needs = "invalid-first-frames", NEEDS_FIRST_FRAMES
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        blank = ~inputs.valid
+        return self.keep(task_ids, candidate_indices, blank * 10.0 + actions[:, 2])
+
+
+class InvalidFirstRollouts(_Recording):
+    name, needs = "invalid-first-rollouts", NEEDS_ROLLOUTS
+    max_frames = 2
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        blank = inputs.statuses == 0
+        return self.keep(task_ids, candidate_indices, blank * 10.0 + actions[:, 0])
+
+
+@pytest.mark.parametrize("scorer_class", [InvalidFirstFrames, InvalidFirstRollouts])
+def test_invalid_candidates_cost_no_attempt_as_phyre_counts(pool, cache_dir, tmp_path, tasks,
+                                                            truth, phyre_direct, scorer_class):
+    """End to end through evaluate(): a first-frame and a rollout scorer that
+    put every invalid candidate first score what phyre.Evaluator gives for
+    the same attempt log (each task's candidates in the scorer's order)."""
+    scorer = scorer_class()
+    results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    log = []
+    for index, task_id in enumerate(tasks):
+        order = rank_candidates(scorer.scores[task_id])
+        assert (truth[task_id][order[:5]] == 0).all()  # the invalid ones do come first
+        log += [[index, int(status)] for status in truth[task_id][order]]
+    phyre_value = phyre_direct(evaluator_runs=[{"task_ids": list(tasks), "log": log}])["auccess"][0]
+    assert results["auccess"] == pytest.approx(100 * phyre_value)
+    assert results["auccess"] > 0
 
 
 def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_path, tasks):

@@ -23,7 +23,7 @@ TINY = {
     "cells": [
         {"id": "random", "label": "random", "scorer": "random", "published": "RAND"},
         {"id": "vit", "label": "ViT (LfI)", "published": "ViT", "model": "vit", "heatmaps": True,
-         "train": {"cpu": {"max_steps": 4, "batch_size": 8, "epochs": 1}}},
+         "train": {"cpu": {"max_steps": 4, "batch_size": 8, "epochs": 1, "log_every": 1}}},
     ],
 }
 
@@ -178,7 +178,8 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
                                      .read_text())["records"] if r["cell"] == "vit")["run"]
     metrics = [json.loads(line) for line in open(f"{run}/metrics.jsonl")]
     assert json.loads(open(f"{run}/summary.json").read())["steps"] == 4
-    assert [m["step"] for m in metrics if m["split"] == "train"][-1] == 4
+    # Steps 1-2 before the stop, 3-4 after: the rerun ran only the remaining ones.
+    assert [m["step"] for m in metrics if m["split"] == "train"] == [1, 2, 3, 4]
 
 
 def _stored_record(tmp_path: Path, experiment_name: str) -> Path:

@@ -66,8 +66,16 @@ def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
     assert not second["interrupted"] and second["steps"] == second["total_steps"]
     straight = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")["model"]
     resumed = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")["model"]
-    for key in straight:
+    for key in straight:  # equal only if the optimizer's moments were resumed too
         assert torch.equal(straight[key], resumed[key]), key
+
+    def rows(run):
+        return [(r["step"], r["lr"]) for r in map(json.loads, (tmp_path / run / "metrics.jsonl")
+                                                   .read_text().splitlines()) if r["split"] == "train"]
+
+    # The second call ran only the steps after 5, on the resumed schedule:
+    # the same (step, lr) rows as the straight run, none twice.
+    assert rows("resumed") == rows("straight")
 
 
 def test_two_process_gloo_ddp(tiny_data, tmp_path):

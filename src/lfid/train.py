@@ -559,6 +559,9 @@ def preset_config(preset: str, **fields) -> TrainConfig:
     memory settings for the model (MODEL_TRAIN_DEFAULTS), and explicit fields."""
     if preset not in TRAIN_PRESETS:
         raise LfidError(f"Unknown training preset {preset!r}; choose paper or cpu.")
-    model_defaults = MODEL_TRAIN_DEFAULTS[preset].get(fields.get("model", TrainConfig.model), {})
-    return replace(TrainConfig(train_data=fields.pop("train_data")),
-                   **{**TRAIN_PRESETS[preset], **model_defaults, **fields})
+    model_defaults = dict(MODEL_TRAIN_DEFAULTS[preset].get(fields.get("model", TrainConfig.model), {}))
+    merged = {**TRAIN_PRESETS[preset], **model_defaults, **fields}
+    if "micro_batch" not in fields and merged.get("micro_batch"):
+        # A memory default never exceeds a smaller batch that a run asks for.
+        merged["micro_batch"] = min(merged["micro_batch"], merged.get("batch_size", 128))
+    return replace(TrainConfig(train_data=fields.pop("train_data")), **merged)
