@@ -219,14 +219,21 @@ def test_invalid_candidates_cost_no_attempt_as_phyre_counts(pool, cache_dir, tmp
                                                             truth, phyre_direct, scorer_class):
     """End to end through evaluate(): a first-frame and a rollout scorer that
     put every invalid candidate first score what phyre.Evaluator gives for
-    the same attempt log (each task's candidates in the scorer's order)."""
+    the same attempt log (each task's candidates in the scorer's order, as an
+    agent walks them: to the first success or the 100th valid attempt;
+    phyre.Evaluator itself skips the invalid ones)."""
     scorer = scorer_class()
     results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
     log = []
     for index, task_id in enumerate(tasks):
         order = rank_candidates(scorer.scores[task_id])
         assert (truth[task_id][order[:5]] == 0).all()  # the invalid ones do come first
-        log += [[index, int(status)] for status in truth[task_id][order]]
+        valid = 0
+        for status in truth[task_id][order]:
+            log.append([index, int(status)])
+            valid += status != 0
+            if status == 1 or valid == 100:
+                break
     phyre_value = phyre_direct(evaluator_runs=[{"task_ids": list(tasks), "log": log}])["auccess"][0]
     assert results["auccess"] == pytest.approx(100 * phyre_value)
     assert results["auccess"] > 0

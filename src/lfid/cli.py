@@ -167,7 +167,8 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     cache_dir = args.cache_dir or default_cache_dir()
     overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
                                    ("resolution", args.resolution), ("frames", args.frames),
-                                   ("num_actions", args.actions), ("seed", args.seed))
+                                   ("num_actions", args.actions), ("seed", args.seed),
+                                   ("tasks_per_shard", args.tasks_per_shard))
                  if v is not None}
     with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
         tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
@@ -467,6 +468,8 @@ def build_parser() -> argparse.ArgumentParser:
     data_build.add_argument("--actions", type=int, default=None,
                             help="choose among the first N standard actions (the status cache's N)")
     data_build.add_argument("--seed", type=int, default=None)
+    data_build.add_argument("--tasks-per-shard", type=_positive_int, default=None,
+                            help="tasks per shard file (default 25): the unit of --shard and resume")
     data_build.add_argument("--status-cache", type=Path, default=None, help="status cache root")
     data_build.add_argument("--shard", default=None, help="i/N: build every N-th shard from i")
     data_build.add_argument("--out", type=Path, default=None, help="dataset folder")

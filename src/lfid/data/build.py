@@ -158,6 +158,9 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
     index, count = shard
     todo = [k for k in range(len(groups))
             if k % count == index and not (out_dir / _shard_name(k) / "meta.json").exists()]
+    for k in todo:  # what a build killed while writing shard k left behind
+        for stale in out_dir.glob(f"{_shard_name(k)}.tmp-*"):
+            shutil.rmtree(stale, ignore_errors=True)
     task_position = {t: i for i, t in enumerate(tasks)}
     with tqdm(total=sum(len(groups[k]) for k in todo), unit="task", disable=not progress,
               desc=f"dataset {out_dir.name}") as bar:

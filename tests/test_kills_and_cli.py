@@ -1,0 +1,174 @@
+"""Real SIGKILLs of a data build and of an evaluation (not imitated by
+deleting files), and `lfid evaluate` / `lfid merge` / argument errors /
+Ctrl-C from the command line."""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from lfid.data.cache import StatusCache, build_status_cache
+
+LFID = [sys.executable, "-m", "lfid.cli"]
+
+
+def _env(sim_venv, home):
+    return dict(os.environ, LFID_SIM_VENV=str(sim_venv), LFID_HOME=str(home))
+
+
+def _wait_for(condition, seconds=120):
+    deadline = time.monotonic() + seconds
+    while time.monotonic() < deadline and not condition():
+        time.sleep(0.02)
+    return condition()
+
+
+def _tree(root: Path) -> dict:
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file()}
+
+
+@pytest.fixture(scope="module")
+def eval_home(tmp_path_factory, cache_dir):
+    """A home whose cache folder already holds the fold lists (copied), so the
+    subprocesses need not ask phyre for them."""
+    import shutil
+
+    home = tmp_path_factory.mktemp("home")
+    shutil.copytree(cache_dir / "folds", home / "cache" / "folds")
+    return home
+
+
+def test_a_killed_data_build_resumes_to_identical_bytes(pool, sim_venv, cache_dir, fold0,
+                                                        tmp_path, eval_home):
+    tasks = [t for t in fold0.train if t.startswith(("00000", "00001"))][:8]
+    status = tmp_path / "status"
+    build_status_cache(StatusCache(status, 300, create=True), tasks, pool, progress=False)
+    command = LFID + ["data", "build", "--task-ids", ",".join(tasks), "--actions", "300",
+                      "--status-cache", str(status), "--tasks-per-shard", "1", "--frames", "4",
+                      "--quiet", "--workers", "2"]
+    env = _env(sim_venv, eval_home)
+    killed = tmp_path / "killed"
+    victim = subprocess.Popen(command + ["--out", str(killed)], env=env,
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    assert _wait_for(lambda: len(list(killed.glob("shard-*/meta.json"))) >= 2)
+    victim.send_signal(signal.SIGKILL)
+    victim.wait()
+    done_before = len(list(killed.glob("shard-*/meta.json")))
+    assert 2 <= done_before < 8 and not (killed / "manifest.json").exists()
+    # What a kill in the middle of writing a shard leaves: its temporary folder.
+    stale = killed / "shard-00007.tmp-999999"
+    stale.mkdir()
+    (stale / "frames.npy").write_bytes(b"half a file")
+    subprocess.run(command + ["--out", str(killed)], env=env, check=True, capture_output=True)
+    subprocess.run(command + ["--out", str(tmp_path / "clean")], env=env, check=True,
+                   capture_output=True)
+    assert not list(killed.glob("*.tmp-*")), "a temporary shard folder was left behind"
+    resumed, clean = _tree(killed), _tree(tmp_path / "clean")
+    assert len([k for k in clean if k.endswith("meta.json")]) == 8
+    manifests = [json.loads(tree.pop("manifest.json")) for tree in (resumed, clean)]
+    for manifest in manifests:
+        manifest.pop("created")  # a timestamp
+    assert resumed == clean and manifests[0] == manifests[1]
+
+
+def _evaluate_command(out: Path, *extra) -> list:
+    return LFID + ["evaluate", "--scorer", "random", "--tasks-per-template", "3",
+                   "--candidates", "500", "--workers", "2", "--quiet", "--out", str(out), *extra]
+
+
+def test_two_kills_in_a_row_lose_no_finished_task(sim_venv, tmp_path, eval_home):
+    """SIGKILL an evaluation twice, each time after more tasks are done; the
+    third run finishes with exactly the uninterrupted results, and every task
+    done before a kill is kept (never evaluated again)."""
+    env = _env(sim_venv, eval_home)
+    out = tmp_path / "killed"
+    progress = out / "progress.jsonl"
+    kept = []
+    for wanted in (5, 25):
+        victim = subprocess.Popen(_evaluate_command(out), env=env, stdout=subprocess.DEVNULL,
+                                  stderr=subprocess.DEVNULL)
+        assert _wait_for(lambda: progress.exists()
+                         and progress.read_text().count("\n") > wanted + len(kept))
+        victim.send_signal(signal.SIGKILL)
+        victim.wait()
+        text = progress.read_text()
+        assert not (out / "results.json").exists(), "the evaluation finished before the kill"
+        lines = text.split("\n")
+        whole = [json.loads(line)["task"] for line in lines[1:-1]]
+        assert whole[:len(kept)] == kept  # what was finished before stays finished
+        kept = whole
+    done = subprocess.run(_evaluate_command(out), env=env, capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr
+    clean = subprocess.run(_evaluate_command(tmp_path / "clean"), env=env, capture_output=True,
+                           text=True)
+    assert clean.returncode == 0, clean.stderr
+    killed_results = json.loads((out / "results.json").read_text())
+    clean_results = json.loads((tmp_path / "clean" / "results.json").read_text())
+    def outcomes(results):  # simulations differ: a round's lookahead depends on the tasks open
+        return {t: (r["attempts"], r["solved"]) for t, r in results["tasks"].items()}
+
+    assert outcomes(killed_results) == outcomes(clean_results)
+    assert killed_results["auccess"] == clean_results["auccess"]
+    assert killed_results["num_tasks"] == 75
+    rows = [json.loads(line) for line in progress.read_text().splitlines()[1:]]
+    assert sorted(r["task"] for r in rows) == sorted(clean_results["tasks"])  # each once
+
+
+def test_evaluate_in_shards_and_merge_from_the_command_line(sim_venv, tmp_path, eval_home):
+    env = _env(sim_venv, eval_home)
+    whole = subprocess.run(_evaluate_command(tmp_path / "whole"), env=env, capture_output=True,
+                           text=True)
+    assert whole.returncode == 0, whole.stderr
+    assert "random on ball_within_template fold 0 (test, 75 tasks, 500 candidates)" in whole.stdout
+    for index in (0, 1):
+        shard = subprocess.run(_evaluate_command(tmp_path / f"s{index}", "--shard", f"{index}/2"),
+                               env=env, capture_output=True, text=True)
+        assert shard.returncode == 0, shard.stderr
+    merged = subprocess.run(LFID + ["merge", str(tmp_path / "merged"),
+                                    str(tmp_path / "s0" / "results.json"),
+                                    str(tmp_path / "s1" / "results.json")],
+                            env=env, capture_output=True, text=True)
+    assert merged.returncode == 0, merged.stderr
+    a = json.loads((tmp_path / "whole" / "results.json").read_text())
+    b = json.loads((tmp_path / "merged" / "results.json").read_text())
+    assert ({t: (r["attempts"], r["solved"]) for t, r in a["tasks"].items()}
+            == {t: (r["attempts"], r["solved"]) for t, r in b["tasks"].items()})
+    assert a["auccess"] == pytest.approx(b["auccess"])
+    half = subprocess.run(LFID + ["merge", str(tmp_path / "m2"),
+                                  str(tmp_path / "s0" / "results.json")],
+                          env=env, capture_output=True, text=True)
+    assert half.returncode == 2 and "cover every index" in half.stderr
+
+
+@pytest.mark.parametrize("argv, message", [
+    (["evaluate", "--shard", "2/2"], "shard must be i/N with 0 <= i < N"),
+    (["evaluate", "--shard", "half"], "--shard must look like i/N"),
+    (["cache", "build", "--shard", "1-of-2"], "--shard must look like i/N"),
+    (["experiment", "demo", "--folds", "0,x"], "--folds takes comma-separated fold numbers"),
+    (["experiment", "demo", "--folds", "12", "--dry-run"], "fold 12 is not 0..9"),
+    (["experiment", "demo", "--pretrained", "vit"], "--pretrained takes FAMILY=SOURCE"),
+])
+def test_bad_arguments_are_one_sentence(sim_venv, eval_home, argv, message):
+    done = subprocess.run(LFID + argv, env=_env(sim_venv, eval_home), capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 2, (done.stdout, done.stderr)
+    assert message in done.stderr and "Traceback" not in done.stderr
+    assert done.stderr.strip().count("\n") == 0
+
+
+def test_ctrl_c_exits_130(sim_venv, tmp_path, eval_home):
+    out = tmp_path / "interrupted"
+    victim = subprocess.Popen(_evaluate_command(out), env=_env(sim_venv, eval_home),
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    assert _wait_for(lambda: (out / "progress.jsonl").exists())
+    victim.send_signal(signal.SIGINT)
+    _, err = victim.communicate(timeout=120)
+    assert victim.returncode == 130 and "lfid: interrupted" in err
