@@ -12,6 +12,7 @@ from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, EvalConfig, Memor
                            ShuffledRandomScorer, evaluate, memorize_scores,
                            memorize_training_split, merge_results, rank_candidates)
 from lfid.tasks import standard_actions
+from replay import walk
 
 CANDIDATES = 300
 
@@ -79,9 +80,7 @@ def test_random_is_phyres_random_agent(pool, cache_dir, tmp_path, tasks, truth):
     at the first solving action among the first 100 valid ones."""
     results = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
     for task_id in tasks:
-        valid = truth[task_id][truth[task_id] != 0][:100]
-        solved = bool((valid == 1).any())
-        attempts = int(np.argmax(valid == 1)) + 1 if solved else len(valid)
+        attempts, solved = walk(truth[task_id])
         assert results["tasks"][task_id]["attempts"] == attempts
         assert results["tasks"][task_id]["solved"] == solved
     assert results["scorer"] == {"name": "random", "order": "standard"}
@@ -130,12 +129,9 @@ def test_mem_through_the_protocol(pool, cache_dir, tmp_path, fold0, tasks, truth
     for task_id in tasks:  # replay the learned order against the truth
         order = rank_candidates(scorer.score([task_id] * CANDIDATES, np.arange(CANDIDATES),
                                              None, None))
-        walked = truth[task_id][order]
-        valid = walked[walked != 0][:100]
-        solved = bool((valid == 1).any())
-        assert results["tasks"][task_id]["solved"] == solved
-        assert results["tasks"][task_id]["attempts"] == (
-            int(np.argmax(valid == 1)) + 1 if solved else len(valid))
+        attempts, solved = walk(truth[task_id][order])
+        assert (results["tasks"][task_id]["attempts"], results["tasks"][task_id]["solved"]) == \
+            (attempts, solved)
 
 
 def test_shards_merge_to_the_unsharded_result(pool, cache_dir, tmp_path, tasks):

@@ -83,8 +83,17 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
     assert set(rows) == {"random", "vit"}
     for row in rows.values():
         assert row["eval"]["num_tasks"] == 2 and row["eval"]["candidates"] == 60
-        assert 0 <= row["eval"]["auccess"] <= 100
         assert set(row["eval"]["per_template"]) == {"00000", "00002"}
+    # RAND replayed by hand: the standard order on the real statuses of the test tasks.
+    from lfid.metrics import TaskRecord, auccess
+    from lfid.tasks import standard_actions
+    from replay import walk
+
+    test_tasks = sorted(json.loads((tmp_path / rows["random"]["eval"]["folder"] / "results.json")
+                                   .read_text())["tasks"])
+    statuses = [pool.statuses([t] * 60, standard_actions(60)) for t in test_tasks]
+    assert rows["random"]["eval"]["auccess"] == pytest.approx(
+        auccess([TaskRecord(*walk(s)) for s in statuses]))
     vit = rows["vit"]
     assert vit["train_tasks"] == 4 and vit["resolution"] == 64
     manifest = json.loads((tmp_path / vit["train_data"] / "manifest.json").read_text())

@@ -75,7 +75,11 @@ def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path,
     tasks = tuple(t for t in fold0.test if t.startswith("00002"))[:1]
     results = evaluate(scorer, EvalConfig(candidates=50, tasks=tasks), pool, cache_dir,
                        tmp_path / "eval", progress=False)
-    assert results["scorer_needs"] == "first_frames" and 0 <= results["auccess"] <= 100
+    assert results["scorer_needs"] == "first_frames"
+    # Scored from first frames: invalid candidates are known without a
+    # rollout, so at most a round's lookahead is simulated past the attempts.
+    row = results["tasks"][tasks[0]]
+    assert row["attempts"] <= row["simulations"] <= row["attempts"] + EvalConfig().lookahead
 
 
 def test_freezing_needs_a_trained_predictor(tiny_data):

@@ -8,6 +8,7 @@ import os
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -41,10 +42,21 @@ def test_a_run_writes_its_files_and_anneals(tiny_data, tmp_path):
     rows = [json.loads(line) for line in (tmp_path / "metrics.jsonl").read_text().splitlines()]
     train_rows = [r for r in rows if r["split"] == "train"]
     dev_rows = [r for r in rows if r["split"] == "dev"]
-    assert len(dev_rows) == 2 and all(0 <= r["accuracy"] <= 1 for r in dev_rows)
     lrs = [r["lr"] for r in train_rows]
     assert lrs == sorted(lrs, reverse=True) and lrs[-1] == pytest.approx(1e-5)
-    assert all(r["samples_per_s"] > 0 and r["loss"] > 0 for r in train_rows)
+    assert [r["step"] for r in train_rows] == list(range(2, summary["total_steps"] + 1, 2))
+    # The last dev row is the final model on the dev set, recomputed here.
+    from lfid.data.dataset import PhyreSamples
+
+    dev = PhyreSamples(tiny_data["dev"])
+    model, _ = load_model(tmp_path)
+    x, y = dev.__getitems__(list(range(len(dev))))
+    with torch.no_grad():
+        logits = model(x)
+    assert len(dev_rows) == 2 and dev_rows[-1]["samples"] == len(dev)
+    assert dev_rows[-1]["accuracy"] == pytest.approx(((logits > 0).float() == y).float().mean().item())
+    assert dev_rows[-1]["bce"] == pytest.approx(
+        torch.nn.functional.binary_cross_entropy_with_logits(logits, y).item(), rel=1e-5)
 
 
 def test_checkpoint_round_trip(tiny_data, tmp_path):
@@ -78,16 +90,45 @@ def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
     assert rows("resumed") == rows("straight")
 
 
-def test_two_process_gloo_ddp(tiny_data, tmp_path):
-    command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
-               "--master_port", "29517", "-m", "lfid.cli", "train", "--model", "vit",
-               "--train-data", str(tiny_data["train"]), "--dev-data", str(tiny_data["dev"]),
-               "--max-steps", "3", "--batch-size", "16", "--out", str(tmp_path), "--quiet"]
-    done = subprocess.run(command, capture_output=True, text=True, timeout=300,
-                          env=dict(os.environ, OMP_NUM_THREADS="1"))
-    assert done.returncode == 0, done.stderr[-2000:]
-    summary = json.loads((tmp_path / "summary.json").read_text())
+def test_ranks_take_disjoint_slices_of_the_same_global_batches():
+    from lfid.train import epoch_batches
+
+    order = np.random.default_rng(0).permutation(100)
+    one = epoch_batches(order, 16)
+    ranks = [epoch_batches(order, 16, rank, 2) for rank in (0, 1)]
+    assert len(one) == len(ranks[0]) == len(ranks[1]) == 6
+    for whole, first, second in zip(one, *ranks):
+        assert not set(first) & set(second)
+        np.testing.assert_array_equal(np.concatenate([first, second]), whole)
+
+
+def test_two_process_gloo_ddp_equals_one_process(tiny_data, tmp_path):
+    """2 gloo ranks with a global batch of 16 end with the weights of one
+    process with batch 16 (to float tolerance), so the gradients were averaged
+    over disjoint halves; only rank 0 writes (each step logged once)."""
+    def run(out, ranks):
+        launcher = ([sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
+                     "--master_port", "29517", "-m", "lfid.cli"] if ranks == 2
+                    else [sys.executable, "-m", "lfid.cli"])
+        command = launcher + ["train", "--model", "vit", "--train-data", str(tiny_data["train"]),
+                              "--dev-data", str(tiny_data["dev"]), "--max-steps", "3",
+                              "--batch-size", "16", "--log-every", "1", "--out", str(out),
+                              "--quiet"]
+        done = subprocess.run(command, capture_output=True, text=True, timeout=300,
+                              env=dict(os.environ, OMP_NUM_THREADS="1"))
+        assert done.returncode == 0, done.stderr[-2000:]
+        return load_checkpoint(out / "checkpoints" / "last.pt")["model"]
+
+    two, one = run(tmp_path / "two", 2), run(tmp_path / "one", 1)
+    summary = json.loads((tmp_path / "two" / "summary.json").read_text())
     assert summary["world_size"] == 2 and summary["steps"] == 3
+    differences = {k: (two[k].float() - one[k].float()).abs().max().item() for k in one}
+    assert max(differences.values()) < 1e-4, sorted(differences.items(), key=lambda kv: -kv[1])[:3]
+    rows = [json.loads(line) for line in (tmp_path / "two" / "metrics.jsonl").read_text()
+            .splitlines()]
+    assert [r["step"] for r in rows if r["split"] == "train"] == [1, 2, 3]
+    assert sorted(p.name for p in (tmp_path / "two").iterdir()) == sorted(
+        p.name for p in (tmp_path / "one").iterdir())
 
 
 def _rank_pids(parent: int) -> dict:
@@ -203,7 +244,20 @@ def test_train_then_evaluate_end_to_end(tiny_data, pool, cache_dir, tmp_path, fo
     tasks = tuple(t for t in fold0.test if t.startswith(("00000", "00002")))[:2]
     results = evaluate(scorer, EvalConfig(candidates=100, tasks=tasks), pool, cache_dir,
                        tmp_path / "eval", progress=False)
-    assert set(results["tasks"]) == set(tasks) and 0 <= results["auccess"] <= 100
+    assert set(results["tasks"]) == set(tasks)
+    # The protocol replayed on the model's own ranking and the real statuses.
+    from replay import walk
+
+    from lfid.evaluate import rank_candidates
+    from lfid.tasks import standard_actions
+
+    actions = standard_actions(100)
+    for task_id in tasks:
+        inputs = pool.first_frames([task_id] * 100, actions, resolution=scorer.resolution)
+        order = rank_candidates(scorer.score([task_id] * 100, np.arange(100), actions, inputs))
+        statuses = pool.statuses([task_id] * 100, actions)
+        row = results["tasks"][task_id]
+        assert (row["attempts"], row["solved"]) == walk(statuses[order])
     assert results["scorer"]["model"]["name"] == "vit"
     assert (tmp_path / "eval" / "results.json").exists()
 
@@ -279,3 +333,26 @@ def test_cli_trains_any_timm_model_and_sets_clipping_both_ways(tiny_data, tmp_pa
     bad = subprocess.run([sys.executable, "-m", "lfid.cli", "train", "--train-data", "x",
                           "--grad-clip", "-1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "positive number or none" in bad.stderr
+
+
+@pytest.mark.parametrize("name", ["vit", "swin", "beit"])
+def test_an_image_classifier_learns_a_few_real_samples(tiny_data, name):
+    """Each tiny LfI family drives its BCE towards zero on 8 real first frames
+    (4 solved, 4 not): the model, its input path and the loss can learn."""
+    from lfid.data.dataset import PhyreSamples
+    from lfid.models import build_model
+
+    data = PhyreSamples(tiny_data["train"])
+    rows = list(np.flatnonzero(data.labels == 1)[:4]) + list(np.flatnonzero(data.labels == 0)[:4])
+    x, y = data.__getitems__(rows)
+    torch.manual_seed(0)
+    model = build_model(name, preset="cpu")
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-3)
+    losses = []
+    for _ in range(150):
+        loss = torch.nn.functional.binary_cross_entropy_with_logits(model(x), y)
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+        losses.append(loss.item())
+    assert losses[0] > 0.5 and losses[-1] < 0.05, (losses[0], losses[-1])

@@ -208,12 +208,25 @@ class _ShuffleSampler:
         return np.random.default_rng([self.seed, self.epoch]).permutation(self.n)
 
 
-def _epoch_batches(sampler, epoch: int, batch: int, dist_info: _Distributed) -> list:
+def epoch_batches(indices: np.ndarray, batch_size: int, rank: int = 0, world_size: int = 1) -> list:
+    """This rank's share of each global batch of an epoch's sample order.
+
+    Global batch s is indices[s * B : (s + 1) * B] whatever the world size;
+    rank r takes its r-th slice of B / W samples. So ranks see disjoint data,
+    and W ranks (DDP averaging their gradients) take the same optimizer steps
+    as one process with the same global batch. A last partial batch is dropped.
+    """
+    per_rank = batch_size // world_size
+    batches = []
+    for start in range(0, len(indices) - batch_size + 1, batch_size):
+        offset = start + rank * per_rank
+        batches.append(indices[offset:offset + per_rank])
+    return batches
+
+
+def _epoch_batches(sampler, epoch: int, batch_size: int, dist_info: _Distributed) -> list:
     sampler.set_epoch(epoch)
-    indices = sampler.epoch_indices()
-    per_rank = len(indices) // dist_info.world_size
-    mine = indices[dist_info.rank * per_rank:(dist_info.rank + 1) * per_rank]
-    return [mine[s:s + batch] for s in range(0, len(mine) - batch + 1, batch)]
+    return epoch_batches(sampler.epoch_indices(), batch_size, dist_info.rank, dist_info.world_size)
 
 
 def prefetched(loads):
@@ -406,8 +419,11 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                            if path else None for path in (config.dev_data, config.test_data))
     sampler = (BalancedSampler(train_data.labels, seed=config.seed) if config.balanced
                else _ShuffleSampler(len(train_data), config.seed))
-    per_rank_batch = max(1, config.batch_size // dist_info.world_size)
-    steps_per_epoch = len(sampler.epoch_indices()) // dist_info.world_size // per_rank_batch
+    if config.batch_size % dist_info.world_size:
+        raise LfidError(f"The batch of {config.batch_size} does not split evenly over "
+                        f"{dist_info.world_size} processes; pass a --batch-size that is a "
+                        f"multiple of {dist_info.world_size}.")
+    steps_per_epoch = len(sampler.epoch_indices()) // config.batch_size
     if steps_per_epoch == 0:
         raise LfidError(f"The training set ({len(train_data)} samples) is smaller than one batch "
                         f"of {config.batch_size}; lower --batch-size.")
@@ -483,7 +499,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
         while step < total_steps:
             epoch, skip = divmod(step, steps_per_epoch)
             train_data.set_epoch(epoch)
-            batches = _epoch_batches(sampler, epoch, per_rank_batch, dist_info)[skip:]
+            batches = _epoch_batches(sampler, epoch, config.batch_size, dist_info)[skip:]
             for x, y in prefetched(lambda b=b: train_data.__getitems__(b) for b in batches):
                 x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
                 optimizer.zero_grad(set_to_none=True)

@@ -76,10 +76,11 @@ class VideoClassifier(nn.Module):
         return self.network(pixel_values=clips).logits.squeeze(-1)
 
     def set_grad_checkpointing(self, enable: bool = True) -> None:
-        if enable:
-            self.network.gradient_checkpointing_enable()
-        else:
-            self.network.gradient_checkpointing_disable()
+        # transformers 5 renamed the switch (the old name warns of its removal in v6).
+        verb = "enable" if enable else "disable"
+        switch = getattr(self.network, f"activation_checkpointing_{verb}", None) or \
+            getattr(self.network, f"gradient_checkpointing_{verb}")
+        switch()
 
 
 def _processor_stats(folder: Path) -> tuple:
