@@ -16,7 +16,7 @@ setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check $(TORCH)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev]'
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev,ray]'
 	touch $@
 
 $(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed

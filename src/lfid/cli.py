@@ -41,13 +41,31 @@ def _grad_clip(text: str):
     return value
 
 
-def _add_pool_args(parser: argparse.ArgumentParser) -> None:
+def _add_pool_args(parser: argparse.ArgumentParser, ray: bool = False) -> None:
     parser.add_argument("--workers", type=_positive_int, default=None,
-                        help="simulator worker processes (default: all cores)")
+                        help="simulator worker processes (default: all cores; with --ray: Ray "
+                             "actors, default every CPU of the cluster)")
+    if ray:
+        parser.add_argument("--ray", nargs="?", const="auto", default=None, metavar="ADDRESS",
+                            help="simulate on a Ray cluster: ADDRESS, or $RAY_ADDRESS, or a Ray "
+                                 "of this machine (needs pip install 'lfid[ray]')")
     parser.add_argument("--cache-dir", type=Path, default=None,
                         help="cached folds and task lists (default: $LFID_HOME/cache)")
     parser.add_argument("--sim-venv", type=Path, default=None,
                         help="the simulator venv (default: $LFID_SIM_VENV or $LFID_HOME/sim-venv)")
+
+
+def _open_pool(args: argparse.Namespace, cache_dir: Path):
+    """The simulator backend a command asked for: the local pool, or Ray's with --ray."""
+    if getattr(args, "ray", None) is not None:
+        from lfid.sim.ray_pool import RaySimulatorPool
+
+        address = None if args.ray == "auto" else args.ray
+        return RaySimulatorPool(address=address, num_actors=args.workers, venv=args.sim_venv,
+                                cache_dir=cache_dir)
+    from lfid.sim.pool import SimulatorPool
+
+    return SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir)
 
 
 def cmd_setup(args: argparse.Namespace) -> None:
@@ -59,11 +77,10 @@ def cmd_setup(args: argparse.Namespace) -> None:
 def cmd_showcase(args: argparse.Namespace) -> None:
     """Real PHYRE results through the pool: the first standard actions on a few
     test tasks of each template, and how often they solve them."""
-    from lfid.sim.pool import SimulatorPool
     from lfid.tasks import get_fold, group_by_template, standard_actions
 
     cache_dir = args.cache_dir or default_cache_dir()
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
         by_template = group_by_template(fold.test)
         tasks = [t for ids in by_template.values() for t in ids[:args.tasks_per_template]]
@@ -133,12 +150,11 @@ def _select_tasks(args: argparse.Namespace, cache_dir: Path, pool) -> list:
 def cmd_cache_build(args: argparse.Namespace) -> None:
     from lfid.data.cache import StatusCache, build_status_cache, describe_cache
     from lfid.evaluate import parse_shard
-    from lfid.sim.pool import SimulatorPool
 
     cache_dir = args.cache_dir or default_cache_dir()
     root = args.out or cache_dir / "status"
     shard = parse_shard(args.shard)
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         tasks = _select_tasks(args, cache_dir, pool)
         cache = StatusCache(root, args.actions, create=True,
                             phyre_version=pool.versions()["phyre"])
@@ -162,7 +178,6 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     from lfid.data.build import balance_table, build_dataset, preset
     from lfid.data.cache import StatusCache
     from lfid.evaluate import parse_shard
-    from lfid.sim.pool import SimulatorPool
 
     cache_dir = args.cache_dir or default_cache_dir()
     overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
@@ -170,7 +185,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
                                    ("num_actions", args.actions), ("seed", args.seed),
                                    ("tasks_per_shard", args.tasks_per_shard))
                  if v is not None}
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
             args.tasks_per_template or args.templates or args.task_ids) else None
         config = preset(args.preset, eval_setup=args.eval_setup, fold=args.fold,
@@ -218,7 +233,6 @@ def _family_sources(items: Optional[Sequence[str]]) -> dict:
 def cmd_experiment(args: argparse.Namespace) -> None:
     from lfid.experiment import SCALES, load_experiment, run_experiment
     from lfid.report.experiments import write_report
-    from lfid.sim.pool import SimulatorPool
 
     experiment = load_experiment(args.experiment)
     folds = _csv(args.folds)
@@ -229,11 +243,12 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     pretrained = _family_sources(args.pretrained)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         folder, _ = run_experiment(experiment, SCALES[args.preset], home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
-                                   pretrained=pretrained, compile=args.compile)
+                                   pretrained=pretrained, compile=args.compile,
+                                   ray=args.ray is not None, gpus_per_cell=args.gpus_per_cell)
     if not args.dry_run:
         report = write_report([folder / "record.json"], folder / "report.md")
         print(f"report: {report}")
@@ -253,7 +268,6 @@ def cmd_report(args: argparse.Namespace) -> None:
 
 def cmd_heatmap(args: argparse.Namespace) -> None:
     from lfid.report.heatmap import task_map, write_heatmaps
-    from lfid.sim.pool import SimulatorPool
 
     cache_dir = args.cache_dir or default_cache_dir()
     scorer = None
@@ -261,7 +275,7 @@ def cmd_heatmap(args: argparse.Namespace) -> None:
         from lfid.scoring import ModelScorer
 
         scorer = ModelScorer(args.run)
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         tasks = _select_tasks(args, cache_dir, pool)
         maps = [task_map(t, pool, scorer, args.actions) for t in tasks]
     out = args.out or (Path(args.run) / "heatmaps.png" if args.run else Path("heatmaps.png"))
@@ -354,11 +368,10 @@ def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
-    from lfid.sim.pool import SimulatorPool
     from lfid.tasks import get_fold
 
     cache_dir = args.cache_dir or default_cache_dir()
-    with SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir) as pool:
+    with _open_pool(args, cache_dir) as pool:
         fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
         split = fold.split(args.split)
         config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
@@ -431,7 +444,7 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--out", type=Path, default=None,
                           help="output folder (default: $LFID_HOME/evaluations/...)")
     evaluate.add_argument("--quiet", action="store_true", help="no progress bars")
-    _add_pool_args(evaluate)
+    _add_pool_args(evaluate, ray=True)
     evaluate.set_defaults(handler=cmd_evaluate)
 
     cache = commands.add_parser("cache", help="the status cache").add_subparsers(
@@ -446,7 +459,7 @@ def build_parser() -> argparse.ArgumentParser:
     cache_build.add_argument("--no-official", action="store_true",
                              help="simulate even where phyre's own 100k cache is on disk")
     cache_build.add_argument("--quiet", action="store_true", help="no progress bar")
-    _add_pool_args(cache_build)
+    _add_pool_args(cache_build, ray=True)
     cache_build.set_defaults(handler=cmd_cache_build)
     cache_info = cache.add_parser("info", help="what a status cache holds, per template")
     cache_info.add_argument("--actions", type=_positive_int, default=1000)
@@ -474,7 +487,7 @@ def build_parser() -> argparse.ArgumentParser:
     data_build.add_argument("--shard", default=None, help="i/N: build every N-th shard from i")
     data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
     data_build.add_argument("--quiet", action="store_true", help="no progress bar")
-    _add_pool_args(data_build)
+    _add_pool_args(data_build, ray=True)
     data_build.set_defaults(handler=cmd_data_build)
     data_show = data.add_parser("show", help="a PNG grid of samples")
     data_show.add_argument("dataset", type=Path)
@@ -562,12 +575,15 @@ def build_parser() -> argparse.ArgumentParser:
                                  "repeat per family")
     experiment.add_argument("--compile", action="store_true",
                             help="torch.compile every trained cell")
+    experiment.add_argument("--gpus-per-cell", type=int, default=None, metavar="G",
+                            help="with --ray: GPUs each training cell asks for (DDP over them); "
+                                 "default 1 at --preset paper, 0 at cpu")
     experiment.add_argument("--home", type=Path, default=None,
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",
                             help="validate the file and list the stages that would run")
     experiment.add_argument("--quiet", action="store_true", help="no progress bars")
-    _add_pool_args(experiment)
+    _add_pool_args(experiment, ray=True)
     experiment.set_defaults(handler=cmd_experiment)
 
     report = commands.add_parser("report", help="Markdown + PNG report from stored experiment records")

@@ -360,12 +360,20 @@ def train_config(ctx: Context, cell: Cell, train_data: Path, test_data: Path,
                          **{**extra, **cell.train.get(ctx.scale.name, {})})
 
 
-def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
+def _run_folder(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
     frames = f"-nf{cell.num_frames}" if cell.input == "clip" else ""
-    folder = ctx.store / "runs" / (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}"
-                                   f"{fold}-{_digest(asdict(config))}")
+    return ctx.store / "runs" / (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}"
+                                 f"{fold}-{_digest(asdict(config))}")
+
+
+def _trained(folder: Path) -> bool:
     summary = read_json(folder / "summary.json")
-    if (summary is not None and not summary["interrupted"]) or not ctx.will("train", folder.name):
+    return summary is not None and not summary["interrupted"]
+
+
+def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
+    folder = _run_folder(ctx, cell, config, eval_setup, fold)
+    if _trained(folder) or not ctx.will("train", folder.name):
         return folder
     if train(config, folder, progress=ctx.progress)["interrupted"]:
         raise KeyboardInterrupt  # the checkpoint is saved; a rerun resumes it
@@ -444,6 +452,57 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     return record
 
 
+def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tuple,
+                 gpus_per_cell: Optional[int] = None) -> list:
+    """Train every missing cell of the experiment as a Ray task, side by side
+    as the cluster's resources allow, before the cells are evaluated.
+
+    The data stages run here, through ``ctx.pool`` (a RaySimulatorPool spreads
+    their simulations over the cluster). Cells that start from another cell's
+    run (serial AD) are submitted once that run exists. A cell asks Ray for
+    ``gpus_per_cell`` GPUs (default: 1 at the paper scale, none at cpu) and
+    one CPU (or one per GPU); with several GPUs it trains with DDP through
+    torchrun on its node. The store must be a folder every node sees (a
+    shared file system). Returns the run folders trained.
+    """
+    from lfid.sim.ray_pool import require_ray
+    from lfid.train_job import train_job
+
+    ray = require_ray()
+    gpus = (1 if ctx.scale.model_preset == "paper" else 0) if gpus_per_cell is None \
+        else gpus_per_cell
+    job = ray.remote(train_job).options(num_gpus=gpus, num_cpus=max(1, gpus), max_retries=0)
+    planned: dict = {}
+    trained = []
+    waves = ([c for c in experiment.cells if c.model and not c.predictor_from],
+             [c for c in experiment.cells if c.model and c.predictor_from])
+    for wave in waves:
+        futures = []
+        for eval_setup in setups:
+            for fold in folds:
+                split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
+                train_tasks = spread_over_templates(split.split(TRAIN_SPLIT),
+                                                    ctx.scale.train_tasks, ctx.scale.templates)
+                test_tasks = spread_over_templates(split.test, ctx.scale.test_tasks,
+                                                   ctx.scale.templates)
+                for cell in wave:
+                    train_data = _data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks)
+                    test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
+                    predictor = planned.get((cell.predictor_from, eval_setup, fold))
+                    config = train_config(ctx, cell, train_data, test_data, predictor)
+                    folder = _run_folder(ctx, cell, config, eval_setup, fold)
+                    planned[(cell.id, eval_setup, fold)] = folder
+                    if not _trained(folder) and ctx.will("train on Ray", folder.name):
+                        futures.append(job.remote(asdict(config), str(folder), max(1, gpus)))
+                        trained.append(folder)
+        if futures and hasattr(ctx.pool, "release"):
+            ctx.pool.release()  # the simulator actors' CPUs go to the training tasks
+        for summary in ray.get(futures):
+            if summary["interrupted"]:
+                raise KeyboardInterrupt  # a checkpoint is saved; a rerun resumes it
+    return trained
+
+
 def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = None) -> tuple:
     """The folds named on the command line, else the scale's (paper: 0-9),
     else the experiment file's (the CPU default)."""
@@ -458,7 +517,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                    setups: Optional[tuple] = None, folds: Optional[tuple] = None,
                    log: Callable = print, progress: bool = True, dry_run: bool = False,
                    status_root: Optional[Path] = None, pretrained: Optional[dict] = None,
-                   compile: bool = False) -> tuple:
+                   compile: bool = False, ray: bool = False,
+                   gpus_per_cell: Optional[int] = None) -> tuple:
     """Run every missing cell; returns (the experiment's folder, stages run).
 
     The record is rewritten after each finished cell, so an interruption
@@ -469,6 +529,10 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     pretrained: model family (vit, swin, beit, timesformer, ...) -> weights
         source (hub or a local file or folder) for every cell of that family.
     compile: torch.compile every trained cell.
+    ray: train the cells as Ray tasks side by side (``train_on_ray``) before
+        they are evaluated; give ``pool`` a RaySimulatorPool so that the
+        simulation stages use the cluster too. The store, records and reports
+        are the same as a local run's.
     """
     setups = _setups(setups) if setups else experiment.setups
     folds = folds_to_run(experiment, scale, folds)
@@ -482,6 +546,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                   progress=progress, dry_run=dry_run, pretrained=dict(pretrained or {}),
                   compile=compile)
     started = time.perf_counter()
+    if ray and not dry_run:
+        train_on_ray(ctx, experiment, setups, folds, gpus_per_cell)
     total = len(setups) * len(folds) * len(experiment.cells)
     count = 0
     for eval_setup in setups:

@@ -214,7 +214,66 @@ def _default_num_workers() -> int:
         return os.cpu_count() or 1
 
 
-class SimulatorPool:
+class PairChecks:
+    """What every simulator backend checks in this process before anything is
+    sent (the local pool, the Ray pool): task ids against PHYRE-B's 2,500,
+    actions in [0, 1]^3, one action per task id."""
+
+    _known_tasks: Optional[frozenset] = None
+
+    def templates(self, task_ids: Sequence[str]) -> list[str]:
+        """The template id ('00000' .. '00024') of each task."""
+        return [template_of(t) for t in self._check_task_ids(task_ids)]
+
+    def known_task_ids(self) -> frozenset:
+        """All task ids of PHYRE's ball tier (cached on disk by lfid.tasks)."""
+        if self._known_tasks is None:
+            self._known_tasks = frozenset(ball_task_ids())
+        return self._known_tasks
+
+    def _check_task_ids(self, task_ids) -> list[str]:
+        if isinstance(task_ids, str):
+            raise SimulatorError(
+                f"task_ids must be a sequence of task ids, not the single string {task_ids!r}; "
+                f"wrap it in a list.")
+        task_ids = list(task_ids)
+        known = self.known_task_ids()
+        for i, task_id in enumerate(task_ids):
+            if task_id not in known:
+                raise SimulatorError(
+                    f"Unknown task id {task_id!r} at index {i}; PHYRE ball-tier ids look like "
+                    f"'00000:001' (template:task), see lfid.phyre_b.ball_task_ids().")
+        return task_ids
+
+    def _check_pairs(self, task_ids, actions) -> tuple[list[str], np.ndarray]:
+        task_ids = self._check_task_ids(task_ids)
+        try:
+            actions = np.asarray(actions)
+        except (TypeError, ValueError) as error:
+            raise SimulatorError(f"actions must be an (N, 3) array of floats: {error}.")
+        if actions.dtype not in (np.float32, np.float64):
+            if not (np.issubdtype(actions.dtype, np.number) or actions.size == 0):
+                raise SimulatorError(
+                    f"actions must be an (N, 3) array of floats, got dtype {actions.dtype}.")
+            actions = actions.astype(np.float64)
+        if actions.ndim != 2 or actions.shape[1] != 3:
+            raise SimulatorError(
+                f"actions must have shape (N, 3) (x, y, radius in [0, 1]), got {actions.shape}.")
+        if len(actions) != len(task_ids):
+            raise SimulatorError(
+                f"{len(task_ids)} task ids but {len(actions)} actions; pass one action per "
+                f"task id (task_ids[i] goes with actions[i]).")
+        outside = ~(np.isfinite(actions).all(axis=1)
+                    & (actions >= 0).all(axis=1) & (actions <= 1).all(axis=1))
+        if outside.any():
+            i = int(np.flatnonzero(outside)[0])
+            raise SimulatorError(
+                f"Action {i} ({actions[i].tolist()}) is outside [0, 1]^3; ball actions are "
+                f"(x, y, radius) scaled to [0, 1].")
+        return task_ids, np.ascontiguousarray(actions)
+
+
+class SimulatorPool(PairChecks):
     """PHYRE's ball tier served by ``num_workers`` simulator processes.
 
     Args:
@@ -321,10 +380,6 @@ class SimulatorPool:
         parts = self._map("initial_scenes", task_ids, None, {})
         return _concat([p["scenes"] for p in parts], np.uint8, (0, SCENE_SIZE, SCENE_SIZE))
 
-    def templates(self, task_ids: Sequence[str]) -> list[str]:
-        """The template id ('00000' .. '00024') of each task."""
-        return [template_of(t) for t in self._check_task_ids(task_ids)]
-
     def phyre_fold(self, eval_setup: str, fold: int) -> dict:
         """phyre.get_fold computed in a worker (slow: prefer lfid.tasks.get_fold,
         which caches it): {'train': [...], 'dev': [...], 'test': [...]}."""
@@ -350,55 +405,6 @@ class SimulatorPool:
         """Simulate one valid action on one task; returns its status (setup's check)."""
         task_id = sorted(self.known_task_ids())[0]
         return int(self.statuses([task_id], standard_actions(1))[0])
-
-    def known_task_ids(self) -> frozenset:
-        """All task ids of PHYRE's ball tier (cached on disk by lfid.tasks)."""
-        if self._known_tasks is None:
-            self._known_tasks = frozenset(ball_task_ids())
-        return self._known_tasks
-
-    # --- validation (in this process, before anything is sent)
-
-    def _check_task_ids(self, task_ids) -> list[str]:
-        if isinstance(task_ids, str):
-            raise SimulatorError(
-                f"task_ids must be a sequence of task ids, not the single string {task_ids!r}; "
-                f"wrap it in a list.")
-        task_ids = list(task_ids)
-        known = self.known_task_ids()
-        for i, task_id in enumerate(task_ids):
-            if task_id not in known:
-                raise SimulatorError(
-                    f"Unknown task id {task_id!r} at index {i}; PHYRE ball-tier ids look like "
-                    f"'00000:001' (template:task), see lfid.phyre_b.ball_task_ids().")
-        return task_ids
-
-    def _check_pairs(self, task_ids, actions) -> tuple[list[str], np.ndarray]:
-        task_ids = self._check_task_ids(task_ids)
-        try:
-            actions = np.asarray(actions)
-        except (TypeError, ValueError) as error:
-            raise SimulatorError(f"actions must be an (N, 3) array of floats: {error}.")
-        if actions.dtype not in (np.float32, np.float64):
-            if not (np.issubdtype(actions.dtype, np.number) or actions.size == 0):
-                raise SimulatorError(
-                    f"actions must be an (N, 3) array of floats, got dtype {actions.dtype}.")
-            actions = actions.astype(np.float64)
-        if actions.ndim != 2 or actions.shape[1] != 3:
-            raise SimulatorError(
-                f"actions must have shape (N, 3) (x, y, radius in [0, 1]), got {actions.shape}.")
-        if len(actions) != len(task_ids):
-            raise SimulatorError(
-                f"{len(task_ids)} task ids but {len(actions)} actions; pass one action per "
-                f"task id (task_ids[i] goes with actions[i]).")
-        outside = ~(np.isfinite(actions).all(axis=1)
-                    & (actions >= 0).all(axis=1) & (actions <= 1).all(axis=1))
-        if outside.any():
-            i = int(np.flatnonzero(outside)[0])
-            raise SimulatorError(
-                f"Action {i} ({actions[i].tolist()}) is outside [0, 1]^3; ball actions are "
-                f"(x, y, radius) scaled to [0, 1].")
-        return task_ids, np.ascontiguousarray(actions)
 
     # --- dispatch
 

@@ -1,0 +1,147 @@
+"""The Ray backend on a real Ray started here (``ray.init(num_cpus=2)``):
+the same answers as the local pool, recovery from a killed actor, the
+command line's --ray, and a whole experiment through Ray.
+
+Skipped, with the reason, where the ``ray`` extra is not installed."""
+
+from __future__ import annotations
+
+import json
+import os
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install 'lfid[ray]'")
+
+from lfid.data.cache import StatusCache, build_status_cache  # noqa: E402
+from lfid.errors import LfidError, SimulatorError  # noqa: E402
+from lfid.sim.ray_pool import RaySimulatorPool, require_ray  # noqa: E402
+from lfid.tasks import standard_actions  # noqa: E402
+
+
+@pytest.fixture(scope="module")
+def local_ray(sim_venv):
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False,
+             runtime_env={"env_vars": {"LFID_SIM_VENV": str(sim_venv)}})
+    yield ray.get_runtime_context().gcs_address
+    ray.shutdown()
+
+
+@pytest.fixture(scope="module")
+def ray_pool(local_ray, sim_venv, cache_dir):
+    with RaySimulatorPool(venv=sim_venv, cache_dir=cache_dir) as backend:
+        yield backend
+
+
+def test_the_same_answers_as_the_local_pool(ray_pool, pool, sample_pairs):
+    task_ids, actions = sample_pairs
+    assert ray_pool.num_workers == 2
+    np.testing.assert_array_equal(ray_pool.statuses(task_ids, actions),
+                                  pool.statuses(task_ids, actions))
+    for resolution in (None, 64):
+        ours, local = (p.first_frames(task_ids, actions, resolution=resolution)
+                       for p in (ray_pool, pool))
+        np.testing.assert_array_equal(ours.valid, local.valid)
+        np.testing.assert_array_equal(ours.frames, local.frames)
+    ours, local = (p.rollouts(task_ids[:60], actions[:60], max_frames=3, resolution=64)
+                   for p in (ray_pool, pool))
+    np.testing.assert_array_equal(ours.statuses, local.statuses)
+    assert len(ours.frames) == 60
+    assert all(np.array_equal(a, b) for a, b in zip(ours.frames, local.frames))
+    unique = sorted(set(task_ids))
+    np.testing.assert_array_equal(ray_pool.initial_scenes(unique), pool.initial_scenes(unique))
+    assert ray_pool.versions()["phyre"] == "0.2.2"
+    with pytest.raises(SimulatorError, match="Unknown task id"):
+        ray_pool.statuses(["99999:000"], standard_actions(1))
+
+
+def test_a_killed_actor_loses_nothing(ray_pool, pool, fold0, tmp_path):
+    """ray.kill of an actor while a status cache builds: its chunks go to the
+    others, and the cache ends with the bytes of a local build."""
+    tasks = list(fold0.train[:8])
+    local = StatusCache(tmp_path / "local", 1200, create=True)
+    build_status_cache(local, tasks, pool, progress=False)
+    cache = StatusCache(tmp_path / "ray", 1200, create=True)
+    killed = {}
+
+    def kill_one():
+        time.sleep(1.5)
+        killed["before_end"] = len(cache.missing(tasks)) > 0
+        ray.kill(ray_pool.actors()[0])
+
+    killer = threading.Thread(target=kill_one)
+    killer.start()
+    build_status_cache(cache, tasks, ray_pool, progress=False)
+    killer.join()
+    assert killed["before_end"], "the build ended before the actor was killed"
+    files = sorted((tmp_path / "local" / "actions-1200" / "tasks").glob("*.npy"))
+    assert len(files) == 8
+    for path in files:
+        other = tmp_path / "ray" / "actions-1200" / "tasks" / path.name
+        assert other.read_bytes() == path.read_bytes(), path.name
+    # The pool carries on with a replacement actor.
+    np.testing.assert_array_equal(ray_pool.statuses(tasks[:1], standard_actions(1)),
+                                  pool.statuses(tasks[:1], standard_actions(1)))
+
+
+def test_a_node_without_the_simulator_is_named_with_the_fix(ray_pool, tmp_path, cache_dir):
+    ray_pool.release()  # a CPU for the new pool's actor (the next call restarts these)
+    with pytest.raises(SimulatorError, match=r"Ray node .* cannot simulate.*lfid setup"):
+        RaySimulatorPool(num_actors=1, venv=tmp_path / "no-venv", cache_dir=cache_dir)
+
+
+def test_cache_build_on_ray_from_the_command_line(ray_pool, sim_venv, cache_dir, fold0, pool,
+                                                  tmp_path, local_ray):
+    ray_pool.release()  # the command's own pool takes the CPUs
+    tasks = list(fold0.test[:3])
+    env = dict(os.environ, LFID_SIM_VENV=str(sim_venv), LFID_HOME=str(cache_dir.parent))
+    done = subprocess.run([sys.executable, "-m", "lfid.cli", "cache", "build", "--task-ids",
+                           ",".join(tasks), "--actions", "300", "--quiet", "--ray", local_ray,
+                           "--out", str(tmp_path)], capture_output=True, text=True, env=env,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-2000:]
+    cache = StatusCache(tmp_path, 300)
+    expected = np.stack([pool.statuses([t] * 300, standard_actions(300)) for t in tasks])
+    np.testing.assert_array_equal(cache.matrix(tasks), expected)
+
+
+def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
+    monkeypatch.setitem(sys.modules, "ray", None)
+    with pytest.raises(LfidError, match=r"pip install 'lfid\[ray\]'"):
+        require_ray()
+
+
+def test_an_experiment_through_ray_gives_the_local_record(ray_pool, pool, cache_dir, tmp_path):
+    """The tiny experiment of test_experiment.py: its simulation stages on the
+    Ray pool and its training cells as Ray tasks, against a local run."""
+    import torch
+
+    from lfid.experiment import RECORD, experiment_from_dict, run_experiment
+    from test_experiment import TINY, TINY_SCALE
+
+    experiment = experiment_from_dict(TINY, "tiny.yaml")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # as in a Ray task of one CPU, so the float sums agree
+    try:
+        local, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "local", cache_dir, pool,
+                                  progress=False, status_root=tmp_path / "status-local",
+                                  log=lambda _: None)
+    finally:
+        torch.set_num_threads(threads)
+    remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "ray", cache_dir,
+                                    ray_pool, progress=False, status_root=tmp_path / "status-ray",
+                                    log=lambda _: None, ray=True)
+    assert [s for s, _ in stages].count("train on Ray") == 1
+    assert "train" not in [s for s, _ in stages]
+
+    def essentials(folder):
+        rows = json.loads((folder / RECORD).read_text())["records"]
+        return {r["cell"]: (r["eval"]["auccess"], r["eval"]["per_template"], r.get("test"),
+                            r.get("train_tasks")) for r in rows}
+
+    assert essentials(remote) == essentials(local)
