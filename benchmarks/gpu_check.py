@@ -103,16 +103,18 @@ def main() -> int:
     tsf_memory = MODEL_TRAIN_DEFAULTS["paper"]["timesformer"]
     micro = 4 if args.smoke else tsf_memory["micro_batch"]
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
+    vit_label, tsf_label = (("ViT (cpu preset)", "TimeSformer (cpu preset)") if args.smoke
+                            else ("ViT-B/16", "TimeSformer-base"))
     figures = {"device": name, "preset": preset, "precision": args.precision}
     print(f"gpu_check on {name}, preset {preset}, {size} px, precision {args.precision}")
 
     vit = build_model("vit", preset=preset, pretrained=None)
     figures["vit_train"] = train_rate(vit, (3, size, size), batch, None, False, args.steps,
                                       device, args.precision)
-    print(f"ViT-B/16 training, batch {batch}: {figures['vit_train']['samples_per_s']:.0f} "
+    print(f"{vit_label} training, batch {batch}: {figures['vit_train']['samples_per_s']:.0f} "
           f"images/s, peak {figures['vit_train']['peak_gib']:.1f} GiB")
     figures["vit_infer"] = inference_rate(vit, (3, size, size), 2 * batch, args.steps, device)
-    print(f"ViT-B/16 inference (fp32), batch {2 * batch}: {figures['vit_infer']:.0f} images/s")
+    print(f"{vit_label} inference (fp32), batch {2 * batch}: {figures['vit_infer']:.0f} images/s")
     del vit
     if device.type == "cuda":
         torch.cuda.empty_cache()
@@ -124,18 +126,18 @@ def main() -> int:
         try:
             result = train_rate(tsf, clip, clips_batch, micro_batch, checkpointing, args.steps,
                                 device, args.precision)
-            print(f"TimeSformer-base 8 x {size} training, global batch {clips_batch}, {label} "
+            print(f"{tsf_label} 8 x {size} training, global batch {clips_batch}, {label} "
                   f"(micro-batch {micro_batch or clips_batch}): {result['samples_per_s']:.1f} "
                   f"clips/s, peak {result['peak_gib']:.1f} GiB")
         except torch.cuda.OutOfMemoryError:
             result = {"out_of_memory": True}
-            print(f"TimeSformer-base 8 x {size} training, batch {clips_batch}, {label}: "
+            print(f"{tsf_label} 8 x {size} training, batch {clips_batch}, {label}: "
                   f"out of memory")
         figures[f"timesformer_train_{label}"] = result
         if checkpointing:
             figures["timesformer_infer"] = inference_rate(tsf, clip, max(1, clips_batch // 2),
                                                           args.steps, device)
-            print(f"TimeSformer-base inference (fp32), batch {max(1, clips_batch // 2)}: "
+            print(f"{tsf_label} inference (fp32), batch {max(1, clips_batch // 2)}: "
                   f"{figures['timesformer_infer']:.1f} clips/s")
         del tsf
         if device.type == "cuda":

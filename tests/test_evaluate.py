@@ -10,7 +10,8 @@ import pytest
 from lfid.errors import LfidError
 from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, EvalConfig, MemorizeScorer, RandomScorer,
                            ShuffledRandomScorer, evaluate, memorize_scores,
-                           memorize_training_split, merge_results, rank_candidates)
+                           memorize_training_split, merge_results, rank_candidates,
+                           summary_table)
 from lfid.tasks import standard_actions
 from replay import walk
 
@@ -126,6 +127,7 @@ def test_mem_through_the_protocol(pool, cache_dir, tmp_path, fold0, tasks, truth
     statuses = np.stack([pool.statuses([t] * CANDIDATES, actions) for t in train])
     scorer = MemorizeScorer.from_statuses(train, statuses, tasks)
     results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    assert f"mem ranks the first {CANDIDATES} standard actions" in summary_table(results)
     for task_id in tasks:  # replay the learned order against the truth
         order = rank_candidates(scorer.score([task_id] * CANDIDATES, np.arange(CANDIDATES),
                                              None, None))

@@ -10,15 +10,14 @@ import json
 import os
 import subprocess
 import sys
-import threading
-import time
 
 import numpy as np
 import pytest
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install 'lfid[ray]'")
 
-from lfid.data.cache import StatusCache, build_status_cache  # noqa: E402
+from disrupted_build import build_with_a_disruption  # noqa: E402
+from lfid.data.cache import StatusCache  # noqa: E402
 from lfid.errors import LfidError, SimulatorError  # noqa: E402
 from lfid.sim.ray_pool import RaySimulatorPool, require_ray  # noqa: E402
 from lfid.tasks import standard_actions  # noqa: E402
@@ -64,26 +63,8 @@ def test_a_killed_actor_loses_nothing(ray_pool, pool, fold0, tmp_path):
     """ray.kill of an actor while a status cache builds: its chunks go to the
     others, and the cache ends with the bytes of a local build."""
     tasks = list(fold0.train[:8])
-    local = StatusCache(tmp_path / "local", 1200, create=True)
-    build_status_cache(local, tasks, pool, progress=False)
-    cache = StatusCache(tmp_path / "ray", 1200, create=True)
-    killed = {}
-
-    def kill_one():
-        time.sleep(1.5)
-        killed["before_end"] = len(cache.missing(tasks)) > 0
-        ray.kill(ray_pool.actors()[0])
-
-    killer = threading.Thread(target=kill_one)
-    killer.start()
-    build_status_cache(cache, tasks, ray_pool, progress=False)
-    killer.join()
-    assert killed["before_end"], "the build ended before the actor was killed"
-    files = sorted((tmp_path / "local" / "actions-1200" / "tasks").glob("*.npy"))
-    assert len(files) == 8
-    for path in files:
-        other = tmp_path / "ray" / "actions-1200" / "tasks" / path.name
-        assert other.read_bytes() == path.read_bytes(), path.name
+    build_with_a_disruption(tasks, ray_pool, pool, tmp_path,
+                            lambda: ray.kill(ray_pool.actors()[0]))
     # The pool carries on with a replacement actor.
     np.testing.assert_array_equal(ray_pool.statuses(tasks[:1], standard_actions(1)),
                                   pool.statuses(tasks[:1], standard_actions(1)))

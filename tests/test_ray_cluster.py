@@ -5,15 +5,12 @@ nothing. Skipped, with the reason, where the ``ray`` extra is not installed."""
 
 from __future__ import annotations
 
-import threading
-import time
-
 import numpy as np
 import pytest
 
 ray = pytest.importorskip("ray", reason="the ray extra is not installed: pip install 'lfid[ray]'")
 
-from lfid.data.cache import StatusCache, build_status_cache  # noqa: E402
+from disrupted_build import build_with_a_disruption  # noqa: E402
 from lfid.sim.ray_pool import RaySimulatorPool  # noqa: E402
 
 
@@ -44,23 +41,6 @@ def test_two_nodes_give_the_local_answers_and_survive_losing_one(cluster, sim_ve
     ours, local = (p.first_frames(task_ids, actions, resolution=64) for p in (backend, pool))
     np.testing.assert_array_equal(ours.frames, local.frames)
 
-    tasks = list(fold0.train[8:16])
-    reference = StatusCache(tmp_path / "local", 1200, create=True)
-    build_status_cache(reference, tasks, pool, progress=False)
-    cache = StatusCache(tmp_path / "ray", 1200, create=True)
-    removed = {}
-
-    def remove_node():
-        time.sleep(1.5)
-        removed["before_end"] = len(cache.missing(tasks)) > 0
-        made.remove_node(worker)
-
-    thread = threading.Thread(target=remove_node)
-    thread.start()
-    build_status_cache(cache, tasks, backend, progress=False)
-    thread.join()
-    assert removed["before_end"], "the build ended before the node was removed"
-    for path in sorted((tmp_path / "local" / "actions-1200" / "tasks").glob("*.npy")):
-        assert (tmp_path / "ray" / "actions-1200" / "tasks" / path.name).read_bytes() == \
-            path.read_bytes(), path.name
+    build_with_a_disruption(list(fold0.train[8:16]), backend, pool, tmp_path,
+                            lambda: made.remove_node(worker))
     backend.close()

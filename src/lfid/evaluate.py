@@ -492,5 +492,9 @@ def summary_table(results: dict) -> str:
                 if results["scoring_inputs_per_task"] else "")
              + f", {results['seconds']:.0f} s",
              f"{'template':>8} {'AUCCESS':>8}"]
+    if results["scorer"].get("name") == "mem":
+        lines.insert(1, f"mem ranks the first {results['scorer']['actions']} standard actions of "
+                        f"its status cache (PHYRE's MemoizeAgent ranks all 100,000), learned from "
+                        f"{results['scorer'].get('learned_from', 'the training tasks')}")
     lines += [f"{t:>8} {v:8.2f}" for t, v in results["per_template"].items()]
     return "\n".join(lines)
