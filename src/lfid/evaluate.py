@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Optional, Protocol, Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
+from lfid.progress import progress_bar
 
 from lfid.errors import LfidError
 from lfid.files import write_json_atomic
@@ -269,7 +269,7 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
     by scoring, UNKNOWN elsewhere}), scoring in chunks of pairs."""
     k = len(candidates)
     orders, revealed = {}, {}
-    for task_id in tqdm(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
+    for task_id in progress_bar(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
         scores = np.empty(k)
         known = np.full(k, UNKNOWN, np.int8)
         for start in range(0, k, chunk):
@@ -316,7 +316,7 @@ def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: Si
     # One candidate per task per round while many tasks are open; more when
     # few are, so that a round still gives every worker a chunk.
     target = 64 * pool.num_workers
-    with tqdm(total=len(states), desc="attempting", unit="task", disable=not progress) as bar:
+    with progress_bar(total=len(states), desc="attempting", unit="task", disable=not progress) as bar:
         def settle(task_id: str, state: _TaskState) -> None:
             # Use every status already known at the head of the order.
             while not state.done and state.known[state.order[state.position]] != UNKNOWN:

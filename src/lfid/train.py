@@ -45,7 +45,7 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from tqdm.auto import tqdm
+from lfid.progress import progress_bar
 
 from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
                               rng_states, save_checkpoint)
@@ -493,7 +493,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
     window_parts: dict = {}
     objective.train()
-    bar = tqdm(total=total_steps, initial=step, desc=f"train {config.model}", unit="step",
+    bar = progress_bar(total=total_steps, initial=step, desc=f"train {config.model}", unit="step",
                disable=not (progress and dist_info.main))
     with _StopRequest() as stop:
         while step < total_steps:

@@ -36,7 +36,7 @@ from pathlib import Path
 from typing import Optional
 
 import numpy as np
-from tqdm.auto import tqdm
+from lfid.progress import progress_bar
 
 from lfid.data.cache import StatusCache
 from lfid.errors import LfidError
@@ -162,7 +162,7 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
         for stale in out_dir.glob(f"{_shard_name(k)}.tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)
     task_position = {t: i for i, t in enumerate(tasks)}
-    with tqdm(total=sum(len(groups[k]) for k in todo), unit="task", disable=not progress,
+    with progress_bar(total=sum(len(groups[k]) for k in todo), unit="task", disable=not progress,
               desc=f"dataset {out_dir.name}") as bar:
         for k in todo:
             _build_shard(config, out_dir / _shard_name(k), groups[k], task_position,

@@ -28,7 +28,7 @@ from pathlib import Path
 from typing import Optional, Sequence
 
 import numpy as np
-from tqdm.auto import tqdm
+from lfid.progress import progress_bar
 
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
@@ -168,7 +168,7 @@ def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simula
 def _simulate(cache: StatusCache, todo: list, pool: SimulatorPool, progress: bool) -> None:
     actions = standard_actions(cache.num_actions)
     per_call = max(1, PAIRS_PER_CALL // cache.num_actions)
-    with tqdm(total=len(todo), desc=f"status cache ({cache.num_actions} actions)", unit="task",
+    with progress_bar(total=len(todo), desc=f"status cache ({cache.num_actions} actions)", unit="task",
               disable=not progress) as bar:
         for start in range(0, len(todo), per_call):
             batch = todo[start:start + per_call]
