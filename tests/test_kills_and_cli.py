@@ -142,6 +142,17 @@ def test_evaluate_in_shards_and_merge_from_the_command_line(sim_venv, tmp_path, 
     assert ({t: (r["attempts"], r["solved"]) for t, r in a["tasks"].items()}
             == {t: (r["attempts"], r["solved"]) for t, r in b["tasks"].items()})
     assert a["auccess"] == pytest.approx(b["auccess"])
+    # The task selectors of every command: --templates and --task-ids.
+    some = sorted(a["tasks"])[:4]
+    picked = subprocess.run(_evaluate_command(tmp_path / "picked", "--task-ids", ",".join(some)),
+                            env=env, capture_output=True, text=True)
+    assert picked.returncode == 0, picked.stderr
+    assert sorted(json.loads((tmp_path / "picked" / "results.json").read_text())["tasks"]) == some
+    one = subprocess.run(_evaluate_command(tmp_path / "one", "--templates", "00003"), env=env,
+                         capture_output=True, text=True)
+    assert one.returncode == 0, one.stderr
+    assert {t[:5] for t in json.loads((tmp_path / "one" / "results.json").read_text())["tasks"]} \
+        == {"00003"}
     half = subprocess.run(LFID + ["merge", str(tmp_path / "m2"),
                                   str(tmp_path / "s0" / "results.json")],
                           env=env, capture_output=True, text=True)
@@ -151,6 +162,7 @@ def test_evaluate_in_shards_and_merge_from_the_command_line(sim_venv, tmp_path, 
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", "--shard", "2/2"], "shard must be i/N with 0 <= i < N"),
     (["evaluate", "--shard", "half"], "--shard must look like i/N"),
+    (["evaluate", "--split", "all"], "scores one split of a fold"),
     (["cache", "build", "--shard", "1-of-2"], "--shard must look like i/N"),
     (["experiment", "demo", "--folds", "0,x"], "--folds takes comma-separated fold numbers"),
     (["experiment", "demo", "--folds", "12", "--dry-run"], "fold 12 is not 0..9"),

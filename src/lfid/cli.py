@@ -372,11 +372,16 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     with _open_pool(args, cache_dir) as pool:
+        if args.split not in ("train", "dev", "test"):
+            raise LfidError(f"lfid evaluate scores one split of a fold: --split train, dev or "
+                            f"test, not {args.split!r}.")
         fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
         split = fold.split(args.split)
+        # The same selectors as every command; a subset must lie in the split.
+        narrowed = args.task_ids or args.templates or args.tasks_per_template
         config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
                             candidates=args.candidates,
-                            tasks=_subset(split, args.tasks_per_template),
+                            tasks=tuple(_select_tasks(args, cache_dir, pool)) if narrowed else None,
                             shard=parse_shard(args.shard))
         scorer = _make_scorer(args, cache_dir, fold, config.tasks or split)
         index, count = config.shard
@@ -429,14 +434,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="score with a trained model: a run folder from `lfid train`")
     evaluate.add_argument("--status-cache", type=Path, default=None,
                           help="status cache root for mem (default: $LFID_HOME/cache/status)")
-    evaluate.add_argument("--eval-setup", default="ball_within_template",
-                          choices=("ball_within_template", "ball_cross_template"))
-    evaluate.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
-    evaluate.add_argument("--split", default="test", choices=("train", "dev", "test"))
+    _add_task_args(evaluate, default_split="test")
     evaluate.add_argument("--candidates", type=_positive_int, default=10_000,
                           help="first K standard actions scored per task (default 10000)")
-    evaluate.add_argument("--tasks-per-template", type=_positive_int, default=None,
-                          help="evaluate only the first N tasks of each template (CPU scale)")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of random-shuffled")
     evaluate.add_argument("--shard", default=None,
                           help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
