@@ -108,3 +108,55 @@ def test_cache_errors_are_clear(tmp_path, cache_tasks):
     manifest.write_text(manifest.read_text().replace('"action_sha256": "', '"action_sha256": "0'))
     with pytest.raises(LfidError, match="another action_sha256"):
         StatusCache(tmp_path, 10)
+
+
+class CountingPool:
+    """The real pool, counting the status simulations asked of it."""
+
+    def __init__(self, pool):
+        self.pool, self.simulated = pool, 0
+
+    def statuses(self, task_ids, actions):
+        self.simulated += len(task_ids)
+        return self.pool.statuses(task_ids, actions)
+
+    def __getattr__(self, name):
+        return getattr(self.pool, name)
+
+
+def test_a_smaller_cache_takes_the_prefix_of_a_larger_one(pool, tmp_path, cache_tasks):
+    """No action is simulated twice: the first 100 statuses of a 300-action
+    cache are the 100-action cache (the standard list's prefix property)."""
+    tasks = cache_tasks[:2]
+    build_status_cache(StatusCache(tmp_path, 300, create=True), tasks, pool, progress=False,
+                       use_official=False)
+    counting = CountingPool(pool)
+    small = StatusCache(tmp_path, 100, create=True)
+    record = build_status_cache(small, tasks + cache_tasks[2:3], counting, progress=False,
+                                use_official=False)
+    assert counting.simulated == 100  # only the task the larger cache lacks
+    assert record["simulated"] == [cache_tasks[2]]
+    assert "2 tasks from the prefix of actions-300" in record["source"]
+    for task in tasks + cache_tasks[2:3]:
+        np.testing.assert_array_equal(small.statuses(task),
+                                      pool.statuses([task] * 100, standard_actions(100)))
+
+
+def test_a_build_that_will_not_fit_stops_before_it_starts(pool, cache_dir, tmp_path, cache_tasks,
+                                                          monkeypatch):
+    import shutil
+    from collections import namedtuple
+
+    from lfid.data.build import DataConfig, build_dataset
+
+    cache = StatusCache(tmp_path / "status", 200, create=True)
+    build_status_cache(cache, cache_tasks[:2], pool, progress=False, use_official=False)
+    Usage = namedtuple("Usage", "total used free")
+    monkeypatch.setattr(shutil, "disk_usage", lambda path: Usage(10 ** 9, 10 ** 9 - 100, 100))
+    with pytest.raises(LfidError, match=r"needs .* GiB \(.* bytes\) in .*data but only 0.00 GiB "
+                                        r"\(100 bytes\) are free"):
+        build_dataset(DataConfig(split="train+dev", tasks=tuple(cache_tasks[:2]), num_actions=200),
+                      tmp_path / "data", cache, pool, cache_dir, progress=False)
+    assert not list((tmp_path / "data").glob("shard-*"))
+    with pytest.raises(LfidError, match="The status cache of 1 tasks x 200 actions needs"):
+        build_status_cache(cache, cache_tasks[2:3], pool, progress=False)

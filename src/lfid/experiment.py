@@ -333,7 +333,7 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     missing = cache.missing(selected) if cache is not None else list(selected)
     if missing and ctx.will("build the status cache", f"{len(missing)} {split} tasks x "
                             f"{config.num_actions} actions ({len(missing) * config.num_actions:,} "
-                            f"simulations unless phyre's own cache is on disk)"):
+                            f"simulations unless a larger cache or phyre's own holds them)"):
         build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
     if ctx.will("build data", folder.name):
         build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)

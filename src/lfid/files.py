@@ -5,6 +5,7 @@ from __future__ import annotations
 import hashlib
 import json
 import os
+import shutil
 import tempfile
 from pathlib import Path
 from typing import Optional
@@ -39,3 +40,23 @@ def sha256_file(path: Path) -> str:
         for block in iter(lambda: stream.read(1 << 20), b""):
             digest.update(block)
     return digest.hexdigest()
+
+
+def gib(size: float) -> str:
+    return f"{size / 2 ** 30:.2f} GiB"
+
+
+def check_free_space(folder: Path, needed: int, what: str) -> None:
+    """Stop before a build that will not fit: one sentence with the bytes
+    needed, the bytes free and the folder."""
+    from lfid.errors import LfidError
+
+    folder = Path(folder)
+    probe = folder
+    while not probe.exists() and probe != probe.parent:
+        probe = probe.parent
+    free = shutil.disk_usage(probe).free
+    if needed > free:
+        raise LfidError(f"{what} needs {gib(needed)} ({needed:,} bytes) in {folder} but only "
+                        f"{gib(free)} ({free:,} bytes) are free there; free space or choose "
+                        f"another folder.")

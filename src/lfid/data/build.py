@@ -40,7 +40,7 @@ from lfid.progress import progress_bar
 
 from lfid.data.cache import StatusCache
 from lfid.errors import LfidError
-from lfid.files import read_json, sha256_file, write_json_atomic
+from lfid.files import check_free_space, read_json, sha256_file, write_json_atomic
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import check_eval_setup, group_by_template, split_tasks
 from lfid.version import code_version
@@ -158,6 +158,10 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
     index, count = shard
     todo = [k for k in range(len(groups))
             if k % count == index and not (out_dir / _shard_name(k) / "meta.json").exists()]
+    # The exact sample count is known from the statuses: check the disk first.
+    needed = sum(len(choose_actions(status_cache.statuses(t), config, t))
+                 for k in todo for t in groups[k]) * config.frames * config.resolution ** 2
+    check_free_space(out_dir, needed, f"The dataset {out_dir.name} (its missing shards)")
     for k in todo:  # what a build killed while writing shard k left behind
         for stale in out_dir.glob(f"{_shard_name(k)}.tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)

@@ -31,7 +31,7 @@ import numpy as np
 from lfid.progress import progress_bar
 
 from lfid.errors import LfidError
-from lfid.files import read_json, write_json_atomic
+from lfid.files import check_free_space, read_json, write_json_atomic
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import group_by_template, standard_actions
 
@@ -149,20 +149,58 @@ def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simula
     started = time.perf_counter()
     record = {"shard": [index, count], "tasks": mine, "built": todo, "source": "simulated",
               "phyre": pool.versions()["phyre"]}
+    if todo:  # int8 statuses plus the .npy header, per task
+        check_free_space(cache.folder, len(todo) * (cache.num_actions + 128),
+                         f"The status cache of {len(todo)} tasks x {cache.num_actions} actions")
+    remaining, reused = _copy_prefixes(cache, todo)
+    sources = [f"{n} tasks from the prefix of actions-{size}" for size, n in sorted(reused.items())]
+    simulated = []
     official = official_cache_folder()
-    if todo and use_official and (official / OFFICIAL_FILE).exists():
-        _copy_official(cache, todo, pool, official, verify_sample)
-        record["source"] = f"phyre's cache at {official}, {verify_sample} statuses verified"
-    elif todo:
-        _simulate(cache, todo, pool, progress)
+    if remaining and use_official and (official / OFFICIAL_FILE).exists():
+        _copy_official(cache, remaining, pool, official, verify_sample)
+        sources.append(f"phyre's cache at {official}, {verify_sample} statuses verified")
+    elif remaining:
+        _simulate(cache, remaining, pool, progress)
+        simulated = remaining
+        sources.append("simulated")
+    record["source"] = "; ".join(sources) if sources else "simulated"
+    record["simulated"] = simulated
     record["seconds"] = round(time.perf_counter() - started, 2)
     record["simulations_per_second"] = (
-        round(len(todo) * cache.num_actions / record["seconds"], 1)
-        if todo and record["source"] == "simulated" and record["seconds"] > 0 else None)
+        round(len(simulated) * cache.num_actions / record["seconds"], 1)
+        if simulated and record["seconds"] > 0 else None)
     stamp = time.strftime("%Y%m%d-%H%M%S")
     write_json_atomic(cache.folder / "builds" / f"{stamp}-shard-{index}-of-{count}.json", record,
                       indent=1)
     return record
+
+
+def _copy_prefixes(cache: StatusCache, todo: list) -> tuple:
+    """Take each task's statuses from a cache of more actions beside this one
+    where it has the task: any prefix of the standard list is the same list,
+    so the first N of its statuses are this cache's (no action is simulated
+    twice, e.g. the test split's 10k candidates from a 100k cache). Returns
+    (the tasks still to do, {larger cache's N: tasks taken from it})."""
+    larger = []
+    for folder in sorted(cache.folder.parent.glob("actions-*")):
+        try:
+            size = int(folder.name.split("-", 1)[1])
+        except ValueError:
+            continue
+        if size > cache.num_actions:
+            try:
+                larger.append(StatusCache(cache.folder.parent, size))
+            except LfidError:  # not a cache, or one made otherwise: not a source
+                continue
+    remaining, reused = [], {}
+    for task_id in todo:
+        source = next((c for c in larger if c.has(task_id)), None)
+        if source is None:
+            remaining.append(task_id)
+            continue
+        cache.write(task_id, source.statuses(task_id)[:cache.num_actions])
+        reused[source.num_actions] = reused.get(source.num_actions, 0) + 1
+    return remaining, reused
 
 
 def _simulate(cache: StatusCache, todo: list, pool: SimulatorPool, progress: bool) -> None:
