@@ -131,26 +131,28 @@ def test_corrupt_or_truncated_shards_are_named(pool, cache_dir, status_cache, da
 
 def test_thin_objects_survive_downsampling(pool, fold0):
     """Every connected object of a real scene (25 templates, with the smallest
-    ball the action space allows) keeps at least one pixel at 64 px."""
+    ball the action space allows) keeps at least one pixel at 64 px and at
+    the paper's 224 px (blocks of 1-2 px in a fixed 8 -> 7 pattern)."""
+    from lfid.sim.frames import block_starts
+
     tasks = [next(t for t in fold0.train if t.startswith(f"{k:05d}")) for k in range(25)]
     smallest_balls = np.array([[0.3, 0.9, 0.0], [0.7, 0.8, 0.0], [0.5, 0.95, 0.0]], np.float32)
     first = pool.first_frames([t for t in tasks for _ in smallest_balls],
                               np.tile(smallest_balls, (len(tasks), 1)))
     frames = np.concatenate([pool.initial_scenes(tasks), first.frames[first.valid]])
     assert (first.frames[first.valid] == 1).sum(axis=(1, 2)).min() <= 16, "tiny balls included"
-    small = downsample(frames, 64)
-    lost = 0
-    for frame, low in zip(frames, small):
-        for colour in range(1, 7):
-            labels, count = ndimage.label(frame == colour)
-            for component in range(1, count + 1):
-                rows, cols = np.nonzero(labels == component)
-                if not (low[rows // 4, cols // 4] == colour).any():
-                    lost += 1
-    assert lost == 0
-    # 224 px: the paper's resolution, blocks of 1-2 px, same guarantee for colours.
-    for frame in frames[:10]:
-        assert set(np.unique(downsample(frame, 224))) == set(np.unique(frame))
+    for size in (64, 224):
+        block_of = np.searchsorted(block_starts(256, size), np.arange(256), side="right") - 1
+        small = downsample(frames, size)
+        lost = 0
+        for frame, low in zip(frames, small):
+            for colour in range(1, 7):
+                labels, count = ndimage.label(frame == colour)
+                for component in range(1, count + 1):
+                    rows, cols = np.nonzero(labels == component)
+                    if not (low[block_of[rows], block_of[cols]] == colour).any():
+                        lost += 1
+        assert lost == 0, f"{lost} objects lost at {size} px"
 
 
 def test_palette_is_phyres(phyre_direct):
@@ -198,7 +200,7 @@ def test_sample_grid_png(native, tmp_path):
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000
 
 
-@pytest.mark.parametrize("size", [64, 100, 224])
+@pytest.mark.parametrize("size", [64, 100, 160, 224])
 def test_downsample_picks_the_highest_priority_colour_of_each_block(size):
     from lfid.sim.frames import PRIORITY, block_starts
 

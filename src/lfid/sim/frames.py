@@ -43,10 +43,43 @@ def block_starts(source, size):
     return np.floor(np.arange(size) * source / size).astype(np.intp)
 
 
+def _or_periodic(bits, size, axis, period_in, period_out):
+    """``_or_blocks`` where the blocks repeat every ``period_in`` input pixels
+    (``period_out`` blocks each), e.g. 256 -> 224 is 32 groups of 8 -> 7: a
+    few slice-wise ORs over a reshaped view instead of ``reduceat`` (which
+    walks the blocks one by one), with the very same blocks."""
+    source = bits.shape[axis]
+    groups = source // period_in
+    starts = list(block_starts(period_in, period_out)) + [period_in]
+    if axis == -1:
+        view = bits.reshape(bits.shape[:-1] + (groups, period_in))
+        pick = lambda j: view[..., j]  # noqa: E731
+        out = np.empty(bits.shape[:-1] + (groups, period_out), bits.dtype)
+        put = lambda j: out[..., j]  # noqa: E731
+    else:
+        view = bits.reshape(bits.shape[:-2] + (groups, period_in, bits.shape[-1]))
+        pick = lambda j: view[..., j, :]  # noqa: E731
+        out = np.empty(bits.shape[:-2] + (groups, period_out, bits.shape[-1]), bits.dtype)
+        put = lambda j: out[..., j, :]  # noqa: E731
+    for j in range(period_out):
+        target = put(j)
+        np.copyto(target, pick(starts[j]))
+        for i in range(starts[j] + 1, starts[j + 1]):
+            target |= pick(i)
+    if axis == -1:
+        return out.reshape(bits.shape[:-1] + (size,))
+    return out.reshape(bits.shape[:-2] + (size, bits.shape[-1]))
+
+
 def _or_blocks(bits, size, axis):
     """Bitwise OR over blocks of ``axis`` (-2 or -1), ``size`` blocks."""
     source = bits.shape[axis]
     if source % size:
+        common = int(np.gcd(source, size))
+        period_in, period_out = source // common, size // common
+        # The block starts floor(i * source / size) repeat with this period.
+        if period_in <= 16:
+            return _or_periodic(bits, size, axis, period_in, period_out)
         return np.bitwise_or.reduceat(bits, block_starts(source, size), axis=axis)
     k = source // size
     if axis == -1:
