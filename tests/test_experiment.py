@@ -124,6 +124,29 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
     assert "preset `cpu`" in text and "4 train tasks" in text and "2 test tasks x 60" in text
 
 
+def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir):
+    """The tiny experiment planned from scratch: status caches of 4 train +
+    dev tasks x 200 actions and 2 test tasks x 60 (the candidates), datasets
+    at their per-task caps, and evaluations of 2 tasks x 60 candidates."""
+    experiment = experiment_from_dict(TINY, "tiny.yaml")
+    lines = []
+    _, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "home", cache_dir, pool,
+                               log=lines.append, progress=False, dry_run=True,
+                               status_root=tmp_path / "status")
+    rows = {line.split("  ")[1].strip(): line.split()[-5:] for line in lines
+            if line.startswith("  ") and line.split()[-1].replace(".", "").isdigit()}
+    number = lambda text: int(text.replace(",", ""))  # noqa: E731
+    cache, data, evaluation, total = (rows[k] for k in (
+        "build the status cache", "build data", "evaluate", "total"))
+    assert number(cache[0]) == 4 * 200 + 2 * 60
+    assert number(data[2]) == 4 * (20 + 20) + 2 * (4 + 4)  # the cpu caps; the test set's 4 + 4
+    assert float(data[3]) == pytest.approx(176 * 8 * 64 ** 2 / 2 ** 30, abs=0.005)
+    # RAND: at most 100 attempts per task; the ViT: the same plus a render per candidate.
+    assert (number(evaluation[0]), number(evaluation[1])) == (2 * 100 * 2, 2 * 60)
+    assert number(total[0]) == 920 + 176 + 400
+    assert not (tmp_path / "home").exists() and not (tmp_path / "status").exists()
+
+
 def test_cross_template_training_sees_every_training_template(pool, cache_dir):
     """phyre's cross-template dev split is 4 whole templates: training on
     train alone would see 16 of the 20; the runner trains on train + dev."""

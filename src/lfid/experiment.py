@@ -27,11 +27,12 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Optional
 
-from lfid.data.build import build_dataset, preset as data_preset
+from lfid.data.build import build_dataset, choose_actions, preset as data_preset
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.errors import LfidError
-from lfid.evaluate import (NEEDS_FIRST_FRAMES, RESULTS_NAME, EvalConfig, RandomScorer,
-                           ShuffledRandomScorer, evaluate)
+from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, RESULTS_NAME, EvalConfig,
+                           RandomScorer, ShuffledRandomScorer, evaluate)
+from lfid.metrics import MAX_ATTEMPTS
 from lfid.files import read_json, write_json_atomic
 from lfid.report.published import PUBLISHED
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, group_by_template,
@@ -279,6 +280,18 @@ def spread_over_templates(task_ids, total: Optional[int],
     return first_per_template(task_ids, count, chosen)
 
 
+@dataclass(frozen=True)
+class Cost:
+    """What one stage spends: full simulations (statuses, rollouts), one-step
+    first-frame renders, samples written or read, bytes on disk. Upper bounds
+    where the statuses are not known yet (a dataset's samples)."""
+
+    simulations: int = 0
+    renders: int = 0
+    samples: int = 0
+    bytes: int = 0
+
+
 @dataclass
 class Context:
     """What every stage of one experiment run uses."""
@@ -294,12 +307,16 @@ class Context:
     pretrained: dict = field(default_factory=dict)  # model family -> weights source
     compile: bool = False   # torch.compile every trained cell
     stages_run: list = field(default_factory=list)  # what this run computed (not reused)
+    costs: dict = field(default_factory=dict)  # (stage, name) -> its planned Cost
 
-    def will(self, stage: str, name: str) -> bool:
-        """Record a stage about to run; False in a dry run (skip the work)."""
+    def will(self, stage: str, name: str, cost: Optional["Cost"] = None) -> bool:
+        """Record a stage about to run (with what it costs, for a dry run's
+        plan); False in a dry run (skip the work)."""
         if self.dry_run and (stage, name) in self.stages_run:
             return False  # planned already (two cells share one dataset)
         self.stages_run.append((stage, name))
+        if cost is not None:
+            self.costs[(stage, name)] = cost
         if self.dry_run:
             self.log(f"  would {stage}: {name}")
         else:
@@ -333,9 +350,20 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     missing = cache.missing(selected) if cache is not None else list(selected)
     if missing and ctx.will("build the status cache", f"{len(missing)} {split} tasks x "
                             f"{config.num_actions} actions ({len(missing) * config.num_actions:,} "
-                            f"simulations unless a larger cache or phyre's own holds them)"):
+                            f"simulations unless a larger cache or phyre's own holds them)",
+                            Cost(simulations=len(missing) * config.num_actions,
+                                 bytes=len(missing) * (config.num_actions + 128))):
         build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
-    if ctx.will("build data", folder.name):
+    if ctx.dry_run:  # exact where the statuses are cached, else the per-task caps
+        samples = sum(len(choose_actions(cache.statuses(t), config, t))
+                      if cache is not None and cache.has(t)
+                      else config.positives + config.negatives for t in selected)
+        cost = Cost(simulations=samples if config.frames > 1 else 0,
+                    renders=samples if config.frames == 1 else 0, samples=samples,
+                    bytes=samples * config.frames * config.resolution ** 2)
+    else:
+        cost = None
+    if ctx.will("build data", folder.name, cost):
         build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)
     return folder
 
@@ -389,12 +417,25 @@ def _evaluate(ctx: Context, cell: Cell, scorer, eval_setup: str, fold: int,
     folder = ctx.store / "eval" / f"{kind}-{SHORT[eval_setup]}{fold}-{config.fingerprint(scorer)}"
     results = read_json(folder / RESULTS_NAME)
     if results is None:
-        if not ctx.will("evaluate", folder.name):
+        if not ctx.will("evaluate", folder.name, _evaluation_cost(ctx, scorer.needs, eval_setup,
+                                                                 fold, tasks)):
             return {"folder": str(folder)}
         results = evaluate(scorer, config, ctx.pool, ctx.cache_dir, folder, progress=ctx.progress)
     return {"folder": str(folder), **{k: results[k] for k in (
         "auccess", "num_tasks", "solved", "candidates", "simulations_per_task", "seconds",
         "per_template")}}
+
+
+def _evaluation_cost(ctx: Context, needs: str, eval_setup: str, fold: int,
+                     tasks: Optional[tuple]) -> Cost:
+    """At most 100 simulated attempts per task, plus what scoring needs: a
+    first-frame render or a full rollout of every candidate."""
+    count = len(tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).test)
+    scored = count * ctx.scale.candidates
+    if needs == NEEDS_ROLLOUTS:  # the rollouts reveal every status: no attempt is simulated again
+        return Cost(simulations=scored)
+    return Cost(simulations=count * MAX_ATTEMPTS, renders=scored if needs == NEEDS_FIRST_FRAMES
+                else 0)
 
 
 def _heatmaps(ctx: Context, scorer, test_tasks: tuple, eval_setup: str) -> Optional[str]:
@@ -434,8 +475,11 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     run = _run(ctx, cell, config, eval_setup, fold)
     record.update(run=str(run), train_data=str(train_data))
     if ctx.dry_run and not (run / "summary.json").exists():
-        if cell.evaluate:
-            ctx.will("evaluate", f"{run.name} once trained")
+        if cell.evaluate:  # what its scorer will need, from the cell alone
+            needs = NEEDS_ROLLOUTS if cell.input == "clip" and cell.model != "ad" \
+                else NEEDS_FIRST_FRAMES
+            ctx.will("evaluate", f"{run.name} once trained",
+                     _evaluation_cost(ctx, needs, eval_setup, fold, test_tasks))
         return record
     summary = read_json(run / "summary.json")
     manifest = read_json(train_data / "manifest.json")
@@ -503,6 +547,47 @@ def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tup
     return trained
 
 
+def measure_rates(pool, pairs: int = 256) -> tuple:
+    """(status simulations/s, first-frame renders/s) per simulator process of
+    this pool, timed on standard actions of one task after a warm-up."""
+    from lfid.tasks import standard_actions
+
+    task = ["00000:000"] * pairs
+    actions = standard_actions(pairs)
+    pool.statuses(task[:8], actions[:8])  # loads the task in every worker
+    rates = []
+    for run in (lambda: pool.statuses(task, actions), lambda: pool.first_frames(task, actions)):
+        started = time.perf_counter()
+        run()
+        rates.append(pairs / (time.perf_counter() - started) / pool.num_workers)
+    return tuple(rates)
+
+
+def plan_lines(costs: dict, rates: tuple) -> list:
+    """A dry run's plan: per stage and in total, simulations, renders,
+    samples, GiB on disk and CPU-hours at the measured per-core rates."""
+    simulate_rate, render_rate = rates
+    by_stage: dict = {}
+    for (stage, _), cost in costs.items():
+        total = by_stage.setdefault(stage, [0, 0, 0, 0])
+        for i, value in enumerate((cost.simulations, cost.renders, cost.samples, cost.bytes)):
+            total[i] += value
+    lines = [f"plan: on this machine's measured rates per core, {simulate_rate:.0f} "
+             f"simulations/s and {render_rate:.0f} first-frame renders/s; samples are upper bounds "
+             f"where the statuses are not cached yet; training is not included (GPU work)",
+             f"  {'stage':24} {'simulations':>14} {'renders':>14} {'samples':>12} {'GiB':>9} "
+             f"{'CPU-hours':>10}"]
+    order = ("build the status cache", "build data", "evaluate")
+    by_stage = dict(sorted(by_stage.items(),
+                           key=lambda kv: order.index(kv[0]) if kv[0] in order else len(order)))
+    by_stage["total"] = [sum(values) for values in zip(*by_stage.values())]
+    for stage, (sims, renders, samples, size) in by_stage.items():
+        hours = (sims / simulate_rate + renders / render_rate) / 3600
+        lines.append(f"  {stage:24} {sims:>14,} {renders:>14,} {samples:>12,} "
+                     f"{size / 2 ** 30:>9.2f} {hours:>10.2f}")
+    return lines
+
+
 def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = None) -> tuple:
     """The folds named on the command line, else the scale's (paper: 0-9),
     else the experiment file's (the CPU default)."""
@@ -565,6 +650,9 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                 if not dry_run:
                     records[(cell.id, eval_setup, fold)] = record
                     write_json_atomic(path, _record(experiment, scale, records), indent=1)
+    if dry_run and ctx.costs:
+        for line in plan_lines(ctx.costs, measure_rates(pool)):
+            log(line)
     verb = "would run" if dry_run else "run"
     log(f"{experiment.name}: {len(ctx.stages_run)} stages {verb}, the rest reused, "
         f"{time.perf_counter() - started:.0f} s")
