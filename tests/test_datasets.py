@@ -9,7 +9,7 @@ from scipy import ndimage
 
 from lfid.data.build import DataConfig, balance_table, build_dataset, choose_actions, pad_rollout
 from lfid.data.cache import StatusCache, build_status_cache
-from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch
+from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch, frames_to_tensor
 from lfid.sim.frames import PALETTE, downsample
 from lfid.data.show import write_sample_grid
 from lfid.errors import LfidError
@@ -212,3 +212,29 @@ def test_downsample_picks_the_highest_priority_colour_of_each_block(size):
             present = set(np.unique(frame[edges[i]:edges[i + 1], edges[j]:edges[j + 1]]).tolist())
             expected[i, j] = next(c for c in PRIORITY if c in present)
     np.testing.assert_array_equal(downsample(frame.astype(np.uint8), size), expected)
+
+
+def test_the_device_palette_lookup_equals_the_numpy_one(native):
+    from lfid.data.loader import gather_rgb, palette_on
+
+    data = PhyreSamples(native, mode="clip", num_frames=4)
+    frames, _ = data.index_batch(list(range(min(16, len(data)))))
+    torch.testing.assert_close(gather_rgb(torch.from_numpy(frames), palette_on(torch.device("cpu"))),
+                               frames_to_tensor(frames), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("mode", ["image", "clip"])
+def test_loader_workers_deliver_the_same_batches(native, mode):
+    """uint8 batches from 2 DataLoader processes, mirrored there, equal the
+    dataset's own float batches, in order."""
+    from lfid.data.loader import device_batches
+
+    data = PhyreSamples(native, mode=mode, num_frames=4 if mode == "clip" else 1, augment=True,
+                        seed=3)
+    batches = [np.arange(s, min(s + 8, len(data))) for s in range(0, len(data), 8)][:5]
+    for workers in (0, 2):
+        got = list(device_batches(data, batches, torch.device("cpu"), workers))
+        assert len(got) == len(batches)
+        for (x, y), rows in zip(got, batches):
+            want_x, want_y = data.__getitems__(rows)
+            assert torch.equal(x, want_x) and torch.equal(y, want_y)

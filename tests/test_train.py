@@ -356,3 +356,12 @@ def test_an_image_classifier_learns_a_few_real_samples(tiny_data, name):
         optimizer.step()
         losses.append(loss.item())
     assert losses[0] > 0.5 and losses[-1] < 0.05, (losses[0], losses[-1])
+
+
+def test_loader_workers_do_not_change_what_a_run_learns(tiny_data, tmp_path):
+    config = _config(tiny_data, max_steps=4, augment=True)
+    train(config, tmp_path / "thread", progress=False)
+    train(config, tmp_path / "workers", progress=False, loader_workers=2)
+    a = load_checkpoint(tmp_path / "thread" / "checkpoints" / "last.pt")["model"]
+    b = load_checkpoint(tmp_path / "workers" / "checkpoints" / "last.pt")["model"]
+    assert all(torch.equal(a[k], b[k]) for k in a)

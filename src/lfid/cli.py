@@ -336,7 +336,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         balanced=not args.no_balanced, compile=args.compile,
         tensorboard=args.tensorboard, **fields)
     out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.preset}"
-    summary = train(config, out, resume=args.resume, progress=not args.quiet)
+    summary = train(config, out, resume=args.resume, progress=not args.quiet,
+                    loader_workers=args.loader_workers)
     state = "interrupted; run the same command to resume" if summary["interrupted"] else "done"
     print(f"{state}: {summary['steps']}/{summary['total_steps']} steps in {summary['seconds']} s "
           f"on {summary['device']}; run: {out}")
@@ -543,6 +544,9 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--log-every", type=_positive_int, default=None)
     train_cmd.add_argument("--checkpoint-every", type=_positive_int, default=None)
     train_cmd.add_argument("--tensorboard", action="store_true")
+    train_cmd.add_argument("--loader-workers", type=int, default=0, metavar="N",
+                           help="DataLoader processes that read the batches (default 0: one "
+                                "background thread); the batches do not depend on it")
     train_cmd.add_argument("--resume", default="auto", choices=("auto", "never"))
     train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")

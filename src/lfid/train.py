@@ -35,7 +35,6 @@ import os
 import random
 import signal
 import time
-from concurrent.futures import ThreadPoolExecutor
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
@@ -50,6 +49,7 @@ from lfid.progress import progress_bar
 from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
                               rng_states, save_checkpoint)
 from lfid.data.dataset import BalancedSampler, PhyreSamples
+from lfid.data.loader import device_batches, prefetched  # noqa: F401  (prefetched: benchmarks)
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
 from lfid.models import build_model, rebuild
@@ -229,22 +229,6 @@ def _epoch_batches(sampler, epoch: int, batch_size: int, dist_info: _Distributed
     return epoch_batches(sampler.epoch_indices(), batch_size, dist_info.rank, dist_info.world_size)
 
 
-def prefetched(loads):
-    """Yield ``load()`` for each of ``loads`` in order, the next one already
-    running in a background thread while the caller trains on the current
-    one (numpy and torch release the GIL while they copy)."""
-    loads = list(loads)
-    if not loads:
-        return
-    with ThreadPoolExecutor(max_workers=1) as executor:
-        pending = executor.submit(loads[0])
-        for load in loads[1:]:
-            ready = pending.result()
-            pending = executor.submit(load)
-            yield ready
-        yield pending.result()
-
-
 def load_model(path: Path, device: str = "cpu") -> tuple:
     """(model in eval mode, TrainConfig) from a run folder or checkpoint file,
     with no command line: the checkpoint holds the construction config."""
@@ -387,13 +371,16 @@ class _StopRequest:
 
 
 def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bool = True,
-          stop_after_steps: Optional[int] = None) -> dict:
+          stop_after_steps: Optional[int] = None, loader_workers: int = 0) -> dict:
     """Train; returns the summary (also written to summary.json).
 
     resume: "auto" (continue from the run's checkpoint if there is one) or
         "never" (refuse a folder that already holds a checkpoint).
     stop_after_steps: behave as if interrupted after this many steps (what a
         SIGINT does at a step boundary); for tests of resuming.
+    loader_workers: DataLoader worker processes that read and mirror the
+        batches (0: one background thread). Not part of the run's identity:
+        the batches are the same however many there are.
     """
     out_dir = Path(out_dir)
     device = pick_device()
@@ -500,8 +487,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
             epoch, skip = divmod(step, steps_per_epoch)
             train_data.set_epoch(epoch)
             batches = _epoch_batches(sampler, epoch, config.batch_size, dist_info)[skip:]
-            for x, y in prefetched(lambda b=b: train_data.__getitems__(b) for b in batches):
-                x, y = x.to(device, non_blocking=True), y.to(device, non_blocking=True)
+            for x, y in device_batches(train_data, batches, device, loader_workers):
                 optimizer.zero_grad(set_to_none=True)
                 out = accumulate_gradients(forward_model, x, y, step / total_steps,
                                            config.micro_batch)

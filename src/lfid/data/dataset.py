@@ -132,15 +132,21 @@ class PhyreSamples(Dataset):
             out[rows[order]] = self._frames[shard][local[order], :self.num_frames]
         return out
 
-    def __getitems__(self, indices: Sequence[int]) -> tuple:
-        frames = self.colour_frames(indices)                 # uint8 (B, T, R, R)
+    def index_batch(self, indices: Sequence[int]) -> tuple:
+        """(uint8 colour indices (B, T, R, R), mirrored where augmentation
+        draws it; float32 labels (B,)): what the loader ships to the device."""
+        frames = self.colour_frames(indices)
         if self.augment:
             flips = self._flips(indices).numpy()
             frames[flips] = frames[flips][..., ::-1]
+        return frames, self.labels[np.asarray(indices, dtype=np.int64)]
+
+    def __getitems__(self, indices: Sequence[int]) -> tuple:
+        frames, labels = self.index_batch(indices)
         x = frames_to_tensor(frames)                         # (B, T, 3, R, R)
         if self.mode == "image":
             x = x[:, 0]
-        return x, torch.from_numpy(self.labels[np.asarray(indices, dtype=np.int64)])
+        return x, torch.from_numpy(labels)
 
     def __getitem__(self, index: int) -> tuple:
         x, y = self.__getitems__([index])
