@@ -181,6 +181,16 @@ def test_ctrl_c_exits_130(sim_venv, tmp_path, eval_home):
     victim = subprocess.Popen(_evaluate_command(out), env=_env(sim_venv, eval_home),
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     assert _wait_for(lambda: (out / "progress.jsonl").exists())
-    victim.send_signal(signal.SIGINT)
-    _, err = victim.communicate(timeout=120)
-    assert victim.returncode == 130 and "lfid: interrupted" in err
+    # Ctrl-C, pressed again if it has not stopped within 3 s: a KeyboardInterrupt
+    # that lands inside a finaliser (__del__) is reported and dropped by Python.
+    for _ in range(5):
+        victim.send_signal(signal.SIGINT)
+        try:
+            _, err = victim.communicate(timeout=3)
+            break
+        except subprocess.TimeoutExpired:
+            continue
+    else:
+        _, err = victim.communicate(timeout=120)
+    assert victim.returncode == 130 and "lfid: interrupted" in err, err[-1000:]
+    assert not (out / "results.json").exists()
