@@ -215,7 +215,7 @@ def test_a_micro_batched_checkpointed_run_trains(tiny_data, tmp_path):
         _config(tiny_data, micro_batch=32)
 
 
-def test_recipes_clip_gradients_only_on_cpu(tiny_data):
+def test_recipes_clip_gradients_only_on_cpu():
     from lfid.train import preset_config
 
     paper = preset_config("paper", train_data="d")

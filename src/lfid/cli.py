@@ -320,14 +320,13 @@ def cmd_train(args: argparse.Namespace) -> None:
     fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
                                 ("batch_size", args.batch_size), ("lr", args.lr),
                                 ("lr_min", args.lr_min), ("seed", args.seed),
-                                ("precision", args.precision),
-                                ("grad_clip", None if args.grad_clip == "none" else args.grad_clip),
-                                ("micro_batch", args.micro_batch),
+                                ("precision", args.precision), ("micro_batch", args.micro_batch),
                                 ("grad_checkpointing", args.grad_checkpointing),
                                 ("log_every", args.log_every),
                                 ("checkpoint_every", args.checkpoint_every),
-                                ("augment", args.augment)) if v is not None
-              or (k == "grad_clip" and args.grad_clip == "none")}
+                                ("augment", args.augment)) if v is not None}
+    if args.grad_clip is not None:  # a number, or "none": no clipping
+        fields["grad_clip"] = None if args.grad_clip == "none" else args.grad_clip
     config = preset_config(
         args.preset, train_data=str(args.train_data),
         dev_data=str(args.dev_data) if args.dev_data else None,

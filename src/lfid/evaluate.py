@@ -350,7 +350,7 @@ def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: Si
                 settle(task_id, state)
 
 
-def _header(line: str) -> Optional[dict]:
+def _json_object(line: str) -> Optional[dict]:
     try:
         header = json.loads(line)
     except ValueError:
@@ -367,7 +367,7 @@ def _read_progress(path: Path, fingerprint: str) -> dict:
     if not path.exists():
         return {}
     lines = path.read_text().split("\n")
-    header = _header(lines[0])
+    header = _json_object(lines[0])
     if header is None and len(lines) == 1:  # killed while writing the header itself
         path.unlink()
         return {}
@@ -377,7 +377,7 @@ def _read_progress(path: Path, fingerprint: str) -> dict:
     done, kept = {}, [lines[0]]
     # The last element is what follows the final newline: '' for a whole file.
     for line in lines[1:-1]:
-        row = _header(line)
+        row = _json_object(line)
         if row is None or "task" not in row:
             break  # a cut line (only the last can be): that task is redone
         done[row["task"]] = row

@@ -496,6 +496,15 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     return record
 
 
+def fold_tasks(ctx: Context, eval_setup: str, fold: int) -> tuple:
+    """(train + dev tasks, test tasks) of a setup and fold at the context's
+    scale (each None where the scale takes the whole split)."""
+    split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
+    scale = ctx.scale
+    return (spread_over_templates(split.split(TRAIN_SPLIT), scale.train_tasks, scale.templates),
+            spread_over_templates(split.test, scale.test_tasks, scale.templates))
+
+
 def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tuple,
                  gpus_per_cell: Optional[int] = None) -> list:
     """Train every missing cell of the experiment as a Ray task, side by side
@@ -524,11 +533,7 @@ def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tup
         futures = []
         for eval_setup in setups:
             for fold in folds:
-                split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
-                train_tasks = spread_over_templates(split.split(TRAIN_SPLIT),
-                                                    ctx.scale.train_tasks, ctx.scale.templates)
-                test_tasks = spread_over_templates(split.test, ctx.scale.test_tasks,
-                                                   ctx.scale.templates)
+                train_tasks, test_tasks = fold_tasks(ctx, eval_setup, fold)
                 for cell in wave:
                     train_data = _data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks)
                     test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
@@ -637,10 +642,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     count = 0
     for eval_setup in setups:
         for fold in folds:
-            split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
-            train_tasks = spread_over_templates(split.split(TRAIN_SPLIT), scale.train_tasks,
-                                                scale.templates)
-            test_tasks = spread_over_templates(split.test, scale.test_tasks, scale.templates)
+            train_tasks, test_tasks = fold_tasks(ctx, eval_setup, fold)
             done = {}
             for cell in experiment.cells:
                 count += 1

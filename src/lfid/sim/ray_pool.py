@@ -27,13 +27,12 @@ import numpy as np
 
 from lfid.errors import LfidError, SimulatorError
 from lfid.paths import default_cache_dir
-from lfid.sim.pool import FirstFrames, PairChecks, Rollouts, _check_resolution, _concat
+from lfid.sim.pool import (MAX_CHUNK, FirstFrames, PairChecks, Rollouts, _check_resolution,
+                           _concat)
 from lfid.phyre_b import SCENE_SIZE
 
-# Pairs per chunk: large enough that Ray's per-call cost (about a millisecond)
-# is small beside the simulation (statuses ~1.4 ms a pair), small enough that
-# every actor gets several chunks of a typical call.
-CHUNK = {"statuses": 256, "first_frames": 128, "rollouts": 24, "initial_scenes": 64}
+# Chunks are the local pool's largest (MAX_CHUNK): Ray's per-call cost (about
+# a millisecond) is small beside them (statuses ~1.4 ms a pair).
 IN_FLIGHT_PER_ACTOR = 2
 
 
@@ -68,7 +67,7 @@ class _SimulatorActor:
     """One CPU of a Ray node: a one-worker local pool in that node's simulator venv."""
 
     def __init__(self, venv: Optional[str], timeout_s: float):
-        self.node = f"{socket.gethostname()} ({_node_ip()}, node {_node_id()[:8]})"
+        self.node = _node_label()
         self.venv = venv
         self.error = None
         try:
@@ -89,22 +88,21 @@ class _SimulatorActor:
         return getattr(self.pool, method)(*args, **kwargs)
 
 
-def _node_id() -> str:
-    try:
-        import ray
+def _node_label() -> str:
+    """'host (ip, node 1a2b3c4d)' of the Ray node this actor runs on."""
+    import ray
 
-        return ray.get_runtime_context().get_node_id()
-    except Exception:  # outside a Ray worker
-        return "?"
+    return (f"{socket.gethostname()} ({ray.util.get_node_ip_address()}, "
+            f"node {ray.get_runtime_context().get_node_id()[:8]})")
 
 
-def _node_ip() -> str:
-    try:
-        import ray
-
-        return ray.util.get_node_ip_address()
-    except Exception:  # outside a Ray worker
-        return "?"
+def _raise_from_task(error, what: str):
+    """A failed actor call as lfid's error: the simulator's own error (raised
+    by the local pool inside the actor) as it is, anything else naming ``what``."""
+    cause = getattr(error, "cause", None)
+    if isinstance(cause, (SimulatorError, LfidError)):
+        raise type(cause)(str(cause)) from None
+    raise SimulatorError(f"A Ray actor failed on {what}: {error}") from None
 
 
 class RaySimulatorPool(PairChecks):
@@ -151,14 +149,13 @@ class RaySimulatorPool(PairChecks):
         if getattr(self, "_closed", True):
             return
         self._closed = True
-        self.close_quietly(self._actors + list(self._starting.values()))
-        self._actors, self._starting = [], {}
+        self.release()
 
     def release(self) -> None:
         """Stop the actors so that their CPUs are free (``lfid experiment
         --ray`` does this before it trains cells as Ray tasks); the next call
         starts them again."""
-        self.close_quietly(self._actors + list(self._starting.values()))
+        self._kill(self._actors + list(self._starting.values()))
         self._actors, self._starting = [], {}
 
     def _ensure_actors(self) -> None:
@@ -181,13 +178,13 @@ class RaySimulatorPool(PairChecks):
     def _check_actors(self, actors: list) -> None:
         for node, error in self._ray.get([a.check.remote() for a in actors]):
             if error is not None:
-                self.close_quietly(actors)
+                self._kill(actors)
                 raise SimulatorError(
                     f"Ray node {node} cannot simulate: {error.rstrip('.')}. Run `make setup` "
                     f"(or `lfid setup`) on that node so that it has the simulator venv, or pass "
                     f"--sim-venv with its path there.")
 
-    def close_quietly(self, actors: list) -> None:
+    def _kill(self, actors: list) -> None:
         for actor in actors:
             try:
                 self._ray.kill(actor)
@@ -254,10 +251,7 @@ class RaySimulatorPool(PairChecks):
                     raise SimulatorError(f"Ray simulator actors died twice on {method!r}.") from None
                 self._retire(actor, {}, deque())
             except self._ray.exceptions.RayTaskError as error:
-                cause = getattr(error, "cause", None)
-                if isinstance(cause, (SimulatorError, LfidError)):
-                    raise type(cause)(str(cause)) from None
-                raise
+                _raise_from_task(error, repr(method))
 
     def _map(self, method: str, task_ids: list, actions: Optional[np.ndarray], **kwargs) -> list:
         """``method`` of the local pool over every pair, in chunks spread over
@@ -270,7 +264,7 @@ class RaySimulatorPool(PairChecks):
         self._ensure_actors()
         ray = self._ray
         n = len(task_ids)
-        size = CHUNK[method]
+        size = MAX_CHUNK[method]
         pending = deque((k, s, min(s + size, n)) for k, s in enumerate(range(0, n, size)))
         results: list = [None] * len(pending)
         failures: dict = {}
@@ -317,11 +311,7 @@ class RaySimulatorPool(PairChecks):
                     self._retire(actor, running, pending)
                     pending.appendleft(chunk)
                 except ray.exceptions.RayTaskError as error:
-                    cause = getattr(error, "cause", None)
-                    if isinstance(cause, (SimulatorError, LfidError)):
-                        raise type(cause)(str(cause)) from None
-                    raise SimulatorError(f"A Ray actor failed while simulating "
-                                         f"{describe(chunk)}: {error}") from None
+                    _raise_from_task(error, describe(chunk))
         except KeyboardInterrupt:
             for ref in running:
                 ray.cancel(ref, force=True)
@@ -337,7 +327,7 @@ class RaySimulatorPool(PairChecks):
                 running.pop(ref)
                 pending.appendleft(chunk)
         self._actors = [a for a in self._actors if a is not actor]
-        self.close_quietly([actor])
+        self._kill([actor])
         fresh = self._start_actor()
         self._starting[fresh.check.remote()] = fresh
 
