@@ -163,6 +163,7 @@ class _Distributed:
     rank: int = 0
     world_size: int = 1
     local_rank: int = 0
+    owns_group: bool = False  # this run made the process group, so it ends it
 
     @property
     def main(self) -> bool:
@@ -175,10 +176,11 @@ def _init_distributed(device: torch.device) -> _Distributed:
         return _Distributed()
     import torch.distributed as dist
 
-    if not dist.is_initialized():
+    owns = not dist.is_initialized()
+    if owns:
         dist.init_process_group(backend="nccl" if device.type == "cuda" else "gloo")
     return _Distributed(dist.get_rank(), dist.get_world_size(),
-                        int(os.environ.get("LOCAL_RANK", "0")))
+                        int(os.environ.get("LOCAL_RANK", "0")), owns)
 
 
 def pick_device() -> torch.device:
@@ -553,6 +555,11 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                "checkpoint": str(last), "test": test_metrics}
     if dist_info.main:
         write_json_atomic(out_dir / "summary.json", summary, indent=1)
+    if dist_info.owns_group:
+        # Every rank leaves together: a rank that exits while another still
+        # talks to it over gloo makes the other abort (seen as a SIGABRT).
+        torch.distributed.barrier()
+        torch.distributed.destroy_process_group()
     return summary
 
 
