@@ -47,7 +47,11 @@ class Scorer(Protocol):
     ``needs`` says what ``score`` is given as ``inputs``: NEEDS_NOTHING (None),
     NEEDS_FIRST_FRAMES (a FirstFrames of the pairs) or NEEDS_ROLLOUTS (a
     Rollouts of the pairs at stride 60). A scorer may also have
-    ``resolution`` (frames arrive downsampled to it) and ``max_frames``.
+    ``resolution`` (frames arrive downsampled to it) and ``max_frames``, or
+    fetch its own inputs with ``fetch(pool, task_ids, candidate_indices,
+    actions)``, which returns an object whose ``known`` (int8 (N,)) holds the
+    statuses its simulations revealed, UNKNOWN elsewhere (exp5's degraded
+    dynamics: rollouts of perturbed actions reveal nothing).
     """
 
     name: str
@@ -269,19 +273,24 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
     by scoring, UNKNOWN elsewhere}), scoring in chunks of pairs."""
     k = len(candidates)
     orders, revealed = {}, {}
+    fetch = getattr(scorer, "fetch", None)
     for task_id in progress_bar(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
         scores = np.empty(k)
         known = np.full(k, UNKNOWN, np.int8)
         for start in range(0, k, chunk):
             indices = np.arange(start, min(start + chunk, k))
             task_ids = [task_id] * len(indices)
-            inputs = fetch_inputs(pool, scorer, task_ids, candidates[indices])
+            if fetch is not None:
+                inputs = fetch(pool, task_ids, indices, candidates[indices])
+            else:
+                inputs = fetch_inputs(pool, scorer, task_ids, candidates[indices])
             chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
             if chunk_scores.shape != (len(indices),):
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
                                 f"{chunk_scores.shape} for {len(indices)} pairs.")
             scores[indices] = chunk_scores
-            known[indices] = _revealed_statuses(scorer.needs, inputs, len(indices))
+            known[indices] = inputs.known if fetch is not None else \
+                _revealed_statuses(scorer.needs, inputs, len(indices))
         orders[task_id] = rank_candidates(scores)
         revealed[task_id] = known
     return orders, revealed

@@ -23,6 +23,8 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+
+import numpy as np
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Optional
@@ -48,7 +50,8 @@ BASELINES = ("random", "random-shuffled")
 # here needs a dev loss (the test losses of Table 3 come from the test split).
 TRAIN_SPLIT = "train+dev"
 SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
-FIGURES = ("frames_curve", "losses")
+FIGURES = ("frames_curve", "losses", "dynamics_ladder")
+REGIMES = ("test", "train")  # exp5: degraded at test only, or in training and test
 RECORD = "record.json"
 
 
@@ -125,6 +128,10 @@ class Cell:
         cell's ``pretrained`` predictor (the serial AD schedule).
     evaluate: False for a cell that has no logit to rank by (PredRNN alone).
     heatmaps: draw P(success | action) maps for the report (image scorers).
+    degrade: exp5's rung of a GD clip cell, {kind, level, regime, seed}
+        (``lfid.degrade.Degradation`` plus regime "test": trained on true
+        clips, the same run as the undegraded cell, tested on degraded ones;
+        "train": trained and tested on degraded clips).
     """
 
     id: str
@@ -140,6 +147,7 @@ class Cell:
     predictor_from: Optional[str] = None
     evaluate: bool = True
     heatmaps: bool = False
+    degrade: Optional[dict] = None
 
     def __post_init__(self):
         if (self.scorer is None) == (self.model is None):
@@ -159,6 +167,27 @@ class Cell:
             bad = sorted(set(overrides) - names)
             if bad:
                 raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a training option.")
+        if self.degrade is not None:
+            self.degradation  # validates kind, level and seed
+            if self.degrade.get("regime") not in REGIMES:
+                raise LfidError(f"Cell {self.id!r}: degrade needs a regime, test or train.")
+            if self.input != "clip" or self.model != "timesformer" or self.num_frames < 2:
+                raise LfidError(f"Cell {self.id!r}: only a TimeSformer on 2 or more simulator "
+                                f"frames can be degraded.")
+
+    @property
+    def degradation(self):
+        """The cell's ``lfid.degrade.Degradation`` (None if it has none)."""
+        from lfid.degrade import Degradation
+
+        if self.degrade is None:
+            return None
+        extra = sorted(set(self.degrade) - {"kind", "level", "seed", "regime"})
+        if extra:
+            raise LfidError(f"Cell {self.id!r}: degrade has unknown key {extra[0]!r}; the keys "
+                            f"are kind, level, regime and seed.")
+        return Degradation(self.degrade.get("kind"), self.degrade.get("level"),
+                           self.degrade.get("seed", 0))
 
 
 @dataclass(frozen=True)
@@ -167,7 +196,10 @@ class Experiment:
 
     published_rows: rows of published values only (exp1's LfD baselines).
     figures: extra report parts: frames_curve (AUCCESS against frames),
-        losses (paper Table 3); heat maps come from cells with ``heatmaps``.
+        losses (paper Table 3), dynamics_ladder (exp5: AUCCESS against
+        dynamics error); heat maps come from cells with ``heatmaps``.
+    ladder: exp5's ladder (``expand_ladder``) as the file gave it; its cells
+        are in ``cells``.
     """
 
     name: str
@@ -178,6 +210,7 @@ class Experiment:
     cells: tuple
     published_rows: tuple = ()
     figures: tuple = ()
+    ladder: Optional[dict] = None
 
     def __post_init__(self):
         for setup in self.setups:
@@ -208,6 +241,57 @@ def _setups(values) -> tuple:
     return tuple(SETUP_ALIASES.get(v, v) for v in values)
 
 
+LADDER_KEYS = ("of", "lfi", "kinds", "regimes", "seeds", "ad_from")
+
+
+def expand_ladder(ladder: dict, cells: list, source: str) -> list:
+    """exp5's cells from its ladder: for every seed, kind, level and regime a
+    copy of the GD cell ``of`` with that ``degrade``; for seeds other than
+    the cells' own, copies of ``of`` and of the LfI cell ``lfi`` trained with
+    that seed (ids suffixed ``-s<seed>``), so each seed has its own 0-error
+    point and LfI line.
+
+    ladder: {of, lfi, kinds: {kind: [levels]}, regimes: [test, train],
+        seeds: [0, ...], ad_from: the experiment whose AD cells are placed
+        on the error axis (default exp3)}.
+    """
+    if not isinstance(ladder, dict):
+        raise LfidError(f"{source}: ladder must be a mapping with of, lfi and kinds.")
+    bad = sorted(set(ladder) - set(LADDER_KEYS))
+    if bad:
+        raise LfidError(f"{source}: ladder has unknown key {bad[0]!r}; the keys are "
+                        f"{', '.join(LADDER_KEYS)}.")
+    by_id = {c.id: c for c in cells}
+    for key in ("of", "lfi"):
+        if ladder.get(key) not in by_id:
+            raise LfidError(f"{source}: ladder {key} must name a cell of the file, got "
+                            f"{ladder.get(key)!r}.")
+    base, lfi = by_id[ladder["of"]], by_id[ladder["lfi"]]
+    kinds = ladder.get("kinds")
+    if not isinstance(kinds, dict) or not kinds:
+        raise LfidError(f"{source}: ladder kinds must map a kind to its levels, e.g. "
+                        f"perturb: [0.01, 0.05].")
+    out = []
+    for seed in ladder.get("seeds", [base.seed]):
+        suffix = "" if seed == base.seed else f"-s{seed}"
+        if suffix:
+            out += [replace(cell, id=cell.id + suffix, label=f"{cell.label}, seed {seed}",
+                            seed=seed, heatmaps=False) for cell in (lfi, base)]
+        # Regime first: the test regime (scoring only) gives the whole curve
+        # before the first rung is trained.
+        for regime in ladder.get("regimes", list(REGIMES)):
+            for kind, levels in kinds.items():
+                for level in levels:
+                    where = "tested" if regime == "test" else "trained and tested"
+                    out.append(replace(
+                        base, id=f"{base.id}-{kind}-{level:g}-{regime}{suffix}",
+                        label=f"{base.label}, {kind} {level:g}, {where} degraded"
+                              + (f", seed {seed}" if suffix else ""),
+                        published=None, seed=seed, heatmaps=False,
+                        degrade={"kind": kind, "level": level, "regime": regime, "seed": seed}))
+    return out
+
+
 def experiment_from_dict(data: dict, source: str) -> Experiment:
     """An Experiment from a parsed YAML mapping; errors name ``source``."""
     if not isinstance(data, dict):
@@ -228,12 +312,14 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
         if bad:
             raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
         cells.append(Cell(**item))
+    if data.get("ladder") is not None:
+        cells += expand_ladder(data["ladder"], cells, source)
     return Experiment(name=str(data["name"]), title=str(data["title"]),
                       question=str(data.get("question", "")),
                       setups=_setups(data.get("setups", ["within"])),
                       folds=tuple(data.get("folds", [0])), cells=tuple(cells),
                       published_rows=tuple(data.get("published_rows", ())),
-                      figures=tuple(data.get("figures", ())))
+                      figures=tuple(data.get("figures", ())), ladder=data.get("ladder"))
 
 
 def experiments_folder() -> Path:
@@ -329,17 +415,21 @@ class Context:
 
 
 def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
-          tasks: Optional[tuple]) -> Path:
-    """The dataset a cell trains (split train) or is tested (split test) on."""
+          tasks: Optional[tuple], degradation=None) -> Path:
+    """The dataset a cell trains (split train) or is tested (split test) on,
+    its clips degraded where ``degradation`` (exp5) is given."""
     name = ctx.scale.image_data if cell.input == "image" else ctx.scale.clip_data
     config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks)
+    if degradation is not None:  # only this cell reads it: its own frames, no more
+        config = replace(config, degradation=degradation.to_json(), frames=cell.num_frames)
     if ctx.scale.num_actions is not None:
         config = replace(config, num_actions=ctx.scale.num_actions)
     if split == "test":  # a few samples per task, from the candidates the evaluation ranks
         config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples,
                          num_actions=min(config.num_actions, ctx.scale.candidates))
-    label = split.replace("+", "")
-    folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{label}-{_digest(asdict(config))}"
+    label = split.replace("+", "") + ("" if degradation is None else
+                                      f"-{degradation.kind}{degradation.level:g}")
+    folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{label}-{_digest(config.to_json())}"
     if (folder / "manifest.json").exists():
         return folder
     selected = tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(split)
@@ -456,6 +546,43 @@ def _heatmaps(ctx: Context, scorer, test_tasks: tuple, eval_setup: str) -> Optio
     return str(out)
 
 
+def cell_data(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: Optional[tuple],
+              test_tasks: Optional[tuple]) -> tuple:
+    """(train data, test data) of a model cell. An exp5 cell of regime
+    "train" trains and is tested on degraded clips; of regime "test" it has
+    the undegraded cell's data (so the same run: it is only scored on
+    degraded clips)."""
+    degradation = cell.degradation if cell.degrade and cell.degrade["regime"] == "train" else None
+    return (_data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks, degradation),
+            _data(ctx, cell, eval_setup, fold, "test", test_tasks, degradation))
+
+
+def _dynamics_error(ctx: Context, cell: Cell, eval_setup: str, fold: int,
+                    test_tasks: Optional[tuple]) -> Optional[dict]:
+    """exp5's error axis: the cell's degraded test clips against the true
+    ones, the same samples (``lfid.degrade.dynamics_error``), kept in the
+    degraded test dataset's folder."""
+    from lfid.data.dataset import PhyreSamples
+    from lfid.degrade import dynamics_error
+
+    truth = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
+    degraded = _data(ctx, cell, eval_setup, fold, "test", test_tasks, cell.degradation)
+    if ctx.dry_run:
+        return None
+    path = degraded / "dynamics_error.json"
+    stored = read_json(path)
+    if stored is None:
+        a, b = (PhyreSamples(folder, mode="clip", num_frames=cell.num_frames)
+                for folder in (truth, degraded))
+        if a.manifest["counts"] != b.manifest["counts"]:
+            raise LfidError(f"{degraded} does not hold the samples of {truth}; delete it and "
+                            f"run again.")
+        every = np.arange(len(a))
+        stored = dynamics_error(a.colour_frames(every), b.colour_frames(every), cell.num_frames)
+        write_json_atomic(path, stored, indent=1)
+    return stored
+
+
 def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: Optional[tuple],
              test_tasks: Optional[tuple], done: dict) -> dict:
     """Run (or find done) one cell on one setup and fold; returns its record.
@@ -468,8 +595,10 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
         scorer = RandomScorer() if cell.scorer == "random" else ShuffledRandomScorer(seed=cell.seed)
         record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         return record
-    train_data = _data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks)
-    test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
+    train_data, test_data = cell_data(ctx, cell, eval_setup, fold, train_tasks, test_tasks)
+    if cell.degrade is not None:
+        record.update(degrade=cell.degrade, dynamics_error=_dynamics_error(
+            ctx, cell, eval_setup, fold, test_tasks))
     predictor = Path(done[cell.predictor_from]["run"]) if cell.predictor_from else None
     config = train_config(ctx, cell, train_data, test_data, predictor)
     run = _run(ctx, cell, config, eval_setup, fold)
@@ -486,9 +615,10 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     record.update(train_seconds=summary["seconds"], test=summary["test"],
                   resolution=manifest["config"]["resolution"], train_tasks=len(manifest["tasks"]))
     if cell.evaluate:
-        from lfid.scoring import ModelScorer
+        from lfid.scoring import DegradedClipScorer, ModelScorer
 
-        scorer = ModelScorer(run)
+        scorer = ModelScorer(run) if cell.degrade is None else \
+            DegradedClipScorer(run, cell.degradation)
         record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         if cell.heatmaps:
             record["heatmaps"] = _heatmaps(ctx, scorer, test_tasks or get_fold(
@@ -535,8 +665,8 @@ def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tup
             for fold in folds:
                 train_tasks, test_tasks = fold_tasks(ctx, eval_setup, fold)
                 for cell in wave:
-                    train_data = _data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks)
-                    test_data = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
+                    train_data, test_data = cell_data(ctx, cell, eval_setup, fold, train_tasks,
+                                                      test_tasks)
                     predictor = planned.get((cell.predictor_from, eval_setup, fold))
                     config = train_config(ctx, cell, train_data, test_data, predictor)
                     folder = _run_folder(ctx, cell, config, eval_setup, fold)
@@ -651,7 +781,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                 done[cell.id] = record
                 if not dry_run:
                     records[(cell.id, eval_setup, fold)] = record
-                    write_json_atomic(path, _record(experiment, scale, records), indent=1)
+                    write_json_atomic(path, _record(experiment, scale, records, home), indent=1)
     if dry_run and ctx.costs:
         for line in plan_lines(ctx.costs, measure_rates(pool)):
             log(line)
@@ -661,7 +791,25 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     return folder, ctx.stages_run
 
 
-def _record(experiment: Experiment, scale: Scale, records: dict) -> dict:
-    return {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
-            "scale": asdict(scale), "records": list(records.values()),
-            "code_version": code_version()}
+def _record(experiment: Experiment, scale: Scale, records: dict, home: Path) -> dict:
+    record = {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
+              "scale": asdict(scale), "records": list(records.values()),
+              "code_version": code_version()}
+    if experiment.ladder is not None:
+        record["placed"] = placed_ad_models(home, experiment.ladder.get("ad_from", "exp3"), scale)
+    return record
+
+
+def placed_ad_models(home: Path, name: str, scale: Scale) -> list:
+    """exp5: the AD cells of experiment ``name`` (exp3) at this scale, to be
+    placed on the dynamics-error axis by their measured test dynamics loss
+    (the same pixel MSE on the same test samples); [] until it has run."""
+    stored = read_json(Path(home) / "experiments" / f"{name}-{scale.name}" / RECORD) or {}
+    models = {c["id"] for c in stored.get("experiment", {}).get("cells", [])
+              if c.get("model") == "ad"}
+    return [{"experiment": name, "cell": r["cell"], "label": r["label"],
+             "eval_setup": r["eval_setup"], "fold": r["fold"], "auccess": r["eval"]["auccess"],
+             "pixel_mse": r["test"]["dynamics"]}
+            for r in stored.get("records", [])
+            if r["cell"] in models and "eval" in r and "auccess" in r["eval"]
+            and (r.get("test") or {}).get("dynamics") is not None]

@@ -79,3 +79,30 @@ class ModelScorer:
                 logits = self.model(x)
             scores[start:start + len(x)] = logits.float().cpu().numpy()
         return scores
+
+
+class DegradedClipScorer(ModelScorer):
+    """A clip model scored on degraded dynamics (exp5): each candidate's clip
+    comes from ``lfid.degrade.degraded_clips`` instead of its true rollout.
+    Statuses that the perturbed rollouts show are not the candidates' own,
+    so only what the true actions revealed (their validity, or the true
+    rollout of the visual kinds) spares an attempt's simulation."""
+
+    def __init__(self, run: Path, degradation, batch_size: int = 256, precision: str = "fp32"):
+        super().__init__(run, batch_size=batch_size, precision=precision)
+        if self.scoring_input != "clip":
+            raise ValueError(f"{self.name} does not read clips; only a GD model can be degraded.")
+        self.degradation = degradation
+        self.name = f"{self.name}:{degradation.kind}-{degradation.level:g}"
+
+    def describe(self) -> dict:
+        return {**super().describe(), "degradation": self.degradation.to_json()}
+
+    def fetch(self, pool, task_ids, candidate_indices, actions):
+        from lfid.degrade import degraded_clips
+
+        return degraded_clips(pool, self.degradation, task_ids, actions, candidate_indices,
+                              self.config.num_frames, self.resolution)
+
+    def _colour_frames(self, inputs) -> np.ndarray:
+        return inputs.frames

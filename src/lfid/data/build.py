@@ -71,6 +71,7 @@ class DataConfig:
     frames: int = 8
     seed: int = 0
     tasks_per_shard: int = 25
+    degradation: Optional[dict] = None
 
     def __post_init__(self):
         check_eval_setup(self.eval_setup, self.fold)
@@ -84,6 +85,20 @@ class DataConfig:
                 raise LfidError(f"{name} must be an integer from {low} to {high}, got {value!r}.")
         if self.positives + self.negatives == 0:
             raise LfidError("positives and negatives are both 0: the dataset would be empty.")
+        if self.degradation is not None:
+            from lfid.degrade import Degradation
+
+            Degradation(**self.degradation)  # validates it
+            if self.frames < 2:
+                raise LfidError("A degradation acts on frames 1 and later; it needs frames >= 2.")
+
+    def to_json(self) -> dict:
+        """The config as stored and hashed; ``degradation`` only where set,
+        so datasets built before exp5 keep their names."""
+        data = json.loads(json.dumps(asdict(self)))
+        if data["degradation"] is None:
+            del data["degradation"]
+        return data
 
 
 # Presets: the paper's LfI data (authors' code: up to 1000 + 1000 per task from
@@ -146,7 +161,7 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
     stored = read_json(out_dir / "config.json")
-    wanted = json.loads(json.dumps(asdict(config)))
+    wanted = config.to_json()
     if stored is None:
         write_json_atomic(out_dir / "config.json", wanted, indent=1)
     elif stored != wanted:
@@ -188,7 +203,7 @@ def _build_shard(config: DataConfig, folder: Path, task_ids: list, task_position
         chosen = choose_actions(statuses, config, task_id)
         counts[task_id] = {"positives": int((statuses[chosen] == 1).sum()),
                            "negatives": int((statuses[chosen] == -1).sum())}
-        frames = _frames_of(pool, task_id, candidates[chosen], statuses[chosen], config)
+        frames = _frames_of(pool, task_id, candidates[chosen], chosen, statuses[chosen], config)
         parts["frames"].append(frames)
         parts["labels"].append((statuses[chosen] == 1).astype(np.uint8))
         parts["actions"].append(candidates[chosen])
@@ -213,13 +228,23 @@ def _build_shard(config: DataConfig, folder: Path, task_ids: list, task_position
     os.replace(tmp, folder)
 
 
-def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, statuses: np.ndarray,
-               config: DataConfig) -> np.ndarray:
+def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: np.ndarray,
+               statuses: np.ndarray, config: DataConfig) -> np.ndarray:
     """uint8 (n, frames, R, R) for one task's chosen actions, checked against
     the cache's statuses (a mismatch means a corrupt cache)."""
     task_ids = [task_id] * len(actions)
     if len(actions) == 0:
         return np.zeros((0, config.frames, config.resolution, config.resolution), np.uint8)
+    if config.degradation is not None:  # exp5: the clips of a dynamics model with a set error
+        from lfid.degrade import Degradation, degraded_clips
+        from lfid.evaluate import UNKNOWN
+
+        clips = degraded_clips(pool, Degradation(**config.degradation), task_ids, actions,
+                               chosen, config.frames, config.resolution)
+        if not np.all((clips.known == UNKNOWN) | (clips.known == statuses)):
+            raise LfidError(f"The simulator disagrees with the status cache on {task_id}; "
+                            f"rebuild the cache.")
+        return clips.frames
     # The workers downsample (in parallel, and 1/16 of the bytes travel at 64 px).
     if config.frames == 1:
         first = pool.first_frames(task_ids, actions, resolution=config.resolution)
@@ -251,7 +276,7 @@ def _write_manifest(config: DataConfig, out_dir: Path, tasks: list, num_shards: 
             "tasks": len(ids), "positives": sum(r["positives"] for r in rows),
             "negatives": sum(r["negatives"] for r in rows),
             "tasks_without_positives": sum(r["positives"] == 0 for r in rows)}
-    manifest = {"format": FORMAT, "config": json.loads(json.dumps(asdict(config))),
+    manifest = {"format": FORMAT, "config": config.to_json(),
                 "tasks": tasks, "shards": shards, "counts": counts, "per_template": per_template,
                 "samples": sum(s["samples"] for s in shards),
                 "positives": sum(v["positives"] for v in per_template.values()),

@@ -50,6 +50,7 @@ class ExperimentRecord:
             raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first.")
         self.path = Path(path)
         self.experiment, self.scale, self.records = data["experiment"], data["scale"], data["records"]
+        self.placed = data.get("placed", [])  # exp5: AD models on the dynamics-error axis
         self.name = self.experiment["name"]
         self.cells = self.experiment["cells"]
         self.setups = [s for s in ("ball_within_template", "ball_cross_template")
@@ -224,6 +225,10 @@ def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
         lines += _frames_curve(record, out_dir)
     if "losses" in figures:
         lines += _losses_table(record)
+    if "dynamics_ladder" in figures:
+        from lfid.report.ladder import ladder_section
+
+        lines += ladder_section(record, out_dir)
     lines += _heatmaps(record, out_dir)
     lines += _per_template(record)
     return lines

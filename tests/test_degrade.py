@@ -1,0 +1,175 @@
+"""exp5's degraded dynamics on real rollouts: deterministic per seed, the
+identity at level 0, an error that grows with the level; and exp5 end to end
+at the tiny scale, its attempts replayed against the true statuses."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from lfid.degrade import (KINDS, MAX_DRAWS, Degradation, degraded_clips, dynamics_error,
+                          perturbed_draws, true_clips)
+from lfid.errors import LfidError
+from lfid.tasks import standard_actions
+
+LEVELS = {"perturb": (0.01, 0.05, 0.2), "blur": (0.005, 0.02, 0.06),
+          "displace": (0.01, 0.04, 0.12)}
+
+
+@pytest.fixture(scope="module")
+def pairs():
+    """60 standard actions on each of two tasks with moving bodies."""
+    actions = standard_actions(60)
+    return (["00000:000"] * 60 + ["00002:007"] * 60, np.concatenate([actions, actions]),
+            np.concatenate([np.arange(60), np.arange(60)]))
+
+
+@pytest.fixture(scope="module")
+def truth(pool, pairs):
+    tasks, actions, _ = pairs
+    return true_clips(pool, tasks, actions, 4, 64)
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_level_zero_is_the_identity_and_levels_are_deterministic(kind, pool, pairs, truth):
+    tasks, actions, indices = pairs
+    clips, statuses = truth
+    zero = degraded_clips(pool, Degradation(kind, 0.0), tasks, actions, indices, 4, 64)
+    assert np.array_equal(zero.frames, clips)  # byte-identical
+    level = LEVELS[kind][1]
+    once = degraded_clips(pool, Degradation(kind, level, seed=3), tasks, actions, indices, 4, 64)
+    again = degraded_clips(pool, Degradation(kind, level, seed=3), tasks, actions, indices, 4, 64)
+    other = degraded_clips(pool, Degradation(kind, level, seed=4), tasks, actions, indices, 4, 64)
+    assert np.array_equal(once.frames, again.frames)
+    assert not np.array_equal(once.frames, other.frames)
+    assert not np.array_equal(once.frames, clips)
+    # The first frame is the true scene (what a dynamics model is given).
+    assert np.array_equal(once.frames[:, 0], clips[:, 0])
+    # A sample's degradation does not depend on the batch it comes in.
+    part = slice(30, 90)
+    alone = degraded_clips(pool, Degradation(kind, level, seed=3), tasks[part], actions[part],
+                           indices[part], 4, 64)
+    assert np.array_equal(alone.frames, once.frames[part])
+
+
+@pytest.mark.parametrize("kind", KINDS)
+def test_the_measured_error_grows_with_the_level(kind, pool, pairs, truth):
+    tasks, actions, indices = pairs
+    clips, statuses = truth
+    valid = statuses != 0
+    errors = [dynamics_error(clips[valid], degraded_clips(
+        pool, Degradation(kind, level), tasks, actions, indices, 4, 64).frames[valid], 4)
+        for level in (0.0,) + LEVELS[kind]]
+    for key in ("pixel_mse", "position_error"):
+        values = [e[key] for e in errors]
+        assert values[0] == 0.0
+        assert all(a < b for a, b in zip(values, values[1:])), (key, values)
+
+
+def test_perturbed_rollouts_start_from_the_true_scene_and_reveal_no_status(pool, pairs, truth):
+    tasks, actions, indices = pairs
+    clips, statuses = truth
+    degradation = Degradation("perturb", 0.05)
+    result = degraded_clips(pool, degradation, tasks, actions, indices, 4, 64)
+    assert np.array_equal(result.known == 0, statuses == 0)  # validity of the true action only
+    assert (result.known[statuses != 0] == 2).all()
+    assert (result.frames[statuses == 0] == 0).all()  # invalid: blank, as the scorers do
+    draws = perturbed_draws(degradation, tasks, actions, indices)
+    assert draws.shape == (MAX_DRAWS, len(tasks), 3) and (draws >= 0).all() and (draws <= 1).all()
+    # Frames 1.. are the rollout of the draw that was used.
+    used = [i for i in np.flatnonzero(statuses != 0) if result.draws[i] < MAX_DRAWS][:10]
+    expected, _ = true_clips(pool, [tasks[i] for i in used],
+                             draws[result.draws[used], used], 4, 64)
+    assert np.array_equal(result.frames[used, 1:], expected[:, 1:])
+
+
+@pytest.mark.parametrize("kind, level, seed, message", [
+    ("smudge", 0.1, 0, "Unknown degradation"), ("blur", 2.0, 0, "from 0 to 1"),
+    ("blur", 0.1, -1, "non-negative integer")])
+def test_bad_degradations_fail_with_one_sentence(kind, level, seed, message):
+    with pytest.raises(LfidError, match=message):
+        Degradation(kind, level, seed)
+
+
+def test_exp5_loads_with_its_ladder():
+    from lfid.experiment import load_experiment
+
+    exp5 = load_experiment("exp5")
+    cells = {c.id: c for c in exp5.cells}
+    rungs = [c for c in exp5.cells if c.degrade]
+    assert {c.degrade["kind"] for c in rungs} == set(KINDS)
+    assert sorted({c.degrade["level"] for c in rungs if c.degrade["kind"] == "perturb"}) == [
+        0.005, 0.01, 0.02, 0.05, 0.1]
+    assert {c.degrade["regime"] for c in rungs} == {"test", "train"}
+    # Every rung is the exp2 cell it degrades, but for the degradation.
+    exp2 = {c.id: c for c in load_experiment("exp2").cells}
+    for cell in rungs:
+        assert (cell.model, cell.num_frames, cell.train) == (
+            exp2["gd-nf4"].model, exp2["gd-nf4"].num_frames, exp2["gd-nf4"].train)
+    assert cells["gd-nf4"].train == exp2["gd-nf4"].train
+
+
+TINY_GD = {"max_steps": 6, "batch_size": 8, "epochs": 1, "log_every": 1}
+TINY5 = {
+    "name": "tiny5", "title": "Tiny exp5", "setups": ["within"], "folds": [0],
+    "figures": ["dynamics_ladder"],
+    "cells": [
+        {"id": "vit", "label": "ViT (LfI)", "model": "vit", "train": {"cpu": TINY_GD}},
+        {"id": "gd-nf4", "label": "TimeSformer, 4 frames", "model": "timesformer",
+         "input": "clip", "num_frames": 4, "train": {"cpu": TINY_GD}},
+    ],
+    "ladder": {"of": "gd-nf4", "lfi": "vit", "kinds": {"perturb": [0.05], "blur": [0.02]},
+               "regimes": ["test", "train"], "seeds": [0]},
+}
+
+
+def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
+    from test_experiment import TINY_SCALE
+
+    from lfid.evaluate import rank_candidates
+    from lfid.experiment import RECORD, experiment_from_dict, run_experiment
+    from lfid.report.experiments import write_report
+    from lfid.scoring import DegradedClipScorer
+    from replay import walk
+
+    experiment = experiment_from_dict(TINY5, "tiny5.yaml")
+    home = tmp_path / "home"
+    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                                    log=lambda _: None, progress=False,
+                                    status_root=tmp_path / "status")
+    # Trained: ViT, GD, and one GD per rung of the train regime; the test
+    # regime reuses the GD run.
+    assert [s for s, _ in stages].count("train") == 4
+    rows = {r["cell"]: r for r in json.loads((folder / RECORD).read_text())["records"]}
+    for kind in ("perturb-0.05", "blur-0.02"):
+        tested, trained = rows[f"gd-nf4-{kind}-test"], rows[f"gd-nf4-{kind}-train"]
+        assert tested["run"] == rows["gd-nf4"]["run"] != trained["run"]
+        assert tested["dynamics_error"] == trained["dynamics_error"]
+        assert tested["dynamics_error"]["pixel_mse"] > 0
+        assert tested["eval"]["folder"] != rows["gd-nf4"]["eval"]["folder"]
+    # The perturbed scorer's attempts, replayed on the true statuses.
+    cell = next(c for c in experiment.cells if c.id == "gd-nf4-perturb-0.05-test")
+    results = json.loads((Path(rows[cell.id]["eval"]["folder"]) / "results.json").read_text())
+    scorer = DegradedClipScorer(Path(rows[cell.id]["run"]), cell.degradation)
+    candidates = standard_actions(TINY_SCALE.candidates)
+    indices = np.arange(len(candidates))
+    for task, row in results["tasks"].items():
+        tasks = [task] * len(candidates)
+        scores = scorer.score(tasks, indices, candidates,
+                              scorer.fetch(pool, tasks, indices, candidates))
+        order = rank_candidates(scores)
+        attempts, solved = walk(pool.statuses(tasks, candidates)[order])
+        assert (row["attempts"], row["solved"]) == (attempts, solved)
+
+    report = write_report([folder / RECORD], tmp_path / "report" / "report.md").read_text()
+    assert "Where GD 4-frame falls to LfI" in report
+    assert (tmp_path / "report" / "tiny5-within-ladder.png").exists()
+    assert "| perturb | 0.05 | test | 0 |" in report and "| blur | 0.02 | train | 0 |" in report
+
+    again, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                                   log=lambda _: None, progress=False,
+                                   status_root=tmp_path / "status")
+    assert stages == []
