@@ -173,3 +173,52 @@ def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
                                    log=lambda _: None, progress=False,
                                    status_root=tmp_path / "status")
     assert stages == []
+
+
+def test_the_crossing_is_interpolated_between_rungs():
+    from lfid.report.ladder import crossing
+
+    # 30 at error 0, 20 at 0.01, 10 at 0.02; LfI at 15: halfway from 0.01 to 0.02.
+    assert crossing([0.0, 0.01, 0.02], [30.0, 20.0, 10.0], 15.0) == pytest.approx(0.015)
+    assert crossing([0.0, 0.01], [10.0, 5.0], 15.0) == 0.0  # GD below LfI from the start
+    assert crossing([0.0, 0.01], [30.0, 25.0], 15.0) == float("inf")
+    # The first fall counts, not a later recovery.
+    assert crossing([0.0, 0.01, 0.02, 0.04], [30.0, 10.0, 20.0, 5.0], 20.0) == \
+        pytest.approx(0.005)
+
+
+def test_the_ladder_report_from_a_stored_record(tmp_path):
+    """exp5's figure and tables from hand-picked values: GD 40 at error 0,
+    perturb rungs falling by 10 per rung, LfI at 25."""
+    from dataclasses import asdict
+
+    from lfid.experiment import RECORD, SCALES, load_experiment
+    from lfid.report.experiments import write_report
+
+    experiment = load_experiment("exp5")
+    records = []
+    for cell in experiment.cells:
+        row = {"cell": cell.id, "label": cell.label, "eval_setup": "ball_within_template",
+               "fold": 0, "eval": {"auccess": {"random": 10.0, "vit": 25.0, "gd-nf4": 40.0}.get(
+                   cell.id, 0.0), "num_tasks": 50, "candidates": 1000, "seconds": 1.0,
+                   "per_template": {}, "folder": str(tmp_path / "missing")}}
+        if cell.degrade:
+            rung = (0.005, 0.01, 0.02, 0.05, 0.1).index(cell.degrade["level"]) \
+                if cell.degrade["kind"] == "perturb" else 0
+            row["eval"]["auccess"] = 40.0 - 10.0 * (rung + 1)
+            row["dynamics_error"] = {"pixel_mse": 0.001 * (rung + 1), "position_error": 0.01,
+                                     "missing": 0.0, "samples": 10}
+        records.append(row)
+    placed = [{"experiment": "exp3", "cell": "ad-serial", "label": "PredRNN + TimeSformer, serial",
+               "eval_setup": "ball_within_template", "fold": 0, "auccess": 20.0,
+               "pixel_mse": 0.02}]
+    path = tmp_path / "exp5" / RECORD
+    path.parent.mkdir()
+    path.write_text(json.dumps({"experiment": json.loads(json.dumps(asdict(experiment))),
+                                "scale": asdict(SCALES["cpu"]), "records": records,
+                                "placed": placed}))
+    text = write_report([path], tmp_path / "out" / "report.md").read_text()
+    # 30 at 0.001, 20 at 0.002: LfI 25 is crossed at 0.0015.
+    assert "| perturb | test | 0 | 0.0015 | – |" in text
+    assert "| perturb | 0.1 | train | 0 | 0.0050 | 0.0100 | -10.00 |" in text
+    assert (tmp_path / "out" / "exp5-within-ladder.png").stat().st_size > 0

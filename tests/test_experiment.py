@@ -28,17 +28,19 @@ TINY = {
 }
 
 
-@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "demo"])
+@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "exp5", "demo"])
 def test_every_experiment_file_loads_and_names_published_rows(name):
     experiment = load_experiment(name)
     assert experiment.cells and experiment.setups
-    assert all(c.published or c.model == "predrnn" for c in experiment.cells)
+    # exp5's rungs are beyond the paper: nothing published to set beside them.
+    assert all(c.published or c.model == "predrnn" or c.degrade for c in experiment.cells)
 
 
 def test_experiment_files_cover_the_paper():
     names = sorted(p.stem for p in experiments_folder().glob("*.yaml"))
     assert [n for n in names if n.startswith("exp")] == [
-        "exp1-vit-vs-lfd", "exp2-gd-frames", "exp3-ad", "exp4-lfi-models"]
+        "exp1-vit-vs-lfd", "exp2-gd-frames", "exp3-ad", "exp4-lfi-models",
+        "exp5-dynamics-accuracy"]
     exp2 = load_experiment("exp2")
     assert [c.num_frames for c in exp2.cells if c.model == "timesformer"] == [1, 2, 4, 8]
     exp3 = {c.id: c for c in load_experiment("exp3").cells}
