@@ -33,7 +33,7 @@ def status_cache(pool, tmp_path_factory, data_tasks):
 
 def _config(tasks, **kwargs):
     base = dict(split="train", tasks=tasks, num_actions=ACTIONS, positives=3, negatives=4,
-                resolution=64, frames=4, tasks_per_shard=2)
+                resolution=64, frames=4)
     return DataConfig(**{**base, **kwargs})
 
 
@@ -87,43 +87,99 @@ def test_clip_padding_rule():
     np.testing.assert_array_equal(pad_rollout(rollout, 2), rollout[:2])
 
 
+def _task_files(root):
+    return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
+            if p.is_file() and p.parent.parent.name.startswith("a") and p.name != "config.json"}
+
+
 def test_sharded_and_resumed_builds_give_identical_bytes(pool, cache_dir, status_cache, data_tasks,
                                                          tmp_path):
     config = _config(data_tasks)
     whole, parts = tmp_path / "whole", tmp_path / "parts"
     build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
     assert build_dataset(config, parts, status_cache, pool, cache_dir, shard=(0, 2),
-                         progress=False) is None  # shard 1 still missing: no manifest yet
+                         progress=False) is None  # shard 1's tasks still missing: no manifest yet
     assert not (parts / "manifest.json").exists()
+    assert len(list(parts.glob("samples/*/*/meta.json"))) == 2
     build_dataset(config, parts, status_cache, pool, cache_dir, shard=(1, 2), progress=False)
-    for name in ("shard-00000", "shard-00001"):
-        for array in ("frames", "labels", "actions", "action_index", "task_index"):
-            assert (whole / name / f"{array}.npy").read_bytes() == \
-                   (parts / name / f"{array}.npy").read_bytes()
-    # An interrupted build: one shard gone, no manifest; running again restores it.
-    before = (whole / "shard-00001" / "frames.npy").read_bytes()
-    for path in (whole / "shard-00001").iterdir():
+    files = _task_files(whole / "samples")
+    assert len(files) == 4 * 7 and files == _task_files(parts / "samples")
+    # An interrupted build: one task gone, no manifest; running again restores it.
+    victim = next((whole / "samples").glob("*/00012-*"))
+    before = (victim / "frames.bin").read_bytes()
+    for path in victim.iterdir():
         path.unlink()
-    (whole / "shard-00001").rmdir()
+    victim.rmdir()
     (whole / "manifest.json").unlink()
     build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
-    assert (whole / "shard-00001" / "frames.npy").read_bytes() == before
+    assert (victim / "frames.bin").read_bytes() == before
     with pytest.raises(LfidError, match="another config"):
         build_dataset(_config(data_tasks, positives=1), whole, status_cache, pool, cache_dir,
                       progress=False)
 
 
-def test_corrupt_or_truncated_shards_are_named(pool, cache_dir, status_cache, data_tasks, tmp_path):
+def test_datasets_share_the_tasks_of_one_store(pool, cache_dir, status_cache, data_tasks,
+                                               tmp_path):
+    """A dataset of other tasks (another split, setup or fold would list
+    them) reuses what the store holds and builds only what it lacks; the
+    samples read back the same through either dataset."""
+    store = tmp_path / "samples"
+    first = build_dataset(_config(data_tasks[:3]), tmp_path / "a", status_cache, pool, cache_dir,
+                          progress=False, samples_root=store)
+    built = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
+    assert len(built) == 3
+    second = build_dataset(_config(data_tasks[1:], eval_setup="ball_cross_template"),
+                           tmp_path / "b", status_cache, pool, cache_dir, progress=False,
+                           samples_root=store)
+    after = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
+    assert len(after) == 4 and all(after[p] == built[p] for p in built)  # 1 task built, 2 reused
+    assert first["samples_dir"] == second["samples_dir"] == second["samples_dir"]
+    a, b = PhyreSamples(tmp_path / "a", mode="clip", num_frames=4), \
+        PhyreSamples(tmp_path / "b", mode="clip", num_frames=4)
+    shared = data_tasks[1]
+    rows_a = [i for i in range(len(a)) if a.task_id(i) == shared]
+    rows_b = [i for i in range(len(b)) if b.task_id(i) == shared]
+    np.testing.assert_array_equal(a.colour_frames(rows_a), b.colour_frames(rows_b))
+    np.testing.assert_array_equal(a.actions[rows_a], b.actions[rows_b])
+
+
+def test_the_store_is_compact_and_reads_back_exactly(native, tmp_path):
+    """Colour-index frames take a small share of their raw bytes, and any
+    subset of samples, in any order, with any number of frames, reads back
+    as stored."""
+    from lfid.data import codec
+
+    manifest = PhyreSamples(native).manifest
+    assert manifest["stored_bytes"] * 20 < manifest["raw_bytes"], manifest["stored_bytes"]
+    full = PhyreSamples(native, mode="clip", num_frames=4)
+    everything = full.colour_frames(range(len(full)))
+    order = np.random.default_rng(0).permutation(len(full))[:9]
+    np.testing.assert_array_equal(full.colour_frames(order), everything[order])
+    two = PhyreSamples(native, mode="clip", num_frames=2)
+    np.testing.assert_array_equal(two.colour_frames(order), everything[order, :2])
+    reference = everything[0, 0]
+    for clip in everything[:5]:
+        np.testing.assert_array_equal(codec.decode(codec.encode(clip, reference), reference, 4),
+                                      clip)
+
+
+def test_corrupt_or_truncated_tasks_are_named(pool, cache_dir, status_cache, data_tasks, tmp_path):
     build_dataset(_config(data_tasks), tmp_path, status_cache, pool, cache_dir, progress=False)
-    frames = tmp_path / "shard-00001" / "frames.npy"
+    task = next((tmp_path / "samples").glob("*/00012-*"))
+    frames = task / "frames.bin"
     data = bytearray(frames.read_bytes())
     data[-1] ^= 0xFF
     frames.write_bytes(bytes(data))
-    with pytest.raises(LfidError, match="shard-00001/frames.npy is missing or corrupt"):
+    with pytest.raises(LfidError, match=f"{task.name}/frames.bin is missing or corrupt"):
         PhyreSamples(tmp_path)
     frames.write_bytes(bytes(data[:len(data) // 2]))
-    with pytest.raises(LfidError, match="shard-00001/frames.npy is unreadable"):
+    with pytest.raises(LfidError, match=f"{task.name} does not hold the"):
         PhyreSamples(tmp_path, verify=False)
+    frames.write_bytes(bytes(data))
+    (task / "meta.json").write_text((task / "meta.json").read_text().replace('"samples"',
+                                                                             ' "samples"'))
+    with pytest.raises(LfidError, match="was rebuilt after this dataset's manifest"):
+        PhyreSamples(tmp_path)
     (tmp_path / "manifest.json").unlink()
     with pytest.raises(LfidError, match="no complete dataset"):
         PhyreSamples(tmp_path)

@@ -10,6 +10,7 @@ from pathlib import Path
 
 import pytest
 
+from lfid.data.codec import PLANNING_RATIO
 from lfid.errors import LfidError
 from lfid.experiment import (RECORD, SCALES, experiment_folder, experiment_from_dict,
                              experiments_folder, load_experiment, run_experiment)
@@ -142,7 +143,8 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
         "build the status cache", "build data", "evaluate", "total"))
     assert number(cache[0]) == 4 * 200 + 2 * 60
     assert number(data[2]) == 4 * (20 + 20) + 2 * (4 + 4)  # the cpu caps; the test set's 4 + 4
-    assert float(data[3]) == pytest.approx(176 * 8 * 64 ** 2 / 2 ** 30, abs=0.005)
+    # Stored frames at the codec's planning ratio (the measured one is higher).
+    assert float(data[3]) == pytest.approx(176 * 8 * 64 ** 2 / PLANNING_RATIO / 2 ** 20, abs=0.05)
     # RAND: at most 100 attempts per task; the ViT: the same plus a render per candidate.
     assert (number(evaluation[0]), number(evaluation[1])) == (2 * 100 * 2, 2 * 60)
     assert number(total[0]) == 920 + 176 + 400

@@ -52,25 +52,30 @@ def test_a_killed_data_build_resumes_to_identical_bytes(pool, sim_venv, cache_di
     status = tmp_path / "status"
     build_status_cache(StatusCache(status, 300, create=True), tasks, pool, progress=False)
     command = LFID + ["data", "build", "--task-ids", ",".join(tasks), "--actions", "300",
-                      "--status-cache", str(status), "--tasks-per-shard", "1", "--frames", "4",
+                      "--status-cache", str(status), "--frames", "4",
                       "--quiet", "--workers", "2"]
     env = _env(sim_venv, eval_home)
     killed = tmp_path / "killed"
-    victim = subprocess.Popen(command + ["--out", str(killed)], env=env,
+    in_store = lambda: list(killed.glob("samples/*/*/meta.json"))  # noqa: E731
+    own_store = ["--samples", str(killed / "samples")]
+    victim = subprocess.Popen(command + ["--out", str(killed)] + own_store, env=env,
                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
-    assert _wait_for(lambda: len(list(killed.glob("shard-*/meta.json"))) >= 2)
+    assert _wait_for(lambda: len(in_store()) >= 2)
     victim.send_signal(signal.SIGKILL)
     victim.wait()
-    done_before = len(list(killed.glob("shard-*/meta.json")))
+    done_before = len(in_store())
     assert 2 <= done_before < 8 and not (killed / "manifest.json").exists()
-    # What a kill in the middle of writing a shard leaves: its temporary folder.
-    stale = killed / "shard-00007.tmp-999999"
+    # What a kill in the middle of writing a task leaves: its temporary folder.
+    store = in_store()[0].parent.parent
+    stale = store / f"{tasks[7].replace(':', '-')}.tmp-999999"
     stale.mkdir()
-    (stale / "frames.npy").write_bytes(b"half a file")
-    subprocess.run(command + ["--out", str(killed)], env=env, check=True, capture_output=True)
-    subprocess.run(command + ["--out", str(tmp_path / "clean")], env=env, check=True,
+    (stale / "frames.bin").write_bytes(b"half a file")
+    subprocess.run(command + ["--out", str(killed)] + own_store, env=env, check=True,
                    capture_output=True)
-    assert not list(killed.glob("*.tmp-*")), "a temporary shard folder was left behind"
+    clean = tmp_path / "clean"
+    subprocess.run(command + ["--out", str(clean), "--samples", str(clean / "samples")], env=env,
+                   check=True, capture_output=True)
+    assert not list(store.glob("*.tmp-*")), "a temporary task folder was left behind"
     resumed, clean = _tree(killed), _tree(tmp_path / "clean")
     assert len([k for k in clean if k.endswith("meta.json")]) == 8
     manifests = [json.loads(tree.pop("manifest.json")) for tree in (resumed, clean)]

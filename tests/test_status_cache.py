@@ -153,10 +153,11 @@ def test_a_build_that_will_not_fit_stops_before_it_starts(pool, cache_dir, tmp_p
     build_status_cache(cache, cache_tasks[:2], pool, progress=False, use_official=False)
     Usage = namedtuple("Usage", "total used free")
     monkeypatch.setattr(shutil, "disk_usage", lambda path: Usage(10 ** 9, 10 ** 9 - 100, 100))
-    with pytest.raises(LfidError, match=r"needs .* GiB \(.* bytes\) in .*data but only 0.00 GiB "
+    with pytest.raises(LfidError, match=r"1 missing task of its sample store\) needs .* GiB "
+                                        r"\(.* bytes\) in .*data/samples/\S+ but only 0.00 GiB "
                                         r"\(100 bytes\) are free"):
         build_dataset(DataConfig(split="train+dev", tasks=tuple(cache_tasks[:2]), num_actions=200),
                       tmp_path / "data", cache, pool, cache_dir, progress=False)
-    assert not list((tmp_path / "data").glob("shard-*"))
+    assert not list((tmp_path / "data").glob("samples/*/*/meta.json"))  # nothing was built
     with pytest.raises(LfidError, match="The status cache of 1 tasks x 200 actions needs"):
         build_status_cache(cache, cache_tasks[2:3], pool, progress=False)

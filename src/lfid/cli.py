@@ -182,8 +182,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     cache_dir = args.cache_dir or default_cache_dir()
     overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
                                    ("resolution", args.resolution), ("frames", args.frames),
-                                   ("num_actions", args.actions), ("seed", args.seed),
-                                   ("tasks_per_shard", args.tasks_per_shard))
+                                   ("num_actions", args.actions), ("seed", args.seed))
                  if v is not None}
     with _open_pool(args, cache_dir) as pool:
         tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
@@ -195,9 +194,11 @@ def cmd_data_build(args: argparse.Namespace) -> None:
                            f"{args.preset}-{config.eval_setup}-{config.fold}-{config.split}"
                            + (f"-{len(tasks)}tasks" if tasks else ""))
         manifest = build_dataset(config, out, status_cache, pool, cache_dir,
-                                 shard=parse_shard(args.shard), progress=not args.quiet)
+                                 shard=parse_shard(args.shard), progress=not args.quiet,
+                                 samples_root=args.samples or cache_dir.parent / "samples")
     if manifest is None:
-        print(f"this shard is done; the dataset at {out} is complete when every shard is")
+        print(f"this shard's tasks are done; the dataset at {out} is complete when every "
+              f"shard's are")
         return
     print(balance_table(manifest))
     print(f"dataset: {out}")
@@ -481,11 +482,12 @@ def build_parser() -> argparse.ArgumentParser:
     data_build.add_argument("--actions", type=int, default=None,
                             help="choose among the first N standard actions (the status cache's N)")
     data_build.add_argument("--seed", type=int, default=None)
-    data_build.add_argument("--tasks-per-shard", type=_positive_int, default=None,
-                            help="tasks per shard file (default 25): the unit of --shard and resume")
     data_build.add_argument("--status-cache", type=Path, default=None, help="status cache root")
-    data_build.add_argument("--shard", default=None, help="i/N: build every N-th shard from i")
+    data_build.add_argument("--shard", default=None, help="i/N: build every N-th task from i")
     data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
+    data_build.add_argument("--samples", type=Path, default=None,
+                            help="the sample store, shared by every dataset built into it "
+                                 "(default: samples/ under the lfid home)")
     data_build.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pool_args(data_build, ray=True)
     data_build.set_defaults(handler=cmd_data_build)

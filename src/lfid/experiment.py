@@ -29,7 +29,9 @@ from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Optional
 
-from lfid.data.build import build_dataset, choose_actions, preset as data_preset
+from lfid.data.build import (build_dataset, choose_actions, preset as data_preset, sampling_key,
+                             task_folder)
+from lfid.data.codec import PLANNING_RATIO
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.errors import LfidError
 from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, RESULTS_NAME, EvalConfig,
@@ -394,6 +396,7 @@ class Context:
     compile: bool = False   # torch.compile every trained cell
     stages_run: list = field(default_factory=list)  # what this run computed (not reused)
     costs: dict = field(default_factory=dict)  # (stage, name) -> its planned Cost
+    planned: set = field(default_factory=set)  # (sample store, task) a dry run counted
 
     def will(self, stage: str, name: str, cost: Optional["Cost"] = None) -> bool:
         """Record a stage about to run (with what it costs, for a dry run's
@@ -444,17 +447,25 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
                             Cost(simulations=len(missing) * config.num_actions,
                                  bytes=len(missing) * (config.num_actions + 128))):
         build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
-    if ctx.dry_run:  # exact where the statuses are cached, else the per-task caps
+    if ctx.dry_run:
+        # Tasks that are in the sample store (or planned already) cost
+        # nothing; the rest exactly where the statuses are cached, else at
+        # the per-task caps; bytes at the codec's planning ratio.
+        store = ctx.store / "samples" / sampling_key(config)
+        new = [t for t in selected if (store, t) not in ctx.planned
+               and not (task_folder(store, t) / "meta.json").exists()]
+        ctx.planned.update((store, t) for t in new)
         samples = sum(len(choose_actions(cache.statuses(t), config, t))
                       if cache is not None and cache.has(t)
-                      else config.positives + config.negatives for t in selected)
+                      else config.positives + config.negatives for t in new)
         cost = Cost(simulations=samples if config.frames > 1 else 0,
                     renders=samples if config.frames == 1 else 0, samples=samples,
-                    bytes=samples * config.frames * config.resolution ** 2)
+                    bytes=samples * config.frames * config.resolution ** 2 // PLANNING_RATIO)
     else:
         cost = None
     if ctx.will("build data", folder.name, cost):
-        build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress)
+        build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress,
+                      samples_root=ctx.store / "samples")
     return folder
 
 
@@ -700,7 +711,7 @@ def measure_rates(pool, pairs: int = 256) -> tuple:
 
 def plan_lines(costs: dict, rates: tuple) -> list:
     """A dry run's plan: per stage and in total, simulations, renders,
-    samples, GiB on disk and CPU-hours at the measured per-core rates."""
+    samples, MiB on disk and CPU-hours at the measured per-core rates."""
     simulate_rate, render_rate = rates
     by_stage: dict = {}
     for (stage, _), cost in costs.items():
@@ -710,7 +721,7 @@ def plan_lines(costs: dict, rates: tuple) -> list:
     lines = [f"plan: on this machine's measured rates per core, {simulate_rate:.0f} "
              f"simulations/s and {render_rate:.0f} first-frame renders/s; samples are upper bounds "
              f"where the statuses are not cached yet; training is not included (GPU work)",
-             f"  {'stage':24} {'simulations':>14} {'renders':>14} {'samples':>12} {'GiB':>9} "
+             f"  {'stage':24} {'simulations':>14} {'renders':>14} {'samples':>12} {'MiB':>9} "
              f"{'CPU-hours':>10}"]
     order = ("build the status cache", "build data", "evaluate")
     by_stage = dict(sorted(by_stage.items(),
@@ -719,7 +730,7 @@ def plan_lines(costs: dict, rates: tuple) -> list:
     for stage, (sims, renders, samples, size) in by_stage.items():
         hours = (sims / simulate_rate + renders / render_rate) / 3600
         lines.append(f"  {stage:24} {sims:>14,} {renders:>14,} {samples:>12,} "
-                     f"{size / 2 ** 30:>9.2f} {hours:>10.2f}")
+                     f"{size / 2 ** 20:>9.1f} {hours:>10.2f}")
     return lines
 
 

@@ -1,31 +1,44 @@
 """Sample datasets: for each task, a seeded choice of solved and unsolved
-actions from the status cache, with their frames, in memory-mappable shards.
+actions from the status cache, with their frames, in a store keyed by task.
 
-For every chosen action a shard stores the first frame (red ball drawn in)
+For every chosen action the store keeps the first frame (red ball drawn in)
 and, when ``frames > 1``, the ground-truth rollout at 1 s intervals, padded
 with its last frame (as the paper does), all downsampled to ``resolution``
-with ``lfid.sim.frames.downsample`` and kept as uint8 colour indices.
+with ``lfid.sim.frames.downsample``, as uint8 colour indices compressed
+exactly by ``lfid.data.codec``.
 
-Layout of a dataset folder::
+A task's samples depend only on the task and the *sampling* part of the
+config (actions, positives, negatives, resolution, frames, seed,
+degradation), not on the eval setup, fold or split that lists it. So each
+task is built once into the sample store, and a dataset is a list of tasks
+over it: a second setup, fold or experiment reuses every task already built.
 
-    config.json                 the DataConfig it was built with
-    shard-00000/                one folder per group of tasks, renamed into place when complete
-        frames.npy              uint8 (S, T, R, R); frames[:, 0] is the first frame
-        labels.npy              uint8 (S,), 1 = solved
-        actions.npy             float32 (S, 3)
-        action_index.npy        int32 (S,), index in the standard action list
-        task_index.npy          int32 (S,), index into manifest["tasks"]
-        meta.json               counts and the sha256 of every file above
-    manifest.json               written last: tasks, per-task and per-template counts, shard hashes
+Layout::
 
-A build that is interrupted leaves only complete shards; run again, it builds
-the missing ones. ``shard=(i, N)`` builds shards k with k % N == i, so N
-processes can build side by side; whichever finishes last (or a later plain
-run) writes the manifest.
+    <samples>/<sampling key>/       one per sampling config (``sampling_key``)
+        config.json                 the sampling config
+        00000-001/                  one folder per task, renamed into place when complete
+            reference.bin           the codec's reference frame, uint8 (R, R), compressed
+            frames.bin              each sample's frames, compressed on its own
+            offsets.npy             int64 (S + 1,): sample i is frames.bin[o[i]:o[i + 1]]
+            labels.npy              uint8 (S,), 1 = solved
+            actions.npy             float32 (S, 3)
+            action_index.npy        int32 (S,), index in the standard action list
+            meta.json               counts, bytes and the sha256 of every file above
+
+    <dataset>/                      what ``build_dataset`` is pointed at
+        config.json                 the DataConfig it was built with
+        manifest.json               written last: the store, tasks, counts, each task's meta hash
+
+A build that is interrupted leaves only complete tasks; run again, it builds
+the missing ones. ``shard=(i, N)`` builds every N-th task from i, so N
+processes (or machines on one file system) build side by side; whichever
+finishes last (or a later plain run) writes the manifest.
 """
 
 from __future__ import annotations
 
+import hashlib
 import json
 import os
 import shutil
@@ -45,8 +58,13 @@ from lfid.sim.pool import SimulatorPool
 from lfid.tasks import check_eval_setup, group_by_template, split_tasks
 from lfid.version import code_version
 
-FORMAT = 1
-ARRAYS = ("frames", "labels", "actions", "action_index", "task_index")
+FORMAT = 2
+TASK_FILES = ("reference.bin", "frames.bin", "offsets.npy", "labels.npy", "actions.npy",
+              "action_index.npy")
+# What a task's samples depend on; eval setup, fold, split and the task
+# selection only choose which tasks a dataset lists.
+SAMPLING_FIELDS = ("num_actions", "positives", "negatives", "resolution", "frames", "seed",
+                   "degradation")
 SPLITS = ("train", "dev", "test", "train+dev")
 
 
@@ -70,7 +88,6 @@ class DataConfig:
     resolution: int = 64
     frames: int = 8
     seed: int = 0
-    tasks_per_shard: int = 25
     degradation: Optional[dict] = None
 
     def __post_init__(self):
@@ -79,7 +96,7 @@ class DataConfig:
             raise LfidError(f"Unknown split {self.split!r}; choose one of {', '.join(SPLITS)}.")
         for name, low, high in (("num_actions", 1, 100_000), ("positives", 0, 100_000),
                                 ("negatives", 0, 100_000), ("resolution", 8, 256),
-                                ("frames", 1, 17), ("tasks_per_shard", 1, 2500)):
+                                ("frames", 1, 17)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise LfidError(f"{name} must be an integer from {low} to {high}, got {value!r}.")
@@ -141,14 +158,33 @@ def pad_rollout(frames: np.ndarray, length: int) -> np.ndarray:
     return np.concatenate([frames, np.repeat(frames[-1:], length - len(frames), axis=0)])
 
 
-def _shard_name(k: int) -> str:
-    return f"shard-{k:05d}"
+def sampling_config(config: DataConfig) -> dict:
+    """The part of the config a task's samples depend on (JSON-able)."""
+    data = config.to_json()
+    return {key: data[key] for key in SAMPLING_FIELDS if key in data}
+
+
+def sampling_key(config: DataConfig) -> str:
+    """The store folder of a sampling config: readable, then a hash."""
+    payload = json.dumps({"format": FORMAT, **sampling_config(config)}, sort_keys=True)
+    digest = hashlib.sha256(payload.encode()).hexdigest()[:10]
+    return (f"a{config.num_actions}-p{config.positives}n{config.negatives}-r{config.resolution}"
+            f"-f{config.frames}-s{config.seed}-{digest}")
+
+
+def task_folder(store: Path, task_id: str) -> Path:
+    return Path(store) / task_id.replace(":", "-")
 
 
 def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
                   pool: SimulatorPool, cache_dir: Path, shard: tuple = (0, 1),
-                  progress: bool = True) -> Optional[dict]:
-    """Build this process's shards; returns the manifest once all shards exist."""
+                  progress: bool = True, samples_root: Optional[Path] = None) -> Optional[dict]:
+    """Build this process's missing tasks into the sample store; returns the
+    manifest once every task of the dataset is there.
+
+    samples_root: the sample store (experiments share ``<store>/samples``);
+        default ``out_dir/samples``, a dataset that holds its own samples.
+    """
     if status_cache.num_actions != config.num_actions:
         raise LfidError(f"The status cache holds {status_cache.num_actions} actions per task but "
                         f"the data config wants {config.num_actions}; build a matching cache.")
@@ -160,72 +196,83 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
                         f"`lfid cache build` and the same task selection.")
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stored = read_json(out_dir / "config.json")
-    wanted = config.to_json()
-    if stored is None:
-        write_json_atomic(out_dir / "config.json", wanted, indent=1)
-    elif stored != wanted:
-        changed = sorted(k for k in wanted if stored.get(k) != wanted[k])
-        raise LfidError(f"{out_dir} holds a dataset built with another config (differs in "
-                        f"{', '.join(changed)}); choose another --out or delete it.")
+    _claim(out_dir / "config.json", config.to_json(), f"{out_dir} holds a dataset built with "
+           f"another config", "choose another --out or delete it")
+    store = Path(samples_root if samples_root is not None else out_dir / "samples") \
+        / sampling_key(config)
+    store.mkdir(parents=True, exist_ok=True)
+    _claim(store / "config.json", sampling_config(config), f"{store} holds samples of another "
+           f"config", "delete it")
 
-    groups = [tasks[s:s + config.tasks_per_shard] for s in range(0, len(tasks), config.tasks_per_shard)]
     index, count = shard
-    todo = [k for k in range(len(groups))
-            if k % count == index and not (out_dir / _shard_name(k) / "meta.json").exists()]
-    # The exact sample count is known from the statuses: check the disk first.
-    needed = sum(len(choose_actions(status_cache.statuses(t), config, t))
-                 for k in todo for t in groups[k]) * config.frames * config.resolution ** 2
-    check_free_space(out_dir, needed, f"The dataset {out_dir.name} (its missing shards)")
-    for k in todo:  # what a build killed while writing shard k left behind
-        for stale in out_dir.glob(f"{_shard_name(k)}.tmp-*"):
+    todo = [t for t in tasks[index::count] if not (task_folder(store, t) / "meta.json").exists()]
+    for task_id in todo:  # what a build killed while writing a task left behind
+        for stale in store.glob(f"{task_folder(store, task_id).name}.tmp-*"):
             shutil.rmtree(stale, ignore_errors=True)
-    task_position = {t: i for i, t in enumerate(tasks)}
-    with progress_bar(total=sum(len(groups[k]) for k in todo), unit="task", disable=not progress,
-              desc=f"dataset {out_dir.name}") as bar:
-        for k in todo:
-            _build_shard(config, out_dir / _shard_name(k), groups[k], task_position,
-                         status_cache, pool, bar)
-    if all((out_dir / _shard_name(k) / "meta.json").exists() for k in range(len(groups))):
-        return _write_manifest(config, out_dir, tasks, len(groups))
+    chosen = {t: choose_actions(status_cache.statuses(t), config, t) for t in todo}
+    per_sample = config.frames * config.resolution ** 2  # raw: a bound until a task is built
+    with progress_bar(total=len(todo), unit="task", disable=not progress,
+                      desc=f"dataset {out_dir.name}") as bar:
+        for position, task_id in enumerate(todo):
+            if position < 2:
+                # Check the disk first: before the first task for its raw
+                # bytes, then for the rest at 1.5x the bytes per sample the
+                # first one took (the codec's ratio depends on the scenes).
+                left = todo[:1] if position == 0 else todo[1:]
+                check_free_space(store, int(sum(len(chosen[t]) for t in left) * per_sample),
+                                 f"The dataset {out_dir.name} ({len(left)} missing "
+                                 f"task{'s' if len(left) != 1 else ''} of its sample store)")
+            meta = _build_task(config, store, task_id, chosen[task_id], status_cache, pool)
+            if position == 0 and meta["samples"]:
+                per_sample = 1.5 * meta["stored_bytes"] / meta["samples"]
+            bar.update()
+    if all((task_folder(store, t) / "meta.json").exists() for t in tasks):
+        return _write_manifest(config, out_dir, store, tasks)
     return None
 
 
-def _build_shard(config: DataConfig, folder: Path, task_ids: list, task_position: dict,
-                 status_cache: StatusCache, pool: SimulatorPool, bar) -> None:
+def _claim(path: Path, wanted: dict, conflict: str, fix: str) -> None:
+    """Write ``wanted`` to ``path``, or check that it holds it already."""
+    stored = read_json(path)
+    if stored is None:
+        write_json_atomic(path, wanted, indent=1)
+    elif stored != wanted:
+        changed = sorted(k for k in set(wanted) | set(stored) if stored.get(k) != wanted.get(k))
+        raise LfidError(f"{conflict} (differs in {', '.join(changed)}); {fix}.")
+
+
+def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarray,
+                status_cache: StatusCache, pool: SimulatorPool) -> dict:
+    """Simulate, encode and write one task's samples; returns its meta."""
+    from lfid.data import codec
     from lfid.tasks import standard_actions
 
-    candidates = standard_actions(config.num_actions)
-    parts = {name: [] for name in ARRAYS}
-    counts = {}
-    for task_id in task_ids:
-        statuses = status_cache.statuses(task_id)
-        chosen = choose_actions(statuses, config, task_id)
-        counts[task_id] = {"positives": int((statuses[chosen] == 1).sum()),
-                           "negatives": int((statuses[chosen] == -1).sum())}
-        frames = _frames_of(pool, task_id, candidates[chosen], chosen, statuses[chosen], config)
-        parts["frames"].append(frames)
-        parts["labels"].append((statuses[chosen] == 1).astype(np.uint8))
-        parts["actions"].append(candidates[chosen])
-        parts["action_index"].append(chosen.astype(np.int32))
-        parts["task_index"].append(np.full(len(chosen), task_position[task_id], np.int32))
-        bar.update()
-    shape = (0, config.frames, config.resolution, config.resolution)
-    empty = {"frames": np.zeros(shape, np.uint8), "labels": np.zeros(0, np.uint8),
-             "actions": np.zeros((0, 3), np.float32), "action_index": np.zeros(0, np.int32),
-             "task_index": np.zeros(0, np.int32)}
+    statuses = status_cache.statuses(task_id)[chosen]
+    actions = standard_actions(config.num_actions)[chosen]
+    frames = _frames_of(pool, task_id, actions, chosen, statuses, config)
+    size = config.resolution
+    reference = frames[0, 0] if len(frames) else np.zeros((size, size), np.uint8)
+    blobs = [codec.encode(f, reference) for f in frames]
+    arrays = {"offsets.npy": np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).astype(np.int64),
+              "labels.npy": (statuses == 1).astype(np.uint8),
+              "actions.npy": actions.astype(np.float32),
+              "action_index.npy": chosen.astype(np.int32)}
+    folder = task_folder(store, task_id)
     tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
-    hashes = {}
-    for name in ARRAYS:
-        array = np.concatenate(parts[name]) if parts[name] else empty[name]
-        np.save(tmp / f"{name}.npy", array)
-        hashes[name] = sha256_file(tmp / f"{name}.npy")
-    labels = np.concatenate(parts["labels"]) if parts["labels"] else empty["labels"]
-    meta = {"tasks": task_ids, "samples": int(len(labels)), "counts": counts, "sha256": hashes}
+    for name, array in arrays.items():
+        np.save(tmp / name, array)
+    (tmp / "frames.bin").write_bytes(b"".join(blobs))
+    (tmp / "reference.bin").write_bytes(codec.encode_reference(reference))
+    stored = sum((tmp / name).stat().st_size for name in TASK_FILES)
+    meta = {"task": task_id, "samples": int(len(chosen)),
+            "positives": int((statuses == 1).sum()), "negatives": int((statuses == -1).sum()),
+            "raw_bytes": int(frames.nbytes), "stored_bytes": int(stored),
+            "sha256": {name: sha256_file(tmp / name) for name in TASK_FILES}}
     write_json_atomic(tmp / "meta.json", meta, indent=1)
     os.replace(tmp, folder)
+    return meta
 
 
 def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: np.ndarray,
@@ -260,27 +307,30 @@ def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: n
     return np.stack([pad_rollout(f, config.frames) for f in rollouts.frames])
 
 
-def _write_manifest(config: DataConfig, out_dir: Path, tasks: list, num_shards: int) -> dict:
-    counts, shards, per_template = {}, [], {}
-    for k in range(num_shards):
-        folder = out_dir / _shard_name(k)
-        meta = read_json(folder / "meta.json")
+def _write_manifest(config: DataConfig, out_dir: Path, store: Path, tasks: list) -> dict:
+    counts, metas, per_template = {}, {}, {}
+    raw = stored = 0
+    for task_id in tasks:
+        path = task_folder(store, task_id) / "meta.json"
+        meta = read_json(path)
         if meta is None:
-            raise LfidError(f"{folder / 'meta.json'} is unreadable; delete {folder} and build again.")
-        counts.update(meta["counts"])
-        shards.append({"name": folder.name, "samples": meta["samples"],
-                       "meta_sha256": sha256_file(folder / "meta.json")})
+            raise LfidError(f"{path} is unreadable; delete {path.parent} and build again.")
+        counts[task_id] = {"positives": meta["positives"], "negatives": meta["negatives"]}
+        metas[task_id] = sha256_file(path)
+        raw, stored = raw + meta["raw_bytes"], stored + meta["stored_bytes"]
     for template, ids in group_by_template(tasks).items():
         rows = [counts[t] for t in ids]
         per_template[template] = {
             "tasks": len(ids), "positives": sum(r["positives"] for r in rows),
             "negatives": sum(r["negatives"] for r in rows),
             "tasks_without_positives": sum(r["positives"] == 0 for r in rows)}
+    positives = sum(v["positives"] for v in per_template.values())
+    negatives = sum(v["negatives"] for v in per_template.values())
     manifest = {"format": FORMAT, "config": config.to_json(),
-                "tasks": tasks, "shards": shards, "counts": counts, "per_template": per_template,
-                "samples": sum(s["samples"] for s in shards),
-                "positives": sum(v["positives"] for v in per_template.values()),
-                "negatives": sum(v["negatives"] for v in per_template.values()),
+                "samples_dir": os.path.relpath(store, out_dir), "tasks": tasks,
+                "task_meta_sha256": metas, "counts": counts, "per_template": per_template,
+                "samples": positives + negatives, "positives": positives, "negatives": negatives,
+                "raw_bytes": raw, "stored_bytes": stored,
                 "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code_version": code_version()}
     write_json_atomic(out_dir / "manifest.json", manifest, indent=1)
     return manifest

@@ -1,9 +1,12 @@
 """Torch datasets over built sample datasets (``lfid data build``).
 
-The dataset reads memory-mapped shards; it never calls the simulator (the
-peers' loaders re-simulated every sample in ``__getitem__``, every epoch).
-Colour indices become RGB floats in [0, 1] by one vectorised palette lookup
-per batch (``__getitems__``, which torch's DataLoader uses when present).
+The dataset reads the sample store (``lfid.data.build``); it never calls the
+simulator (the peers' loaders re-simulated every sample in ``__getitem__``,
+every epoch). A batch's samples are read with one ``pread`` each from their
+task's frames file and decoded exactly (``lfid.data.codec``); colour indices
+become RGB floats in [0, 1] by one vectorised palette lookup per batch
+(``__getitems__``, which torch's DataLoader uses when present), or on the
+training device (``lfid.data.loader``).
 
 Modes:
     image: x float32 (3, R, R), the first frame with the red ball (LfI).
@@ -20,7 +23,11 @@ import numpy as np
 import torch
 from torch.utils.data import Dataset, Sampler
 
-from lfid.data.build import ARRAYS
+import os
+import zlib
+
+from lfid.data import codec
+from lfid.data.build import FORMAT, TASK_FILES, task_folder
 from lfid.sim.frames import PALETTE
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file
@@ -48,28 +55,49 @@ def load_manifest(root: Path) -> dict:
     if manifest is None:
         raise LfidError(f"{root} holds no complete dataset (no manifest.json); build it with "
                         f"`lfid data build`, or finish an interrupted build by running it again.")
+    if manifest.get("format") != FORMAT:
+        raise LfidError(f"{root} was built by an older lfid (dataset format "
+                        f"{manifest.get('format')}, this one reads {FORMAT}); delete it and "
+                        f"build it again.")
     return manifest
 
 
-def _open_shard(folder: Path, verify: bool) -> dict:
-    meta = read_json(folder / "meta.json")
+def _open_task(folder: Path, meta_sha256: str, resolution: int, verify: bool) -> dict:
+    """A task's small arrays (its frames stay on disk) and meta."""
+    meta_path = folder / "meta.json"
+    meta = read_json(meta_path)
     if meta is None:
-        raise LfidError(f"{folder / 'meta.json'} is missing or unreadable; delete {folder} and "
-                        f"run `lfid data build` again.")
+        raise LfidError(f"{meta_path} is missing or unreadable; delete {folder} and run "
+                        f"`lfid data build` again.")
+    if verify and sha256_file(meta_path) != meta_sha256:
+        raise LfidError(f"{folder} was rebuilt after this dataset's manifest was written; build "
+                        f"the dataset again so that its manifest lists it.")
     arrays = {}
-    for name in ARRAYS:
-        path = folder / f"{name}.npy"
+    for name in TASK_FILES:
+        path = folder / name
         if verify and (not path.exists() or sha256_file(path) != meta["sha256"][name]):
             raise LfidError(f"{path} is missing or corrupt (its sha256 differs from meta.json); "
                             f"delete {folder} and run `lfid data build` again.")
+        if name == "frames.bin":
+            continue
+        if name == "reference.bin":
+            try:
+                arrays["reference"] = codec.decode_reference(path.read_bytes(), resolution)
+            except (OSError, ValueError, zlib.error) as error:
+                raise LfidError(f"{path} is unreadable ({error}); delete {folder} and run "
+                                f"`lfid data build` again.") from None
+            continue
         try:
-            arrays[name] = np.load(path, mmap_mode="r", allow_pickle=False)
+            arrays[name[:-4]] = np.load(path, allow_pickle=False)
         except (OSError, ValueError) as error:
             raise LfidError(f"{path} is unreadable ({error}); delete {folder} and run "
                             f"`lfid data build` again.") from None
-        if len(arrays[name]) != meta["samples"]:
-            raise LfidError(f"{path} holds {len(arrays[name])} samples, meta.json says "
-                            f"{meta['samples']}; delete {folder} and build again.")
+    offsets = arrays["offsets"]
+    size = (folder / "frames.bin").stat().st_size if (folder / "frames.bin").exists() else -1
+    if len(offsets) != meta["samples"] + 1 or int(offsets[-1]) != size or any(
+            len(arrays[k]) != meta["samples"] for k in ("labels", "actions", "action_index")):
+        raise LfidError(f"{folder} does not hold the {meta['samples']} samples its meta.json "
+                        f"lists; delete it and run `lfid data build` again.")
     return arrays
 
 
@@ -83,7 +111,7 @@ class PhyreSamples(Dataset):
         augment: mirror scenes left-right with probability 1/2 (gravity is
             vertical, so a mirrored scene obeys the same physics and keeps its
             outcome); seeded per (seed, epoch, index), so runs repeat.
-        verify: check every shard file's sha256 on opening.
+        verify: check the sha256 of every task's files on opening.
     """
 
     def __init__(self, root: Path, mode: str = "image", num_frames: int = 1,
@@ -98,15 +126,23 @@ class PhyreSamples(Dataset):
                             f"{self.root}), got {num_frames}.")
         self.mode, self.num_frames = mode, (num_frames if mode == "clip" else 1)
         self.augment, self.seed, self.epoch = augment, seed, 0
-        shards = [_open_shard(self.root / s["name"], verify) for s in self.manifest["shards"]]
-        self._frames = [s["frames"] for s in shards]
-        sizes = np.array([len(f) for f in self._frames])
-        self._offsets = np.concatenate([[0], np.cumsum(sizes)])
-        self.labels = np.concatenate([s["labels"] for s in shards]).astype(np.float32)
-        self.actions = np.concatenate([s["actions"] for s in shards])
-        self.task_index = np.concatenate([s["task_index"] for s in shards])
-        self.action_index = np.concatenate([s["action_index"] for s in shards])
+        store = self.root / self.manifest["samples_dir"]
         self.resolution = self.manifest["config"]["resolution"]
+        tasks = [_open_task(task_folder(store, t), self.manifest["task_meta_sha256"][t],
+                            self.resolution, verify) for t in self.manifest["tasks"]]
+        self._frame_files = [str(task_folder(store, t) / "frames.bin")
+                             for t in self.manifest["tasks"]]
+        self._references = [t["reference"] for t in tasks]
+        self._sample_offsets = [t["offsets"] for t in tasks]
+        sizes = np.array([len(t["labels"]) for t in tasks], np.int64)
+        self._offsets = np.concatenate([[0], np.cumsum(sizes)])
+        self.labels = np.concatenate([t["labels"] for t in tasks]).astype(np.float32) \
+            if tasks else np.zeros(0, np.float32)
+        self.actions = np.concatenate([t["actions"] for t in tasks]) if tasks \
+            else np.zeros((0, 3), np.float32)
+        self.task_index = np.repeat(np.arange(len(tasks), dtype=np.int32), sizes)
+        self.action_index = np.concatenate([t["action_index"] for t in tasks]) if tasks \
+            else np.zeros(0, np.int32)
 
     def __len__(self) -> int:
         return int(self._offsets[-1])
@@ -123,13 +159,22 @@ class PhyreSamples(Dataset):
         indices = np.asarray(indices, dtype=np.int64)
         if indices.size and (indices.min() < 0 or indices.max() >= len(self)):
             raise IndexError(f"sample index out of range [0, {len(self)})")
-        shard_of = np.searchsorted(self._offsets, indices, side="right") - 1
+        task_of = np.searchsorted(self._offsets, indices, side="right") - 1
         out = np.empty((len(indices), self.num_frames, self.resolution, self.resolution), np.uint8)
-        for shard in np.unique(shard_of):
-            rows = np.flatnonzero(shard_of == shard)
-            local = indices[rows] - self._offsets[shard]
-            order = np.argsort(local)  # sorted reads from the memory map
-            out[rows[order]] = self._frames[shard][local[order], :self.num_frames]
+        for task in np.unique(task_of):
+            rows = np.flatnonzero(task_of == task)
+            local = indices[rows] - self._offsets[task]
+            starts = self._sample_offsets[task]
+            reference = self._references[task]
+            # One open per task and batch; no file stays open, so a dataset
+            # of 2,500 tasks needs no descriptors and pickles to workers.
+            fd = os.open(self._frame_files[task], os.O_RDONLY)
+            try:
+                for row, j in zip(rows, local):
+                    blob = os.pread(fd, int(starts[j + 1] - starts[j]), int(starts[j]))
+                    out[row] = codec.decode(blob, reference, self.num_frames)
+            finally:
+                os.close(fd)
         return out
 
     def index_batch(self, indices: Sequence[int]) -> tuple:
