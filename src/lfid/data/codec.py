@@ -45,16 +45,25 @@ def encode(frames: np.ndarray, reference: np.ndarray) -> bytes:
     return zlib.compress(deltas.tobytes(), LEVEL)
 
 
-def decode(blob: bytes, reference: np.ndarray, keep: int) -> np.ndarray:
-    """bytes from ``encode`` -> uint8 (keep, R, R): the first ``keep``
-    frames, byte-identical to what was encoded (only their bytes are
-    decompressed)."""
-    size = reference.shape[-1]
-    wanted = keep * size * size
+def decode_into(blob: bytes, reference: np.ndarray, out: np.ndarray) -> None:
+    """Decode bytes from ``encode`` into ``out`` uint8 (keep, R, R): the
+    first ``keep`` frames, byte-identical to what was encoded (only their
+    bytes are decompressed; no other array is allocated)."""
+    wanted = out.size
     raw = zlib.decompressobj().decompress(blob, wanted)
     if len(raw) != wanted:
         raise ValueError(f"a stored sample holds {len(raw)} bytes, {wanted} were asked for")
-    deltas = np.frombuffer(raw, np.uint8).reshape(keep, size, size)
-    if keep == 1:
-        return deltas + reference
-    return np.cumsum(deltas, axis=0, dtype=np.uint8) + reference
+    deltas = np.frombuffer(raw, np.uint8).reshape(out.shape)
+    if len(out) == 1:
+        np.add(deltas, reference, out=out)
+    else:
+        np.cumsum(deltas, axis=0, dtype=np.uint8, out=out)
+        out += reference
+
+
+def decode(blob: bytes, reference: np.ndarray, keep: int) -> np.ndarray:
+    """bytes from ``encode`` -> uint8 (keep, R, R) (see ``decode_into``)."""
+    size = reference.shape[-1]
+    out = np.empty((keep, size, size), np.uint8)
+    decode_into(blob, reference, out)
+    return out

@@ -172,7 +172,7 @@ class PhyreSamples(Dataset):
             try:
                 for row, j in zip(rows, local):
                     blob = os.pread(fd, int(starts[j + 1] - starts[j]), int(starts[j]))
-                    out[row] = codec.decode(blob, reference, self.num_frames)
+                    codec.decode_into(blob, reference, out[row])
             finally:
                 os.close(fd)
         return out
