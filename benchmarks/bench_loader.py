@@ -21,7 +21,8 @@ import torch
 from torch.utils.data import DataLoader
 
 from lfid.data.dataset import PhyreSamples
-from lfid.data.loader import IndexBatches, device_batches, prefetched
+from lfid.data.loader import IndexBatches, device_batches
+from lfid.overlap import prefetched
 
 
 def rate(batches_out, batch: int) -> float:

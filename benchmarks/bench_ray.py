@@ -16,7 +16,6 @@ from __future__ import annotations
 
 import argparse
 import os
-import time
 
 from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.sim.pool import SimulatorPool

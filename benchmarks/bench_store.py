@@ -30,7 +30,8 @@ import torch
 from lfid.data.build import build_dataset, preset
 from lfid.data.cache import StatusCache
 from lfid.data.dataset import PhyreSamples, frames_to_tensor
-from lfid.data.loader import IndexBatches, prefetched
+from lfid.data.loader import IndexBatches
+from lfid.overlap import prefetched
 from lfid.paths import default_cache_dir
 from lfid.phyre_b import ball_task_ids, template_of
 from lfid.sim.pool import SimulatorPool

@@ -27,7 +27,8 @@ from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, standard_actions
-from lfid.train import TrainConfig, TrainingObjective, prefetched, train
+from lfid.overlap import prefetched
+from lfid.train import TrainConfig, TrainingObjective, train
 
 
 def steps_per_second(model, batches, device) -> float:

@@ -288,3 +288,77 @@ def test_tasks_outside_the_split_are_refused(pool, cache_dir, tmp_path, fold0):
     with pytest.raises(LfidError, match="is not in the test split"):
         evaluate(RandomScorer(), EvalConfig(candidates=10, tasks=(fold0.train[0],)), pool,
                  cache_dir, tmp_path, progress=False)
+
+
+def test_chunks_across_tasks_give_the_orders_of_one_chunk_per_task(pool, tasks):
+    """Scoring in chunks that straddle tasks (7 pairs, overlapped with the
+    next chunk's rendering) gives every task the order and revealed
+    statuses of scoring it alone, and the scorer sees each pair's own frame."""
+    from lfid.evaluate import score_tasks
+
+    class RedPixels:
+        name, needs = "red", NEEDS_FIRST_FRAMES
+
+        def __init__(self):
+            self.pairs = []
+
+        def describe(self):
+            return {"name": self.name}
+
+        def score(self, task_ids, candidate_indices, actions, inputs):
+            self.pairs += list(zip(task_ids, candidate_indices.tolist()))
+            # The ball's red pixels, told apart by the action's x (ties are rare).
+            return (inputs.frames == 1).sum(axis=(1, 2)) + actions[:, 0]
+
+    candidates = standard_actions(40)
+    straddling, alone = RedPixels(), RedPixels()
+    orders, revealed = score_tasks(straddling, tasks[:3], candidates, pool, chunk=7,
+                                   progress=False)
+    for task in tasks[:3]:
+        order, known = score_tasks(alone, [task], candidates, pool, chunk=40, progress=False)
+        np.testing.assert_array_equal(orders[task], order[task])
+        np.testing.assert_array_equal(revealed[task], known[task])
+    assert sorted(straddling.pairs) == sorted((t, i) for t in tasks[:3] for i in range(40))
+
+
+def test_a_one_frame_timesformer_scores_from_first_frames(pool, cache_dir, tmp_path, tasks):
+    """TimeSformer on 1 frame reads the first frame (one render per
+    candidate), which is the rollout's frame 0: the same scores as from
+    rollouts, and only the attempts are simulated."""
+    import torch
+
+    from lfid.scoring import ModelScorer
+    from lfid.sim.pool import Rollouts
+    from lfid.train import TrainConfig, train
+
+    from lfid.data.build import DataConfig, build_dataset
+    from lfid.data.cache import StatusCache, build_status_cache
+
+    run, data = tmp_path / "run", tmp_path / "data"
+
+    cache = StatusCache(tmp_path / "status", 100, create=True)
+    build_status_cache(cache, tasks[:2], pool, progress=False)
+    build_dataset(DataConfig(split="test", tasks=tasks[:2], num_actions=100, positives=4,
+                             negatives=4, frames=2), data, cache, pool, cache_dir, progress=False)
+    torch.manual_seed(0)
+    train(TrainConfig(train_data=str(data), model="timesformer", input="clip", num_frames=1,
+                      model_config={"preset": "cpu", "num_frames": 1}, max_steps=1,
+                      batch_size=4, epochs=1, log_every=1), run, progress=False)
+    scorer = ModelScorer(run)
+    assert scorer.needs == NEEDS_FIRST_FRAMES
+    actions = standard_actions(CANDIDATES)
+    pairs = [tasks[0]] * CANDIDATES
+    first = pool.first_frames(pairs, actions, resolution=scorer.resolution)
+    rollouts = pool.rollouts(pairs, actions, stride=60, max_frames=1,
+                             resolution=scorer.resolution)
+    from_first = scorer.score(pairs, np.arange(CANDIDATES), actions, first)
+    scorer.needs = NEEDS_ROLLOUTS  # what it asked for before
+    from_rollouts = scorer.score(pairs, np.arange(CANDIDATES), actions,
+                                 Rollouts(rollouts.statuses, rollouts.frames))
+    valid = rollouts.statuses != 0
+    np.testing.assert_array_equal(from_first[valid], from_rollouts[valid])
+    scorer.needs = NEEDS_FIRST_FRAMES
+    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path / "eval",
+                       progress=False)
+    assert results["scorer_needs"] == NEEDS_FIRST_FRAMES
+    assert all(r["simulations"] <= r["attempts"] + 4 for r in results["tasks"].values())

@@ -34,6 +34,7 @@ from lfid.errors import LfidError
 from lfid.files import write_json_atomic
 from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
+from lfid.overlap import prefetched
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import check_eval_setup, split_tasks, standard_actions, template_of
 
@@ -270,29 +271,43 @@ def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:
 def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
                 pool: SimulatorPool, chunk: int = 2048, progress: bool = True) -> tuple:
     """({task: int (K,) candidate order}, {task: int8 (K,) statuses revealed
-    by scoring, UNKNOWN elsewhere}), scoring in chunks of pairs."""
+    by scoring, UNKNOWN elsewhere}).
+
+    The tasks' (task, candidate) pairs are scored in chunks of ``chunk``
+    pairs that run across task boundaries (whole pool calls and model
+    batches however small K is), and the simulator pool renders or rolls out
+    the next chunk in a background thread while the scorer scores the
+    current one."""
     k = len(candidates)
-    orders, revealed = {}, {}
+    total = len(tasks) * k
+    scores = np.empty(total)
+    known = np.full(total, UNKNOWN, np.int8)
     fetch = getattr(scorer, "fetch", None)
-    for task_id in progress_bar(tasks, desc=f"scoring ({scorer.name})", unit="task", disable=not progress):
-        scores = np.empty(k)
-        known = np.full(k, UNKNOWN, np.int8)
-        for start in range(0, k, chunk):
-            indices = np.arange(start, min(start + chunk, k))
-            task_ids = [task_id] * len(indices)
-            if fetch is not None:
-                inputs = fetch(pool, task_ids, indices, candidates[indices])
-            else:
-                inputs = fetch_inputs(pool, scorer, task_ids, candidates[indices])
+
+    def load(start: int) -> tuple:
+        pairs = np.arange(start, min(start + chunk, total))
+        indices = pairs % k
+        task_ids = [tasks[i] for i in pairs // k]
+        if fetch is not None:
+            inputs = fetch(pool, task_ids, indices, candidates[indices])
+        else:
+            inputs = fetch_inputs(pool, scorer, task_ids, candidates[indices])
+        return pairs, task_ids, indices, inputs
+
+    with progress_bar(total=len(tasks), desc=f"scoring ({scorer.name})", unit="task",
+                      disable=not progress) as bar:
+        for pairs, task_ids, indices, inputs in prefetched(
+                lambda s=s: load(s) for s in range(0, total, chunk)):
             chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
-            if chunk_scores.shape != (len(indices),):
+            if chunk_scores.shape != (len(pairs),):
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
-                                f"{chunk_scores.shape} for {len(indices)} pairs.")
-            scores[indices] = chunk_scores
-            known[indices] = inputs.known if fetch is not None else \
-                _revealed_statuses(scorer.needs, inputs, len(indices))
-        orders[task_id] = rank_candidates(scores)
-        revealed[task_id] = known
+                                f"{chunk_scores.shape} for {len(pairs)} pairs.")
+            scores[pairs] = chunk_scores
+            known[pairs] = inputs.known if fetch is not None else \
+                _revealed_statuses(scorer.needs, inputs, len(pairs))
+            bar.update((pairs[-1] + 1) // k - pairs[0] // k)  # tasks whose last pair this was
+    orders = {t: rank_candidates(scores[i * k:(i + 1) * k]) for i, t in enumerate(tasks)}
+    revealed = {t: known[i * k:(i + 1) * k] for i, t in enumerate(tasks)}
     return orders, revealed
 
 

@@ -617,7 +617,7 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
     if ctx.dry_run and not (run / "summary.json").exists():
         if cell.evaluate:  # what its scorer will need, from the cell alone
             needs = NEEDS_ROLLOUTS if cell.input == "clip" and cell.model != "ad" \
-                else NEEDS_FIRST_FRAMES
+                and cell.num_frames > 1 else NEEDS_FIRST_FRAMES  # as ModelScorer decides
             ctx.will("evaluate", f"{run.name} once trained",
                      _evaluation_cost(ctx, needs, eval_setup, fold, test_tasks))
         return record

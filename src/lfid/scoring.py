@@ -42,7 +42,10 @@ class ModelScorer:
         # What the model reads when it scores: AD models predict their own
         # frames from the first one; GD models read simulated rollouts.
         self.scoring_input = getattr(self.model, "scoring_input", self.config.input)
-        self.needs = NEEDS_FIRST_FRAMES if self.scoring_input == "image" else NEEDS_ROLLOUTS
+        # A 1-frame clip is the first frame: rendered in one simulator step,
+        # where a rollout would simulate the whole run to reveal it.
+        first_only = self.scoring_input == "image" or self.config.num_frames == 1
+        self.needs = NEEDS_FIRST_FRAMES if first_only else NEEDS_ROLLOUTS
         self.batch_size, self.precision = batch_size, precision
         self.resolution = int(self.model.image_size)  # the pool's workers downsample to it
         self.max_frames = self.config.num_frames
@@ -90,8 +93,9 @@ class DegradedClipScorer(ModelScorer):
 
     def __init__(self, run: Path, degradation, batch_size: int = 256, precision: str = "fp32"):
         super().__init__(run, batch_size=batch_size, precision=precision)
-        if self.scoring_input != "clip":
-            raise ValueError(f"{self.name} does not read clips; only a GD model can be degraded.")
+        if self.needs != NEEDS_ROLLOUTS:
+            raise ValueError(f"{self.name} does not read rollouts; only a GD model on 2 or more "
+                             f"frames can be degraded.")
         self.degradation = degradation
         self.name = f"{self.name}:{degradation.kind}-{degradation.level:g}"
 

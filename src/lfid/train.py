@@ -49,7 +49,7 @@ from lfid.progress import progress_bar
 from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
                               rng_states, save_checkpoint)
 from lfid.data.dataset import BalancedSampler, PhyreSamples
-from lfid.data.loader import device_batches, prefetched  # noqa: F401  (prefetched: benchmarks)
+from lfid.data.loader import device_batches
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
 from lfid.models import build_model, rebuild

@@ -12,7 +12,6 @@ of workers never changes what a run trains on.
 
 from __future__ import annotations
 
-from concurrent.futures import ThreadPoolExecutor
 from typing import Iterator, Sequence
 
 import numpy as np
@@ -20,23 +19,8 @@ import torch
 from torch.utils.data import DataLoader, Dataset
 
 from lfid.data.dataset import PhyreSamples, frames_to_tensor
+from lfid.overlap import prefetched
 from lfid.sim.frames import PALETTE
-
-
-def prefetched(loads):
-    """Yield ``load()`` for each of ``loads`` in order, the next one already
-    running in a background thread while the caller trains on the current
-    one (numpy and torch release the GIL while they copy)."""
-    loads = list(loads)
-    if not loads:
-        return
-    with ThreadPoolExecutor(max_workers=1) as executor:
-        pending = executor.submit(loads[0])
-        for load in loads[1:]:
-            ready = pending.result()
-            pending = executor.submit(load)
-            yield ready
-        yield pending.result()
 
 
 class IndexBatches(Dataset):
