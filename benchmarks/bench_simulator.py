@@ -10,7 +10,10 @@ before the next call, as a consumer such as the dataset builder does (and as
 the plain loop drops each rollout's images): holding all 2,000 rollouts
 (1.7 GB of frames) at once makes the kernel find fresh memory for every chunk.
 
-Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200]
+At ``--resolution`` below 256 the plain loop downsamples each rollout with
+lfid's function, as the pool's workers do before sending frames.
+
+Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200] [--resolution 256]
 """
 
 from __future__ import annotations
@@ -75,13 +78,14 @@ def main() -> None:
     parser.add_argument("--actions", type=int, default=100)
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--batch", type=int, default=200)
+    parser.add_argument("--resolution", type=int, default=256)
     args = parser.parse_args()
     cache_dir, venv = default_cache_dir(), default_sim_venv()
     task_ids, actions = pairs(args.tasks, args.actions, cache_dir)
     n = len(task_ids)
 
     request = json.dumps({"task_ids": task_ids, "actions": actions.tolist(),
-                          "repeats": args.repeats})
+                          "repeats": args.repeats, "resolution": args.resolution})
     plain = json.loads(subprocess.run([str(require_sim_python(venv)), str(LOOP)], input=request,
                                       capture_output=True, text=True, check=True).stdout)
     rows = {"plain phyre loop": (plain["statuses_s"], plain["rollouts_s"])}
@@ -93,13 +97,15 @@ def main() -> None:
 
             rows[f"pool, {workers} worker{'s' * (workers > 1)}"] = (
                 best_of(args.repeats, lambda: run(pool.statuses)),
-                best_of(args.repeats, lambda: run(pool.rollouts, stride=60)))
+                best_of(args.repeats, lambda: run(pool.rollouts, stride=60,
+                                                  resolution=args.resolution)))
 
     with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as pool:
         rollout_sample = pool.rollouts(task_ids[:200], actions[:200])
     base_status, base_rollout = rows["plain phyre loop"]
     print(f"{n} pairs ({args.tasks} tasks x {args.actions} standard actions), "
-          f"best of {args.repeats}, pool calls of {args.batch} pairs")
+          f"best of {args.repeats}, pool calls of {args.batch} pairs, rollouts at "
+          f"{args.resolution} px")
     print(f"{'':18} {'statuses/s':>11} {'ratio':>6} {'rollouts/s':>11} {'ratio':>6}")
     for name, (status_s, rollout_s) in rows.items():
         print(f"{name:18} {n / status_s:11.0f} {base_status / status_s:6.2f} "
