@@ -27,6 +27,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from bench_loader import rate  # the same timing as the loader benchmark
 from lfid.data.build import build_dataset, preset
 from lfid.data.cache import StatusCache
 from lfid.data.dataset import PhyreSamples, frames_to_tensor
@@ -57,16 +58,6 @@ def paper_counts(cache: StatusCache, tasks: list) -> dict:
             total += per_template * (min(cap, 100_000 * solved) + min(cap, 100_000 * unsolved))
         out[name] = total
     return out
-
-
-def rate(loads, batch: int) -> float:
-    started, count = None, 0
-    for i, item in enumerate(loads):
-        if i == 2:  # warm-up excluded (worker start, first pages)
-            started, count = time.perf_counter(), 0
-        count += batch
-        del item
-    return count / (time.perf_counter() - started)
 
 
 def loader_rates(data: PhyreSamples, raw: np.ndarray, batch: int, batches: int,

@@ -14,8 +14,11 @@ class Terminal(io.StringIO):
 
 
 def _redraws(stream, steps: int = 100) -> int:
-    for _ in progress_bar(range(steps), file=stream, desc="work"):
-        time.sleep(0.01)  # 1 s in all: a live bar redraws about every 0.1 s
+    with progress_bar(total=steps, file=stream, desc="work") as bar:
+        for step in range(steps):
+            time.sleep(0.01)  # 1 s in all: a live bar redraws about every 0.1 s
+            bar.update()
+            bar.set_postfix(loss=f"{1 / (step + 1):.4f}")  # as training does every step
     return stream.getvalue().count("\r")
 
 

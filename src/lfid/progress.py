@@ -15,13 +15,22 @@ from tqdm.auto import tqdm
 LOG_INTERVAL_S = 30.0
 
 
+class _LogBar(tqdm):
+    """A bar for logs: ``set_postfix`` (a training loss each step) waits for
+    the next timed redraw instead of forcing one."""
+
+    def set_postfix(self, ordered_dict=None, refresh=False, **kwargs):
+        super().set_postfix(ordered_dict, refresh=False, **kwargs)
+
+
 def progress_bar(iterable=None, *, file=None, **kwargs):
     """``tqdm(iterable, **kwargs)``, with timed updates where ``file``
     (default stderr) is not a terminal."""
     stream = file if file is not None else sys.stderr
     interactive = bool(getattr(stream, "isatty", lambda: False)())
-    if not interactive:
-        kwargs.setdefault("mininterval", LOG_INTERVAL_S)
-        kwargs.setdefault("maxinterval", LOG_INTERVAL_S)
-        kwargs.setdefault("ascii", True)
-    return tqdm(iterable, file=stream, **kwargs)
+    if interactive:
+        return tqdm(iterable, file=stream, **kwargs)
+    kwargs.setdefault("mininterval", LOG_INTERVAL_S)
+    kwargs.setdefault("maxinterval", LOG_INTERVAL_S)
+    kwargs.setdefault("ascii", True)
+    return _LogBar(iterable, file=stream, **kwargs)
