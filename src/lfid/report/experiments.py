@@ -171,7 +171,8 @@ def _losses_table(record: ExperimentRecord) -> list:
 
 def _per_template(record: ExperimentRecord) -> list:
     lines = []
-    cells = [c for c in record.cells if c.get("evaluate", True)]
+    # exp5's rungs have their own table (lfid.report.ladder); here the cells they degrade.
+    cells = [c for c in record.cells if c.get("evaluate", True) and not c.get("degrade")]
     for setup in record.setups:
         per_cell = {}
         for cell in cells:

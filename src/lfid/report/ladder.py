@@ -189,7 +189,7 @@ def _figure(ladder: Ladder, record, out_png: Path) -> Path:
         for regime, style in REGIME_STYLES.items():
             keys = [(kind, regime, s) for s in seeds if (kind, regime, s) in ladder.curves]
             curves = [ladder.points(k) for k in keys]
-            curves = [c for c in curves if c]
+            curves = [c for c in curves if len(c) > 1]  # a rung beyond error 0 has finished
             if not curves:
                 continue
             length = min(len(c) for c in curves)  # rungs every seed has finished
@@ -203,6 +203,10 @@ def _figure(ladder: Ladder, record, out_png: Path) -> Path:
     lfi = [v for v in lfi if v is not None]
     if lfi:
         axis.axhline(np.mean(lfi), color="black", linewidth=1, label="LfI (ViT)")
+    random = next((c["id"] for c in record.cells if c.get("scorer") == "random"), None)
+    if random is not None and ladder.value(random) is not None:
+        axis.axhline(ladder.value(random), color="grey", linewidth=1, linestyle=":",
+                     label="random")
     placed = [p for p in record.placed if p["eval_setup"] == ladder.setup]
     for marker, cell in zip("^v<>", sorted({p["cell"] for p in placed})):
         rows = [p for p in placed if p["cell"] == cell]
