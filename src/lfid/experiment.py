@@ -682,6 +682,8 @@ def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tup
                     config = train_config(ctx, cell, train_data, test_data, predictor)
                     folder = _run_folder(ctx, cell, config, eval_setup, fold)
                     planned[(cell.id, eval_setup, fold)] = folder
+                    if folder in trained:
+                        continue  # another cell's run (exp5's test regime): submitted once
                     if not _trained(folder) and ctx.will("train on Ray", folder.name):
                         futures.append(job.remote(asdict(config), str(folder), max(1, gpus)))
                         trained.append(folder)
