@@ -133,7 +133,8 @@ def test_datasets_share_the_tasks_of_one_store(pool, cache_dir, status_cache, da
                            samples_root=store)
     after = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
     assert len(after) == 4 and all(after[p] == built[p] for p in built)  # 1 task built, 2 reused
-    assert first["samples_dir"] == second["samples_dir"] == second["samples_dir"]
+    assert (tmp_path / "a" / first["samples_dir"]).resolve() == \
+        (tmp_path / "b" / second["samples_dir"]).resolve()  # one store, two datasets
     a, b = PhyreSamples(tmp_path / "a", mode="clip", num_frames=4), \
         PhyreSamples(tmp_path / "b", mode="clip", num_frames=4)
     shared = data_tasks[1]

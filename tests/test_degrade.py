@@ -10,8 +10,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from lfid.data.build import rollout_clips as true_clips
 from lfid.degrade import (KINDS, MAX_DRAWS, Degradation, degraded_clips, dynamics_error,
-                          perturbed_draws, true_clips)
+                          perturbed_draws)
 from lfid.errors import LfidError
 from lfid.tasks import standard_actions
 

@@ -39,10 +39,10 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from lfid.data.build import pad_rollout
+from lfid.data.build import pad_rollouts, rollout_clips
+from lfid.data.dataset import PALETTE_FLOAT
 from lfid.errors import LfidError
 from lfid.evaluate import UNKNOWN
-from lfid.sim.frames import PALETTE
 
 KINDS = ("perturb", "blur", "displace")
 FAMILIES = {"perturb": "physical", "blur": "visual", "displace": "visual"}
@@ -51,7 +51,6 @@ MAX_DRAWS = 10
 # the order they are painted when displaced: the red ball last, on top.
 MOVING_COLOURS = (5, 3, 2, 1)
 _KIND_CODE = {kind: i for i, kind in enumerate(KINDS)}
-_PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0
 
 
 @dataclass(frozen=True)
@@ -173,21 +172,6 @@ class DegradedClips:
     draws: np.ndarray
 
 
-def _padded(rollout_frames: list, num_frames: int, size: int) -> np.ndarray:
-    empty = np.zeros((num_frames, size, size), np.uint8)
-    return np.stack([pad_rollout(f, num_frames) if len(f) else empty for f in rollout_frames]) \
-        if rollout_frames else np.zeros((0, num_frames, size, size), np.uint8)
-
-
-def true_clips(pool, task_ids: Sequence[str], actions: np.ndarray, num_frames: int,
-               resolution: int) -> tuple:
-    """(uint8 (N, T, R, R) clips padded with their last frame, int8 (N,)
-    statuses) of the true actions, as the datasets and scorers make them."""
-    rollouts = pool.rollouts(list(task_ids), actions, stride=60, max_frames=num_frames,
-                             resolution=resolution)
-    return _padded(rollouts.frames, num_frames, resolution), rollouts.statuses
-
-
 def degraded_clips(pool, degradation: Optional[Degradation], task_ids: Sequence[str],
                    actions: np.ndarray, action_indices: Sequence[int], num_frames: int,
                    resolution: int) -> DegradedClips:
@@ -197,7 +181,7 @@ def degraded_clips(pool, degradation: Optional[Degradation], task_ids: Sequence[
     count = len(task_ids)
     draws = np.zeros(count, np.int64)
     if degradation is None or degradation.level == 0 or degradation.kind != "perturb":
-        clips, statuses = true_clips(pool, task_ids, actions, num_frames, resolution)
+        clips, statuses = rollout_clips(pool, task_ids, actions, num_frames, resolution)
         if degradation is not None and degradation.level > 0:
             clips = _VISUAL[degradation.kind](clips, degradation, task_ids, action_indices)
         return DegradedClips(clips, statuses.astype(np.int8), draws)
@@ -212,8 +196,8 @@ def degraded_clips(pool, degradation: Optional[Degradation], task_ids: Sequence[
         rollouts = pool.rollouts([task_ids[i] for i in pending], chosen, stride=60,
                                  max_frames=num_frames, resolution=resolution)
         ok = rollouts.statuses != 0
-        frames[pending[ok]] = _padded([f for f, good in zip(rollouts.frames, ok) if good],
-                                      num_frames, resolution)
+        frames[pending[ok]] = pad_rollouts([f for f, good in zip(rollouts.frames, ok) if good],
+                                           num_frames, resolution)
         draws[pending[ok]] = draw
         pending = pending[~ok]
     frames[:, 0] = first.frames  # the true scene, as a dynamics model is given it
@@ -222,7 +206,7 @@ def degraded_clips(pool, degradation: Optional[Degradation], task_ids: Sequence[
 
 
 def _rgb(frames: np.ndarray) -> np.ndarray:
-    return _PALETTE_FLOAT[frames]
+    return PALETTE_FLOAT[frames]
 
 
 def dynamics_error(truth: np.ndarray, degraded: np.ndarray, steps: int) -> dict:

@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lfid.data.build import pad_rollout
+from lfid.data.build import pad_rollouts
 from lfid.data.dataset import frames_to_tensor
 from lfid.sim.frames import downsample
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS
@@ -63,9 +63,7 @@ class ModelScorer:
         else:
             t = self.config.num_frames
             size = next((f.shape[-1] for f in inputs.frames if len(f)), self.resolution)
-            empty = np.zeros((t, size, size), np.uint8)
-            frames = np.stack([pad_rollout(f, t) if len(f) else empty  # invalid: blank
-                               for f in inputs.frames])
+            frames = pad_rollouts(inputs.frames, t, size)  # invalid: blank
         if frames.shape[-1] != self.resolution:
             frames = downsample(frames, self.resolution)
         return frames

@@ -46,7 +46,7 @@ import time
 import zlib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Optional
+from typing import Optional, Sequence
 
 import numpy as np
 from lfid.progress import progress_bar
@@ -156,6 +156,26 @@ def pad_rollout(frames: np.ndarray, length: int) -> np.ndarray:
     if len(frames) >= length:
         return frames[:length]
     return np.concatenate([frames, np.repeat(frames[-1:], length - len(frames), axis=0)])
+
+
+def pad_rollouts(rollouts: list, length: int, size: int) -> np.ndarray:
+    """N rollouts (T_i, R, R) -> uint8 (N, length, R, R), each padded by
+    ``pad_rollout``; all zeros where a rollout is empty (an invalid action)."""
+    empty = np.zeros((length, size, size), np.uint8)
+    if not rollouts:
+        return np.zeros((0, length, size, size), np.uint8)
+    return np.stack([pad_rollout(f, length) if len(f) else empty for f in rollouts])
+
+
+def rollout_clips(pool: SimulatorPool, task_ids: Sequence[str], actions: np.ndarray,
+                  num_frames: int, resolution: int) -> tuple:
+    """(uint8 (N, T, R, R) clips at 1 s intervals padded with their last
+    frame, int8 (N,) statuses) of (task, action) pairs: what the datasets
+    store and the GD scorers read. The workers downsample (in parallel, and
+    1/16 of the bytes travel at 64 px)."""
+    rollouts = pool.rollouts(list(task_ids), actions, stride=60, max_frames=num_frames,
+                             resolution=resolution)
+    return pad_rollouts(rollouts.frames, num_frames, resolution), rollouts.statuses
 
 
 def sampling_config(config: DataConfig) -> dict:
@@ -292,19 +312,17 @@ def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: n
             raise LfidError(f"The simulator disagrees with the status cache on {task_id}; "
                             f"rebuild the cache.")
         return clips.frames
-    # The workers downsample (in parallel, and 1/16 of the bytes travel at 64 px).
     if config.frames == 1:
         first = pool.first_frames(task_ids, actions, resolution=config.resolution)
         if not first.valid.all():
             raise LfidError(f"The status cache calls an invalid action of {task_id} valid; "
                             f"rebuild the cache.")
         return first.frames[:, None]
-    rollouts = pool.rollouts(task_ids, actions, stride=60, max_frames=config.frames,
-                             resolution=config.resolution)
-    if not np.array_equal(rollouts.statuses, statuses):
+    clips, simulated = rollout_clips(pool, task_ids, actions, config.frames, config.resolution)
+    if not np.array_equal(simulated, statuses):
         raise LfidError(f"The simulator disagrees with the status cache on {task_id}; "
                         f"rebuild the cache.")
-    return np.stack([pad_rollout(f, config.frames) for f in rollouts.frames])
+    return clips
 
 
 def _write_manifest(config: DataConfig, out_dir: Path, store: Path, tasks: list) -> dict:

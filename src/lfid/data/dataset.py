@@ -33,7 +33,7 @@ from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file
 
 MODES = ("image", "clip")
-_PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0  # (8, 3)
+PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0  # (8, 3) RGB in [0, 1]
 
 
 def frames_to_tensor(frames: np.ndarray) -> torch.Tensor:
@@ -46,7 +46,7 @@ def frames_to_tensor(frames: np.ndarray) -> torch.Tensor:
     frames = np.asarray(frames)
     x = np.empty(frames.shape[:2] + (3,) + frames.shape[2:], np.float32)
     for channel in range(3):
-        np.take(_PALETTE_FLOAT[:, channel], frames, out=x[:, :, channel])
+        np.take(PALETTE_FLOAT[:, channel], frames, out=x[:, :, channel])
     return torch.from_numpy(x)
 
 
