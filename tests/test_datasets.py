@@ -295,3 +295,32 @@ def test_loader_workers_deliver_the_same_batches(native, mode):
         for (x, y), rows in zip(got, batches):
             want_x, want_y = data.__getitems__(rows)
             assert torch.equal(x, want_x) and torch.equal(y, want_y)
+
+
+def test_near_solved_draws_are_labelled_and_rendered_by_the_simulator(
+        pool, cache_dir, status_cache, data_tasks, phyre_direct, tmp_path):
+    plain = _config(data_tasks, resolution=256)
+    near = _config(data_tasks, resolution=256, near_solved=12, near_sigma=0.02)
+    assert "near_solved" not in plain.to_json() and "near_sigma" not in plain.to_json(), \
+        "datasets built before near-solved draws keep their names"
+    build_dataset(near, tmp_path, status_cache, pool, cache_dir, progress=False)
+    data = PhyreSamples(tmp_path, mode="clip", num_frames=4)
+    drawn = data.action_index == -1
+    assert drawn.any() and (~drawn).any()
+    tasks = [data.task_id(i) for i in np.flatnonzero(drawn)]
+    solvers = {t: standard_actions(ACTIONS)[status_cache.statuses(t) == 1] for t in set(tasks)}
+    assert all(len(solvers[t]) for t in tasks), "only tasks with a solved action get draws"
+    for task_id, action in zip(tasks, data.actions[drawn]):
+        nearest = np.abs(solvers[task_id] - action).max(axis=1).min()
+        assert nearest < 0.02 * 6, "each draw lies near one of the task's solved actions"
+    truth = phyre_direct(task_ids=tasks, actions=data.actions[drawn].tolist(), stride=60)
+    assert set(truth["statuses"].tolist()) <= {-1, 1}, "invalid draws are dropped"
+    np.testing.assert_array_equal(data.labels[drawn], (truth["statuses"] == 1).astype(np.float32))
+    rollouts = np.split(truth["frames"], np.cumsum(truth["lengths"])[:-1])
+    frames = data.colour_frames(np.flatnonzero(drawn))
+    for got, expected in zip(frames, rollouts):
+        np.testing.assert_array_equal(got, pad_rollout(expected, 4))
+    assert data.labels[drawn].mean() > 0.2, "draws near solutions solve far above the ~1 % rate"
+    again = tmp_path / "again"
+    build_dataset(near, again, status_cache, pool, cache_dir, progress=False)
+    np.testing.assert_array_equal(PhyreSamples(again, mode="image").actions, data.actions)

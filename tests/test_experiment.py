@@ -56,6 +56,8 @@ def test_experiment_files_cover_the_paper():
     ({"setups": ["sideways"]}, "unknown setup"),
     ({"cells": [{"id": "a", "label": "a", "model": "vit", "train": {"cpu": {"lrr": 1}}}]},
      "'lrr' is not a training option"),
+    ({"cells": [{"id": "a", "label": "a", "model": "vit", "data": {"cpu": {"frames": 2}}}]},
+     "'frames' is not a data option"),
     ({"cells": [{"id": "a", "label": "a", "model": "ad", "predictor_from": "b"}]},
      "must be an earlier cell"),
     ({"cells": [{"id": "a", "label": "a", "scorer": "random", "published": "Oracle"}]},
@@ -125,6 +127,38 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
     assert "| random | " in text and "13.70 ± 0.50" in text
     assert "Per-template AUCCESS, within" in text and "| 00002 |" in text
     assert "preset `cpu`" in text and "4 train tasks" in text and "2 test tasks x 60" in text
+
+
+def test_tuning_trains_on_train_and_tests_on_dev_never_on_test(tmp_path, pool, cache_dir):
+    """--tune: the cells train on the fold's train split and are tested on its
+    dev split; no test task is simulated, cached or evaluated; cell data
+    overrides reach the training set but not the test set."""
+    from lfid.tasks import get_fold
+
+    cells = [TINY["cells"][0], {**TINY["cells"][1], "heatmaps": False,
+                                "data": {"cpu": {"near_solved": 5, "near_sigma": 0.02}}}]
+    experiment = experiment_from_dict({**TINY, "cells": cells}, "tiny.yaml")
+    home, status = tmp_path / "home", tmp_path / "status"
+    folder, _ = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, progress=False,
+                               status_root=status, holdout="dev", log=lambda line: None)
+    assert folder == experiment_folder(home, experiment, TINY_SCALE, "dev")
+    assert folder.name == "tiny-cpu-dev"
+    record = json.loads((folder / RECORD).read_text())
+    assert record["tested_on"] == "dev"
+    split = get_fold("ball_within_template", 0, cache_dir, pool)
+    rows = {r["cell"]: r for r in record["records"]}
+    for row in rows.values():
+        results = json.loads((tmp_path / row["eval"]["folder"] / "results.json").read_text())
+        assert results["split"] == "dev" and set(results["tasks"]) <= set(split.dev)
+    train = json.loads((tmp_path / rows["vit"]["train_data"] / "manifest.json").read_text())
+    assert set(train["tasks"]) <= set(split.train) and train["config"]["near_solved"] == 5
+    test_data = json.loads((tmp_path / json.loads((tmp_path / rows["vit"]["run"] / "config.json")
+                                                 .read_text())["test_data"] / "manifest.json")
+                           .read_text())
+    assert set(test_data["tasks"]) <= set(split.dev) and "near_solved" not in test_data["config"]
+    cached = {p.name for p in (status / "actions-200" / "tasks").iterdir()}
+    assert not any(t.replace(":", "-") in name for t in split.test for name in cached)
+    assert "A tuning run (`--tune`)" in write_report([folder / RECORD], tmp_path / "r.md").read_text()
 
 
 def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir):

@@ -249,7 +249,8 @@ def cmd_experiment(args: argparse.Namespace) -> None:
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
                                    pretrained=pretrained, compile=args.compile,
-                                   ray=args.ray is not None, gpus_per_cell=args.gpus_per_cell)
+                                   ray=args.ray is not None, gpus_per_cell=args.gpus_per_cell,
+                                   holdout="dev" if args.tune else "test")
     if not args.dry_run:
         report = write_report([folder / "record.json"], folder / "report.md")
         print(f"report: {report}")
@@ -587,6 +588,10 @@ def build_parser() -> argparse.ArgumentParser:
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",
                             help="validate the file and list the stages that would run")
+    experiment.add_argument("--tune", action="store_true",
+                            help="tune a recipe without touching the test tasks: train on the "
+                                 "fold's train split, test on its dev split; the record goes to "
+                                 "<name>-<preset>-dev")
     experiment.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_pool_args(experiment, ray=True)
     experiment.set_defaults(handler=cmd_experiment)

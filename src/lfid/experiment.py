@@ -51,6 +51,12 @@ BASELINES = ("random", "random-shuffled")
 # training on train alone would see 16 of the 20 training templates. No run
 # here needs a dev loss (the test losses of Table 3 come from the test split).
 TRAIN_SPLIT = "train+dev"
+# Tuning a recipe (``holdout="dev"``): train on the train split alone and
+# test on the dev split, so the fold's test tasks are never looked at.
+HOLDOUTS = {"test": (TRAIN_SPLIT, "test"), "dev": ("train", "dev")}
+# What a cell may change of its scale's data preset (frames follow the cell).
+DATA_OVERRIDES = ("num_actions", "positives", "negatives", "resolution", "seed", "near_solved",
+                  "near_sigma")
 SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
 FIGURES = ("frames_curve", "losses", "dynamics_ladder")
 REGIMES = ("test", "train")  # exp5: degraded at test only, or in training and test
@@ -126,6 +132,9 @@ class Cell:
         otherwise ``model``.
     published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
     train: per scale name, TrainConfig fields that override the scale's recipe.
+    data: per scale name, sampling fields of DataConfig (``DATA_OVERRIDES``)
+        that override the scale's data preset for this cell's datasets
+        (test datasets never take near-solved samples).
     predictor_from: the id of an earlier cell whose trained run is this
         cell's ``pretrained`` predictor (the serial AD schedule).
     evaluate: False for a cell that has no logit to rank by (PredRNN alone).
@@ -146,6 +155,7 @@ class Cell:
     num_frames: int = 1
     model_config: dict = field(default_factory=dict)
     train: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)
     predictor_from: Optional[str] = None
     evaluate: bool = True
     heatmaps: bool = False
@@ -169,6 +179,14 @@ class Cell:
             bad = sorted(set(overrides) - names)
             if bad:
                 raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a training option.")
+        for scale, overrides in self.data.items():
+            if scale not in TRAIN_PRESETS:
+                raise LfidError(f"Cell {self.id!r}: data overrides for unknown scale {scale!r}; "
+                                f"use {' or '.join(TRAIN_PRESETS)}.")
+            bad = sorted(set(overrides) - set(DATA_OVERRIDES))
+            if bad:
+                raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a data option; choose from "
+                                f"{', '.join(DATA_OVERRIDES)}.")
         if self.degrade is not None:
             self.degradation  # validates kind, level and seed
             if self.degrade.get("regime") not in REGIMES:
@@ -397,6 +415,19 @@ class Context:
     stages_run: list = field(default_factory=list)  # what this run computed (not reused)
     costs: dict = field(default_factory=dict)  # (stage, name) -> its planned Cost
     planned: set = field(default_factory=set)  # (sample store, task) a dry run counted
+    holdout: str = "test"   # "dev": tune (train on train, test on dev; see HOLDOUTS)
+
+    def __post_init__(self):
+        if self.holdout not in HOLDOUTS:
+            raise LfidError(f"holdout must be test or dev, got {self.holdout!r}.")
+
+    @property
+    def train_split(self) -> str:
+        return HOLDOUTS[self.holdout][0]
+
+    @property
+    def test_split(self) -> str:
+        return HOLDOUTS[self.holdout][1]
 
     def will(self, stage: str, name: str, cost: Optional["Cost"] = None) -> bool:
         """Record a stage about to run (with what it costs, for a dry run's
@@ -422,12 +453,17 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     """The dataset a cell trains (split train) or is tested (split test) on,
     its clips degraded where ``degradation`` (exp5) is given."""
     name = ctx.scale.image_data if cell.input == "image" else ctx.scale.clip_data
-    config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks)
+    overrides = dict(cell.data.get(ctx.scale.name, {}))
+    if split == ctx.test_split:  # test samples come from the candidates, all of one kind
+        overrides.pop("num_actions", None)
+        overrides.update(near_solved=0)
+    config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks,
+                         **overrides)
     if degradation is not None:  # only this cell reads it: its own frames, no more
         config = replace(config, degradation=degradation.to_json(), frames=cell.num_frames)
     if ctx.scale.num_actions is not None:
         config = replace(config, num_actions=ctx.scale.num_actions)
-    if split == "test":  # a few samples per task, from the candidates the evaluation ranks
+    if split == ctx.test_split:  # a few samples per task, from the candidates the evaluation ranks
         config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples,
                          num_actions=min(config.num_actions, ctx.scale.candidates))
     label = split.replace("+", "") + ("" if degradation is None else
@@ -457,7 +493,8 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
         ctx.planned.update((store, t) for t in new)
         samples = sum(len(choose_actions(cache.statuses(t), config, t))
                       if cache is not None and cache.has(t)
-                      else config.positives + config.negatives for t in new)
+                      else config.positives + config.negatives for t in new) \
+            + config.near_solved * len(new)
         cost = Cost(simulations=samples if config.frames > 1 else 0,
                     renders=samples if config.frames == 1 else 0, samples=samples,
                     bytes=samples * config.frames * config.resolution ** 2 // PLANNING_RATIO)
@@ -511,8 +548,8 @@ def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: i
 
 def _evaluate(ctx: Context, cell: Cell, scorer, eval_setup: str, fold: int,
               tasks: Optional[tuple]) -> dict:
-    config = EvalConfig(eval_setup=eval_setup, fold=fold, candidates=ctx.scale.candidates,
-                        tasks=tasks)
+    config = EvalConfig(eval_setup=eval_setup, fold=fold, split=ctx.test_split,
+                        candidates=ctx.scale.candidates, tasks=tasks)
     # Named by what is scored, not by the cell, so experiments share evaluations.
     kind = scorer.name.split(":")[0]
     folder = ctx.store / "eval" / f"{kind}-{SHORT[eval_setup]}{fold}-{config.fingerprint(scorer)}"
@@ -531,7 +568,7 @@ def _evaluation_cost(ctx: Context, needs: str, eval_setup: str, fold: int,
                      tasks: Optional[tuple]) -> Cost:
     """At most 100 simulated attempts per task, plus what scoring needs: a
     first-frame render or a full rollout of every candidate."""
-    count = len(tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).test)
+    count = len(tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(ctx.test_split))
     scored = count * ctx.scale.candidates
     if needs == NEEDS_ROLLOUTS:  # the rollouts reveal every status: no attempt is simulated again
         return Cost(simulations=scored)
@@ -564,8 +601,8 @@ def cell_data(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks:
     the undegraded cell's data (so the same run: it is only scored on
     degraded clips)."""
     degradation = cell.degradation if cell.degrade and cell.degrade["regime"] == "train" else None
-    return (_data(ctx, cell, eval_setup, fold, TRAIN_SPLIT, train_tasks, degradation),
-            _data(ctx, cell, eval_setup, fold, "test", test_tasks, degradation))
+    return (_data(ctx, cell, eval_setup, fold, ctx.train_split, train_tasks, degradation),
+            _data(ctx, cell, eval_setup, fold, ctx.test_split, test_tasks, degradation))
 
 
 def _dynamics_error(ctx: Context, cell: Cell, eval_setup: str, fold: int,
@@ -576,8 +613,8 @@ def _dynamics_error(ctx: Context, cell: Cell, eval_setup: str, fold: int,
     from lfid.data.dataset import PhyreSamples
     from lfid.degrade import dynamics_error
 
-    truth = _data(ctx, cell, eval_setup, fold, "test", test_tasks)
-    degraded = _data(ctx, cell, eval_setup, fold, "test", test_tasks, cell.degradation)
+    truth = _data(ctx, cell, eval_setup, fold, ctx.test_split, test_tasks)
+    degraded = _data(ctx, cell, eval_setup, fold, ctx.test_split, test_tasks, cell.degradation)
     if ctx.dry_run:
         return None
     path = degraded / "dynamics_error.json"
@@ -633,7 +670,7 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
         record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         if cell.heatmaps:
             record["heatmaps"] = _heatmaps(ctx, scorer, test_tasks or get_fold(
-                eval_setup, fold, ctx.cache_dir, ctx.pool).test, eval_setup)
+                eval_setup, fold, ctx.cache_dir, ctx.pool).split(ctx.test_split), eval_setup)
     return record
 
 
@@ -642,8 +679,8 @@ def fold_tasks(ctx: Context, eval_setup: str, fold: int) -> tuple:
     scale (each None where the scale takes the whole split)."""
     split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
     scale = ctx.scale
-    return (spread_over_templates(split.split(TRAIN_SPLIT), scale.train_tasks, scale.templates),
-            spread_over_templates(split.test, scale.test_tasks, scale.templates))
+    return (spread_over_templates(split.split(ctx.train_split), scale.train_tasks, scale.templates),
+            spread_over_templates(split.split(ctx.test_split), scale.test_tasks, scale.templates))
 
 
 def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tuple,
@@ -742,8 +779,12 @@ def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = 
     return tuple(folds) if folds else (scale.folds or experiment.folds)
 
 
-def experiment_folder(home: Path, experiment: Experiment, scale: Scale) -> Path:
-    return home / "experiments" / f"{experiment.name}-{scale.name}"
+def experiment_folder(home: Path, experiment: Experiment, scale: Scale,
+                      holdout: str = "test") -> Path:
+    """Where an experiment's record and report live; a tuning run (holdout
+    dev) has its own folder beside the real one."""
+    suffix = "" if holdout == "test" else f"-{holdout}"
+    return home / "experiments" / f"{experiment.name}-{scale.name}{suffix}"
 
 
 def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path, pool,
@@ -751,7 +792,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                    log: Callable = print, progress: bool = True, dry_run: bool = False,
                    status_root: Optional[Path] = None, pretrained: Optional[dict] = None,
                    compile: bool = False, ray: bool = False,
-                   gpus_per_cell: Optional[int] = None) -> tuple:
+                   gpus_per_cell: Optional[int] = None, holdout: str = "test") -> tuple:
     """Run every missing cell; returns (the experiment's folder, stages run).
 
     The record is rewritten after each finished cell, so an interruption
@@ -766,18 +807,21 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
         they are evaluated; give ``pool`` a RaySimulatorPool so that the
         simulation stages use the cluster too. The store, records and reports
         are the same as a local run's.
+    holdout: "dev" tunes a recipe: cells train on the fold's train split and
+        are tested on its dev split (the test split is not touched), and the
+        record goes to ``<name>-<scale>-dev``.
     """
     setups = _setups(setups) if setups else experiment.setups
     folds = folds_to_run(experiment, scale, folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
-    folder = experiment_folder(home, experiment, scale)
+    folder = experiment_folder(home, experiment, scale, holdout)
     path = folder / RECORD
     stored = read_json(path) or {}
     records = {(r["cell"], r["eval_setup"], r["fold"]): r for r in stored.get("records", [])}
     ctx = Context(scale=scale, home=Path(home), cache_dir=Path(cache_dir),
                   status_root=Path(status_root or Path(cache_dir) / "status"), pool=pool, log=log,
                   progress=progress, dry_run=dry_run, pretrained=dict(pretrained or {}),
-                  compile=compile)
+                  compile=compile, holdout=holdout)
     started = time.perf_counter()
     if ray and not dry_run:
         train_on_ray(ctx, experiment, setups, folds, gpus_per_cell)
@@ -794,7 +838,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                 done[cell.id] = record
                 if not dry_run:
                     records[(cell.id, eval_setup, fold)] = record
-                    write_json_atomic(path, _record(experiment, scale, records, home), indent=1)
+                    write_json_atomic(path, _record(experiment, scale, records, home, holdout),
+                                      indent=1)
     if dry_run and ctx.costs:
         for line in plan_lines(ctx.costs, measure_rates(pool)):
             log(line)
@@ -804,10 +849,11 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     return folder, ctx.stages_run
 
 
-def _record(experiment: Experiment, scale: Scale, records: dict, home: Path) -> dict:
+def _record(experiment: Experiment, scale: Scale, records: dict, home: Path,
+            holdout: str = "test") -> dict:
     record = {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
               "scale": asdict(scale), "records": list(records.values()),
-              "code_version": code_version()}
+              "tested_on": HOLDOUTS[holdout][1], "code_version": code_version()}
     if experiment.ladder is not None:
         record["placed"] = placed_ad_models(home, experiment.ladder.get("ad_from", "exp3"), scale)
     return record

@@ -64,7 +64,10 @@ TASK_FILES = ("reference.bin", "frames.bin", "offsets.npy", "labels.npy", "actio
 # What a task's samples depend on; eval setup, fold, split and the task
 # selection only choose which tasks a dataset lists.
 SAMPLING_FIELDS = ("num_actions", "positives", "negatives", "resolution", "frames", "seed",
-                   "degradation")
+                   "degradation", "near_solved", "near_sigma")
+# Fields stored (and hashed) only where they differ from these defaults, so
+# datasets built before a field existed keep their names.
+OPTIONAL_FIELDS = {"degradation": None, "near_solved": 0, "near_sigma": 0.05}
 SPLITS = ("train", "dev", "test", "train+dev")
 
 
@@ -76,6 +79,14 @@ class DataConfig:
         per task, chosen among the first ``num_actions`` standard actions.
     frames: frames per sample at 1 s intervals (1 = first frame only).
     tasks: a subset of the split (CPU scale); None = the whole split.
+    near_solved: extra samples per task drawn near its solved actions (a
+        solved standard action plus Gaussian noise of std ``near_sigma`` on
+        x, y and radius, clipped to [0, 1]), each simulated for its true
+        label; invalid draws are dropped. Solving regions are contiguous, so
+        about half of them solve: many more positives, and hard negatives
+        at the region's edge, for a few simulations each where the status
+        cache paid ~100 per solved action (PHYRE-B's random solve rate is
+        about 1 %). Tasks without a solved action get none.
     """
 
     eval_setup: str = "ball_within_template"
@@ -89,6 +100,8 @@ class DataConfig:
     frames: int = 8
     seed: int = 0
     degradation: Optional[dict] = None
+    near_solved: int = 0
+    near_sigma: float = 0.05
 
     def __post_init__(self):
         check_eval_setup(self.eval_setup, self.fold)
@@ -96,10 +109,12 @@ class DataConfig:
             raise LfidError(f"Unknown split {self.split!r}; choose one of {', '.join(SPLITS)}.")
         for name, low, high in (("num_actions", 1, 100_000), ("positives", 0, 100_000),
                                 ("negatives", 0, 100_000), ("resolution", 8, 256),
-                                ("frames", 1, 17)):
+                                ("frames", 1, 17), ("near_solved", 0, 100_000)):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or not low <= value <= high:
                 raise LfidError(f"{name} must be an integer from {low} to {high}, got {value!r}.")
+        if not (isinstance(self.near_sigma, (int, float)) and 0 < self.near_sigma <= 1):
+            raise LfidError(f"near_sigma must be a number in (0, 1], got {self.near_sigma!r}.")
         if self.positives + self.negatives == 0:
             raise LfidError("positives and negatives are both 0: the dataset would be empty.")
         if self.degradation is not None:
@@ -110,12 +125,13 @@ class DataConfig:
                 raise LfidError("A degradation acts on frames 1 and later; it needs frames >= 2.")
 
     def to_json(self) -> dict:
-        """The config as stored and hashed; ``degradation`` only where set,
-        so datasets built before exp5 keep their names."""
+        """The config as stored and hashed; the ``OPTIONAL_FIELDS`` only
+        where set, so datasets built before they existed keep their names."""
         data = json.loads(json.dumps(asdict(self)))
-        if data["degradation"] is None:
-            del data["degradation"]
-        return data
+        if data["near_solved"] == 0:
+            data["near_sigma"] = OPTIONAL_FIELDS["near_sigma"]  # meaningless without near samples
+        return {k: v for k, v in data.items()
+                if k not in OPTIONAL_FIELDS or v != OPTIONAL_FIELDS[k]}
 
 
 # Presets: the paper's LfI data (authors' code: up to 1000 + 1000 per task from
@@ -188,8 +204,9 @@ def sampling_key(config: DataConfig) -> str:
     """The store folder of a sampling config: readable, then a hash."""
     payload = json.dumps({"format": FORMAT, **sampling_config(config)}, sort_keys=True)
     digest = hashlib.sha256(payload.encode()).hexdigest()[:10]
-    return (f"a{config.num_actions}-p{config.positives}n{config.negatives}-r{config.resolution}"
-            f"-f{config.frames}-s{config.seed}-{digest}")
+    near = f"-near{config.near_solved}" if config.near_solved else ""
+    return (f"a{config.num_actions}-p{config.positives}n{config.negatives}{near}"
+            f"-r{config.resolution}-f{config.frames}-s{config.seed}-{digest}")
 
 
 def task_folder(store: Path, task_id: str) -> Path:
@@ -267,16 +284,24 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
     from lfid.data import codec
     from lfid.tasks import standard_actions
 
-    statuses = status_cache.statuses(task_id)[chosen]
+    all_statuses = status_cache.statuses(task_id)
+    statuses = all_statuses[chosen]
     actions = standard_actions(config.num_actions)[chosen]
     frames = _frames_of(pool, task_id, actions, chosen, statuses, config)
+    if config.near_solved:
+        near_actions, near_statuses, near_frames = _near_solved_samples(
+            config, pool, task_id, np.flatnonzero(all_statuses == 1))
+        chosen = np.concatenate([chosen, np.full(len(near_actions), -1, np.int64)])
+        statuses = np.concatenate([statuses, near_statuses])
+        actions = np.concatenate([actions, near_actions])
+        frames = np.concatenate([frames, near_frames])
     size = config.resolution
     reference = frames[0, 0] if len(frames) else np.zeros((size, size), np.uint8)
     blobs = [codec.encode(f, reference) for f in frames]
     arrays = {"offsets.npy": np.concatenate([[0], np.cumsum([len(b) for b in blobs])]).astype(np.int64),
               "labels.npy": (statuses == 1).astype(np.uint8),
               "actions.npy": actions.astype(np.float32),
-              "action_index.npy": chosen.astype(np.int32)}
+              "action_index.npy": chosen.astype(np.int32)}  # -1: a near-solved draw
     folder = task_folder(store, task_id)
     tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -293,6 +318,29 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
     write_json_atomic(tmp / "meta.json", meta, indent=1)
     os.replace(tmp, folder)
     return meta
+
+
+def _near_solved_samples(config: DataConfig, pool: SimulatorPool, task_id: str,
+                         solved: np.ndarray) -> tuple:
+    """(float32 (n, 3) actions, int8 (n,) statuses, uint8 (n, frames, R, R))
+    of the task's valid near-solved draws (``DataConfig.near_solved``), from
+    a generator seeded by (seed, task) apart from ``choose_actions``'."""
+    from lfid.tasks import standard_actions
+
+    size = config.resolution
+    if len(solved) == 0:
+        return (np.zeros((0, 3), np.float32), np.zeros(0, np.int8),
+                np.zeros((0, config.frames, size, size), np.uint8))
+    rng = np.random.default_rng([config.seed, zlib.crc32(task_id.encode()), 1])
+    base = standard_actions(config.num_actions)[rng.choice(solved, size=config.near_solved)]
+    draws = np.clip(base + rng.normal(0.0, config.near_sigma, base.shape), 0.0, 1.0)
+    draws = draws.astype(np.float32)
+    statuses = np.asarray(pool.statuses([task_id] * len(draws), draws), np.int8)
+    valid = statuses != 0
+    draws, statuses = draws[valid], statuses[valid]
+    # Indices past the standard list: exp5's per-sample degradation seeds.
+    pseudo = config.num_actions + np.flatnonzero(valid)
+    return draws, statuses, _frames_of(pool, task_id, draws, pseudo, statuses, config)
 
 
 def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: np.ndarray,

@@ -51,6 +51,7 @@ class ExperimentRecord:
         self.path = Path(path)
         self.experiment, self.scale, self.records = data["experiment"], data["scale"], data["records"]
         self.placed = data.get("placed", [])  # exp5: AD models on the dynamics-error axis
+        self.tested_on = data.get("tested_on", "test")  # "dev": a tuning run (--tune)
         self.name = self.experiment["name"]
         self.cells = self.experiment["cells"]
         self.setups = [s for s in ("ball_within_template", "ball_cross_template")
@@ -81,7 +82,7 @@ def _scale_lines(record: ExperimentRecord) -> list:
         if trained:
             parts.append(f"{trained['resolution']} px, {trained['train_tasks']} train tasks")
         if evaluated:
-            parts.append(f"{evaluated['eval']['num_tasks']} test tasks x "
+            parts.append(f"{evaluated['eval']['num_tasks']} {record.tested_on} tasks x "
                          f"{evaluated['eval']['candidates']} candidates")
         parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))} "
                      f"({len(folds)} of {ALL_FOLDS})")
@@ -212,6 +213,9 @@ def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
 def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     """The Markdown lines of one experiment (figures written into ``out_dir``)."""
     lines = [f"## {record.experiment['title']}", ""]
+    if record.tested_on == "dev":
+        lines += ["A tuning run (`--tune`): trained on the fold's train split and tested on its "
+                  "dev split; the test split was not used.", ""]
     if record.experiment.get("question"):
         lines += [record.experiment["question"], ""]
     lines += _scale_lines(record) + [""] + _main_table(record)
