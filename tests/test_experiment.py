@@ -161,6 +161,37 @@ def test_tuning_trains_on_train_and_tests_on_dev_never_on_test(tmp_path, pool, c
     assert "A tuning run (`--tune`)" in write_report([folder / RECORD], tmp_path / "r.md").read_text()
 
 
+def test_a_cell_with_seeds_runs_once_per_seed_and_reports_the_spread(tmp_path, pool, cache_dir):
+    vit = {**TINY["cells"][1], "heatmaps": True, "seeds": [0, 3]}
+    experiment = experiment_from_dict({**TINY, "cells": [TINY["cells"][0], vit]}, "tiny.yaml")
+    assert [(c.id, c.seed, c.group, c.heatmaps) for c in experiment.cells[1:]] == [
+        ("vit", 0, "vit", True), ("vit-s3", 3, "vit", False)]
+    home = tmp_path / "home"
+    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, progress=False,
+                                    status_root=tmp_path / "status", log=lambda line: None)
+    assert [s for s, _ in stages].count("train") == 2
+    record = json.loads((folder / RECORD).read_text())
+    rows = {r["cell"]: r for r in record["records"]}
+    assert rows["vit"]["run"] != rows["vit-s3"]["run"]
+    configs = [json.loads((tmp_path / rows[c]["run"] / "config.json").read_text())
+               for c in ("vit", "vit-s3")]
+    assert [c["seed"] for c in configs] == [0, 3]
+    values = [rows[c]["eval"]["auccess"] for c in ("vit", "vit-s3")]
+    import numpy as np
+
+    text = write_report([folder / RECORD], tmp_path / "r.md").read_text()
+    assert (f"| ViT (LfI) | {np.mean(values):.2f} ± {np.std(values, ddof=1):.2f} "
+            f"(2 seeds, 1 of 10 folds) |") in text
+    assert sum(line.startswith("| ViT (LfI) |") for line in text.splitlines()) == 1
+    assert text.count("Heat maps, ViT (LfI)") == 1
+
+
+@pytest.mark.parametrize("seeds", [[1, 1], [-1], ["a"]])
+def test_bad_seeds_fail_with_one_sentence(seeds):
+    with pytest.raises(LfidError, match="seeds must be a list"):
+        experiment_from_dict({**TINY, "cells": [{**TINY["cells"][1], "seeds": seeds}]}, "t.yaml")
+
+
 def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir):
     """The tiny experiment planned from scratch: status caches of 4 train +
     dev tasks x 200 actions and 2 test tasks x 60 (the candidates), datasets

@@ -143,6 +143,9 @@ class Cell:
         (``lfid.degrade.Degradation`` plus regime "test": trained on true
         clips, the same run as the undegraded cell, tested on degraded ones;
         "train": trained and tested on degraded clips).
+    seeds: train (or shuffle) the cell once per seed: the file's cell is
+        expanded into copies (``expand_seeds``) whose ``group`` is its id,
+        and the report gives their mean and spread.
     """
 
     id: str
@@ -160,6 +163,8 @@ class Cell:
     evaluate: bool = True
     heatmaps: bool = False
     degrade: Optional[dict] = None
+    seeds: tuple = ()
+    group: Optional[str] = None
 
     def __post_init__(self):
         if (self.scorer is None) == (self.model is None):
@@ -187,6 +192,15 @@ class Cell:
             if bad:
                 raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a data option; choose from "
                                 f"{', '.join(DATA_OVERRIDES)}.")
+        if self.seeds:
+            if (not isinstance(self.seeds, (list, tuple)) or len(set(self.seeds)) != len(self.seeds)
+                    or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                               for v in self.seeds)):
+                raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
+                                f"non-negative integers, got {self.seeds!r}.")
+            if self.scorer == "random":
+                raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
+                                f"random-shuffled for seeded random orders.")
         if self.degrade is not None:
             self.degradation  # validates kind, level and seed
             if self.degrade.get("regime") not in REGIMES:
@@ -312,6 +326,26 @@ def expand_ladder(ladder: dict, cells: list, source: str) -> list:
     return out
 
 
+def expand_seeds(cells: list) -> list:
+    """Every cell with ``seeds`` as one copy per seed, all in the group of
+    the file's id: the first keeps the id (and the heat maps), the others
+    are ``<id>-s<seed>``. A copy takes its predictor (``predictor_from``)
+    from the same seed's copy where that cell has seeds too."""
+    copies = {}  # (file id, seed) -> copy id
+    out = []
+    for cell in cells:
+        if not cell.seeds:
+            out.append(cell)
+            continue
+        for index, seed in enumerate(cell.seeds):
+            copy_id = cell.id if index == 0 else f"{cell.id}-s{seed}"
+            copies[(cell.id, seed)] = copy_id
+            predictor = copies.get((cell.predictor_from, seed), cell.predictor_from)
+            out.append(replace(cell, id=copy_id, seed=seed, seeds=(), group=cell.id,
+                               heatmaps=cell.heatmaps and index == 0, predictor_from=predictor))
+    return out
+
+
 def experiment_from_dict(data: dict, source: str) -> Experiment:
     """An Experiment from a parsed YAML mapping; errors name ``source``."""
     if not isinstance(data, dict):
@@ -331,7 +365,8 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
         bad = sorted(set(item) - cell_keys)
         if bad:
             raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
-        cells.append(Cell(**item))
+        cells.append(Cell(**{**item, "seeds": tuple(item.get("seeds") or ())}))
+    cells = expand_seeds(cells)
     if data.get("ladder") is not None:
         cells += expand_ladder(data["ladder"], cells, source)
     return Experiment(name=str(data["name"]), title=str(data["title"]),

@@ -30,11 +30,17 @@ RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same f
              "the same tasks (15.8 against 13.3 on within fold 0).")
 
 
-def mean_std(values: Sequence[float], digits: int = 2) -> str:
+def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1) -> str:
     """'m ± s (k of 10 folds)' over folds, s the sample std (n - 1); one fold
-    gives the value and says so, all ten give 'm ± s'."""
+    gives the value and says so, all ten give 'm ± s'. With several seeds
+    (``values`` then holds every seed of every fold) the spread is over all
+    of them and the text says how many seeds."""
     if not values:
         return "not run"
+    if seeds > 1:
+        folds = max(1, len(values) // seeds)
+        return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
+                f"({len(values) // folds} seeds, {folds} of {ALL_FOLDS} folds)")
     if len(values) == 1:
         return f"{values[0]:.{digits}f} (1 of {ALL_FOLDS} folds)"
     text = f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}"
@@ -53,13 +59,22 @@ class ExperimentRecord:
         self.placed = data.get("placed", [])  # exp5: AD models on the dynamics-error axis
         self.tested_on = data.get("tested_on", "test")  # "dev": a tuning run (--tune)
         self.name = self.experiment["name"]
-        self.cells = self.experiment["cells"]
+        # A cell run with several seeds is one row: its copies share a group.
+        self.members = {}
+        for cell in self.experiment["cells"]:
+            self.members.setdefault(cell.get("group") or cell["id"], []).append(cell["id"])
+        self.cells = [c for c in self.experiment["cells"] if (c.get("group") or c["id"]) == c["id"]]
         self.setups = [s for s in ("ball_within_template", "ball_cross_template")
                        if any(r["eval_setup"] == s for r in self.records)]
 
     def rows(self, cell: str, setup: str) -> list:
-        return sorted((r for r in self.records if r["cell"] == cell and r["eval_setup"] == setup),
+        """The records of a cell (every seed of its group) on one setup."""
+        ids = set(self.members.get(cell, [cell]))
+        return sorted((r for r in self.records if r["cell"] in ids and r["eval_setup"] == setup),
                       key=lambda r: r["fold"])
+
+    def seeds(self, cell: str) -> int:
+        return len(self.members.get(cell, [cell]))
 
     def auccess(self, cell: str, setup: str) -> list:
         return [r["eval"]["auccess"] for r in self.rows(cell, setup) if "eval" in r]
@@ -100,7 +115,8 @@ def _main_table(record: ExperimentRecord) -> list:
     for cell in record.cells:
         values = [cell["label"]]
         for setup in record.setups:
-            ours = (mean_std(record.auccess(cell["id"], setup)) if cell.get("evaluate", True)
+            ours = (mean_std(record.auccess(cell["id"], setup), seeds=record.seeds(cell["id"]))
+                    if cell.get("evaluate", True)
                     else "no classifier")  # PredRNN alone: trained, not ranked
             values += [ours, _published(cell.get("published"), setup)]
         rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
