@@ -33,6 +33,16 @@ def test_cosine_schedule_values():
     assert all(a >= b for a, b in zip(values, values[1:])), "anneals, never oscillates"
 
 
+def test_warmup_rises_linearly_then_decays_over_the_rest():
+    values = [cosine_lr(s, 100, 1e-3, 1e-5, warmup=0.1) for s in range(101)]
+    assert values[:10] == pytest.approx([1e-3 * (s + 1) / 10 for s in range(10)])
+    assert values[10] == pytest.approx(1e-3) and values[100] == pytest.approx(1e-5)
+    assert values[55] == pytest.approx((1e-3 + 1e-5) / 2), "the decay spans the 90 steps left"
+    assert all(a >= b for a, b in zip(values[10:], values[11:]))
+    with pytest.raises(LfidError, match="warmup is a fraction"):
+        TrainConfig(train_data="x", warmup=1.0)
+
+
 def test_a_run_writes_its_files_and_anneals(tiny_data, tmp_path):
     config = _config(tiny_data)
     summary = train(config, tmp_path, progress=False)

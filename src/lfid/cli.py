@@ -182,7 +182,9 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     cache_dir = args.cache_dir or default_cache_dir()
     overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
                                    ("resolution", args.resolution), ("frames", args.frames),
-                                   ("num_actions", args.actions), ("seed", args.seed))
+                                   ("num_actions", args.actions), ("seed", args.seed),
+                                   ("near_solved", args.near_solved),
+                                   ("near_sigma", args.near_sigma))
                  if v is not None}
     with _open_pool(args, cache_dir) as pool:
         tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
@@ -321,7 +323,8 @@ def cmd_train(args: argparse.Namespace) -> None:
         model_config["pretrained"] = None if args.pretrained == "none" else args.pretrained
     fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
                                 ("batch_size", args.batch_size), ("lr", args.lr),
-                                ("lr_min", args.lr_min), ("seed", args.seed),
+                                ("lr_min", args.lr_min), ("warmup", args.warmup),
+                                ("seed", args.seed),
                                 ("precision", args.precision), ("micro_batch", args.micro_batch),
                                 ("grad_checkpointing", args.grad_checkpointing),
                                 ("log_every", args.log_every),
@@ -477,6 +480,11 @@ def build_parser() -> argparse.ArgumentParser:
     _add_task_args(data_build, default_split="train")
     data_build.add_argument("--positives", type=int, default=None, help="solved actions per task")
     data_build.add_argument("--negatives", type=int, default=None, help="unsolved actions per task")
+    data_build.add_argument("--near-solved", type=int, default=None, metavar="N",
+                            help="extra samples per task drawn near its solved actions, labelled "
+                                 "by simulation (default 0)")
+    data_build.add_argument("--near-sigma", type=float, default=None, metavar="S",
+                            help="std of the near-solved draws in action units (default 0.05)")
     data_build.add_argument("--resolution", type=int, default=None, help="pixels per side")
     data_build.add_argument("--frames", type=int, default=None,
                             help="frames per sample at 1 s intervals (1 = first frame only)")
@@ -527,6 +535,9 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--batch-size", type=_positive_int, default=None)
     train_cmd.add_argument("--lr", type=float, default=None)
     train_cmd.add_argument("--lr-min", type=float, default=None)
+    train_cmd.add_argument("--warmup", type=float, default=None, metavar="FRACTION",
+                           help="linear warm-up over this fraction of the steps (default: the "
+                                "preset's; 0 = none)")
     train_cmd.add_argument("--grad-clip", type=_grad_clip, default=None,
                            help="clip the gradient norm to this, or none (default: the preset's: "
                                 "none for paper, 1.0 for cpu)")

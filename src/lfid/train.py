@@ -68,6 +68,8 @@ class TrainConfig:
     batch_size: the global batch; each DDP process takes batch_size / world.
     max_steps: stop after this many optimizer steps (the schedule still spans
         them); None = epochs x steps per epoch.
+    warmup: the fraction of the steps over which the rate rises linearly
+        from 0 to ``lr`` before the cosine decay (0 = none, the paper's).
     grad_clip: clip the gradient norm to this; None = no clipping.
     micro_batch: samples per forward/backward pass on each process; the
         gradients of batch_size / world / micro_batch passes are accumulated
@@ -88,6 +90,7 @@ class TrainConfig:
     batch_size: int = 128
     lr: float = 1e-4
     lr_min: float = 1e-6
+    warmup: float = 0.0
     weight_decay: float = 0.0
     grad_clip: Optional[float] = None
     micro_batch: Optional[int] = None
@@ -114,6 +117,8 @@ class TrainConfig:
             raise LfidError("image input uses one frame; pass --input clip for several frames.")
         if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
             raise LfidError(f"max_steps must be a positive integer, got {self.max_steps!r}.")
+        if not (isinstance(self.warmup, (int, float)) and 0 <= self.warmup < 1):
+            raise LfidError(f"warmup is a fraction of the steps in [0, 1), got {self.warmup!r}.")
         if not (self.lr > 0 and 0 <= self.lr_min <= self.lr):
             raise LfidError(f"Need lr > 0 and 0 <= lr_min <= lr, got lr={self.lr}, "
                             f"lr_min={self.lr_min}.")
@@ -151,10 +156,15 @@ MODEL_TRAIN_DEFAULTS = {
 }
 
 
-def cosine_lr(step: int, total_steps: int, lr: float, lr_min: float) -> float:
+def cosine_lr(step: int, total_steps: int, lr: float, lr_min: float, warmup: float = 0.0) -> float:
     """The learning rate after ``step`` optimizer steps of ``total_steps``:
-    lr at step 0, lr_min at the end, half-way between them in the middle."""
-    progress = min(step, total_steps) / max(total_steps, 1)
+    lr at step 0 (or after the first ``warmup`` fraction of the steps, over
+    which it rises linearly from lr / warmup steps), lr_min at the end,
+    half-way between them in the middle of the decay."""
+    warm = int(warmup * total_steps)
+    if step < warm:
+        return lr * (step + 1) / warm
+    progress = min(step - warm, total_steps - warm) / max(total_steps - warm, 1)
     return lr_min + 0.5 * (lr - lr_min) * (1.0 + math.cos(math.pi * progress))
 
 
@@ -429,7 +439,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     trainable = [p for p in model.parameters() if p.requires_grad]  # a frozen predictor is not
     optimizer = torch.optim.Adam(trainable, lr=config.lr, weight_decay=config.weight_decay)
     scheduler = torch.optim.lr_scheduler.LambdaLR(
-        optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min) / config.lr)
+        optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min,
+                                       config.warmup) / config.lr)
     step = 0
     if last.exists():
         state = load_checkpoint(last, map_location=device)

@@ -335,7 +335,12 @@ def _near_solved_samples(config: DataConfig, pool: SimulatorPool, task_id: str,
     base = standard_actions(config.num_actions)[rng.choice(solved, size=config.near_solved)]
     draws = np.clip(base + rng.normal(0.0, config.near_sigma, base.shape), 0.0, 1.0)
     draws = draws.astype(np.float32)
-    statuses = np.asarray(pool.statuses([task_id] * len(draws), draws), np.int8)
+    task_ids = [task_id] * len(draws)
+    if config.frames > 1 and config.degradation is None:  # the rollout gives the status too
+        clips, statuses = rollout_clips(pool, task_ids, draws, config.frames, config.resolution)
+        valid = statuses != 0
+        return draws[valid], statuses[valid], clips[valid]
+    statuses = np.asarray(pool.statuses(task_ids, draws), np.int8)
     valid = statuses != 0
     draws, statuses = draws[valid], statuses[valid]
     # Indices past the standard list: exp5's per-sample degradation seeds.
