@@ -58,6 +58,26 @@ def test_rollouts_max_frames_and_stride(pool, sample_pairs, sample_truth, phyre_
         np.testing.assert_array_equal(frames, expected)
 
 
+@pytest.mark.parametrize("max_frames", [3, 17])
+def test_truncated_rollouts_give_the_same_frames_and_the_statuses_they_can(
+        pool, sample_pairs, sample_truth, max_frames):
+    """truncate simulates only the steps of max_frames frames: the frames are
+    the full run's; a status is told only where the run solved by then."""
+    truncated = pool.rollouts(*sample_pairs, stride=60, max_frames=max_frames, truncate=True)
+    truth, statuses = _split(sample_truth), sample_truth["statuses"]
+    for frames, expected in zip(truncated.frames, truth):
+        np.testing.assert_array_equal(frames, expected[:max_frames])
+    np.testing.assert_array_equal(truncated.statuses == 0, statuses == 0)
+    assert set(truncated.statuses.tolist()) <= {0, 1, 2}
+    assert (statuses[truncated.statuses == 1] == 1).all()
+    finished = np.array([s == 1 and len(f) < max_frames for s, f in zip(statuses, truth)])
+    np.testing.assert_array_equal(truncated.statuses == 1, finished)
+    if max_frames == 17:
+        assert finished.any(), "the sample holds solved runs"
+    with pytest.raises(SimulatorError, match="truncate needs max_frames"):
+        pool.rollouts(*sample_pairs, truncate=True)
+
+
 def test_initial_scenes_and_templates(pool, sample_truth):
     task_ids = list(sample_truth["scene_task_ids"])
     scenes = pool.initial_scenes(task_ids[::-1])

@@ -315,7 +315,12 @@ def test_gd_timesformer_trains_and_its_scorer_sees_the_dataset_frames(tiny_data,
     tasks = tuple(t for t in fold0.test if t.startswith("00000"))[:1]
     results = evaluate(scorer, EvalConfig(candidates=60, tasks=tasks), pool, cache_dir,
                        tmp_path / "eval", progress=False)
-    assert results["scorer_needs"] == "rollouts" and results["simulations"] == 0  # all revealed
+    # Its rollouts are truncated to the 2 frames it reads (no run solves in
+    # 61 steps): only validity is revealed, so exactly the valid attempts
+    # are simulated, each once.
+    assert results["scorer_needs"] == "rollouts"
+    task = results["tasks"][tasks[0]]
+    assert task["simulations"] == task["attempts"] > 0
 
 
 def test_input_kind_must_match_the_model(tiny_data, tmp_path):

@@ -36,6 +36,7 @@ from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
 from lfid.overlap import prefetched
 from lfid.sim.pool import SimulatorPool
+from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import check_eval_setup, split_tasks, standard_actions, template_of
 
 NEEDS_NOTHING, NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS = "nothing", "first_frames", "rollouts"
@@ -240,8 +241,12 @@ def fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):
     if needs == NEEDS_FIRST_FRAMES:
         return pool.first_frames(task_ids, actions, resolution=resolution)
     if needs == NEEDS_ROLLOUTS:
+        # Only the frames the scorer reads are simulated (4 frames: 181 of
+        # up to 1,000 steps); the statuses they leave UNKNOWN are simulated
+        # as attempts, at most 100 per task.
+        max_frames = getattr(scorer, "max_frames", None)
         return pool.rollouts(task_ids, actions, stride=60, resolution=resolution,
-                             max_frames=getattr(scorer, "max_frames", None))
+                             max_frames=max_frames, truncate=max_frames is not None)
     raise LfidError(f"A scorer needs {needs!r}; known needs: nothing, first_frames, rollouts.")
 
 
@@ -253,7 +258,7 @@ def rank_candidates(scores: np.ndarray) -> np.ndarray:
     return np.lexsort((np.arange(len(scores)), -scores))
 
 
-UNKNOWN = 2  # a candidate status that scoring did not reveal
+UNKNOWN = UNKNOWN_STATUS  # a candidate status that scoring did not reveal
 
 
 def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:

@@ -55,6 +55,7 @@ from lfid.data.cache import StatusCache
 from lfid.errors import LfidError
 from lfid.files import check_free_space, read_json, sha256_file, write_json_atomic
 from lfid.sim.pool import SimulatorPool
+from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import check_eval_setup, group_by_template, split_tasks
 from lfid.version import code_version
 
@@ -184,13 +185,15 @@ def pad_rollouts(rollouts: list, length: int, size: int) -> np.ndarray:
 
 
 def rollout_clips(pool: SimulatorPool, task_ids: Sequence[str], actions: np.ndarray,
-                  num_frames: int, resolution: int) -> tuple:
+                  num_frames: int, resolution: int, truncate: bool = False) -> tuple:
     """(uint8 (N, T, R, R) clips at 1 s intervals padded with their last
     frame, int8 (N,) statuses) of (task, action) pairs: what the datasets
     store and the GD scorers read. The workers downsample (in parallel, and
-    1/16 of the bytes travel at 64 px)."""
+    1/16 of the bytes travel at 64 px). truncate: simulate only the steps
+    the clip needs; statuses are then 2 (not known) where a run had not
+    solved by its last frame (``SimulatorPool.rollouts``)."""
     rollouts = pool.rollouts(list(task_ids), actions, stride=60, max_frames=num_frames,
-                             resolution=resolution)
+                             resolution=resolution, truncate=truncate)
     return pad_rollouts(rollouts.frames, num_frames, resolution), rollouts.statuses
 
 
@@ -371,8 +374,12 @@ def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: n
             raise LfidError(f"The status cache calls an invalid action of {task_id} valid; "
                             f"rebuild the cache.")
         return first.frames[:, None]
-    clips, simulated = rollout_clips(pool, task_ids, actions, config.frames, config.resolution)
-    if not np.array_equal(simulated, statuses):
+    # The labels are the cache's: only the steps of the stored frames are
+    # simulated, and the statuses they tell are checked against it.
+    clips, simulated = rollout_clips(pool, task_ids, actions, config.frames, config.resolution,
+                                     truncate=True)
+    told = simulated != UNKNOWN_STATUS
+    if not np.array_equal(simulated[told], statuses[told]):
         raise LfidError(f"The simulator disagrees with the status cache on {task_id}; "
                         f"rebuild the cache.")
     return clips

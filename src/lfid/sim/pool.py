@@ -79,7 +79,8 @@ class FirstFrames:
 class Rollouts:
     """Simulated rollouts of (task, action) pairs.
 
-    statuses: int8 (N,), -1 unsolved, 0 invalid, 1 solved.
+    statuses: int8 (N,), -1 unsolved, 0 invalid, 1 solved, 2 not known (a
+        truncated rollout that had not solved by its last frame).
     frames: N uint8 arrays (T_i, 256, 256), one frame every ``stride`` steps
         (stride 60 = one per simulated second) from the first; T_i = 0 for an
         invalid action. Unsolved runs give 17 frames at stride 60, solved 7-15.
@@ -354,10 +355,15 @@ class SimulatorPool(PairChecks):
 
     def rollouts(self, task_ids: Sequence[str], actions, stride: int = 60,
                  max_frames: Optional[int] = None,
-                 resolution: Optional[int] = None) -> Rollouts:
+                 resolution: Optional[int] = None, truncate: bool = False) -> Rollouts:
         """Statuses and frames every ``stride`` simulator steps (60 = 1 s),
         at most ``max_frames`` frames per rollout, downsampled in the workers
-        where ``resolution`` is given."""
+        where ``resolution`` is given.
+
+        truncate: simulate only the steps that ``max_frames`` frames need
+            (an unsolved run is 1,000 steps; 4 frames at stride 60 need 181):
+            the same frames, but a status of UNKNOWN_STATUS (2) wherever the
+            run had not solved the task by then."""
         size = _check_resolution(resolution)
         if not isinstance(stride, (int, np.integer)) or stride < 1:
             raise SimulatorError(f"stride must be a positive integer, got {stride!r}.")
@@ -366,7 +372,9 @@ class SimulatorPool(PairChecks):
             raise SimulatorError(
                 f"max_frames must be a positive integer or None, got {max_frames!r}.")
         task_ids, actions = self._check_pairs(task_ids, actions)
-        extra = {"stride": int(stride), "resolution": size,
+        if truncate and max_frames is None:
+            raise SimulatorError("truncate needs max_frames: the frames the steps are cut to.")
+        extra = {"stride": int(stride), "resolution": size, "truncate": bool(truncate),
                  "max_frames": None if max_frames is None else int(max_frames)}
         statuses, frames = [], []
         for part in self._map("rollouts", task_ids, actions, extra):

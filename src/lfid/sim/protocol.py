@@ -33,6 +33,9 @@ import numpy as np
 
 _LENGTH = struct.Struct("<Q")
 # Refuse absurd frames instead of trying to allocate them (a corrupted stream).
+# The status of a truncated rollout that had not solved by its last frame
+# (PHYRE's own are -1 unsolved, 0 invalid, 1 solved).
+UNKNOWN_STATUS = 2
 MAX_FRAME_BYTES = 1 << 36
 BULK_BYTES = 1 << 20
 _ALIGN = 64

@@ -211,11 +211,11 @@ class RaySimulatorPool(PairChecks):
 
     def rollouts(self, task_ids: Sequence[str], actions, stride: int = 60,
                  max_frames: Optional[int] = None,
-                 resolution: Optional[int] = None) -> Rollouts:
+                 resolution: Optional[int] = None, truncate: bool = False) -> Rollouts:
         _check_resolution(resolution)
         task_ids, actions = self._check_pairs(task_ids, actions)
         parts = self._map("rollouts", task_ids, actions, stride=stride, max_frames=max_frames,
-                          resolution=resolution)
+                          resolution=resolution, truncate=truncate)
         return Rollouts(statuses=_concat([p.statuses for p in parts], np.int8, (0,)),
                         frames=[f for p in parts for f in p.frames])
 

@@ -141,15 +141,19 @@ class Worker(object):
         statuses = np.zeros(len(task_ids), np.int8)
         lengths = np.zeros(len(task_ids), np.int32)
         pieces = []
+        truncate = bool(header.get("truncate")) and max_frames is not None
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
-            simulation = self._simulator(task_id).simulate_action(
-                0, actions[i], need_images=True, stride=stride)
-            statuses[i] = int(simulation.status)
-            if simulation.images is not None:
-                images = simulation.images
-                if max_frames is not None:
+            if truncate:
+                statuses[i], images = self._truncated_rollout(task_id, actions[i], stride,
+                                                              int(max_frames))
+            else:
+                simulation = self._simulator(task_id).simulate_action(
+                    0, actions[i], need_images=True, stride=stride)
+                statuses[i], images = int(simulation.status), simulation.images
+                if images is not None and max_frames is not None:
                     images = images[:int(max_frames)]
+            if images is not None:
                 pieces.append(images.astype(np.uint8, copy=False))
                 lengths[i] = len(images)
         if size != SCENE_SIZE and pieces:  # one batched downsample
@@ -157,6 +161,28 @@ class Worker(object):
         # Pieces are joined on the wire: no concatenation copy here.
         frames = pieces or np.zeros((0, size, size), np.uint8)
         return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
+
+
+    def _truncated_rollout(self, task_id, action, stride, max_frames):
+        """(status, images) of simulate_action(..., stride) cut to its first
+        ``max_frames`` frames, simulating only the steps those frames need
+        (the same calls as phyre's ``_simulate_user_input``, with a step
+        limit: the physics is deterministic, so the frames are the full
+        run's). The status is 1 where the run solved the task within those
+        steps, else ``protocol.UNKNOWN_STATUS`` (the full run would be needed); 0 for an
+        invalid action, with no images."""
+        simulator = self._simulator(task_id)
+        user_input, is_valid = simulator._action_mapper.action_to_user_input(action)
+        serialized = simulator._serialized[0]
+        keep = simulator._keep_spaces
+        if not is_valid or (not simulator._action_mapper.OCCLUSIONS_ALLOWED and
+                            phyre.simulator.check_for_occlusions(
+                                serialized, user_input, keep_space_around_bodies=keep)):
+            return 0, None
+        is_solved, _, images, _ = phyre.simulator.magic_ponies(
+            serialized, user_input, steps=(max_frames - 1) * stride + 1, stride=stride,
+            keep_space_around_bodies=keep, need_images=True)
+        return (1 if is_solved else protocol.UNKNOWN_STATUS), images[:max_frames]
 
 
 def _resize(images, size):
