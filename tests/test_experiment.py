@@ -326,6 +326,15 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1 (2 of 10)" in text
 
 
+def test_the_ordering_line_sorts_cells_and_sets_each_gap_beside_its_spread(tmp_path):
+    from lfid.report.experiments import ExperimentRecord, ordering_lines
+
+    # exp1's random gives 20 and 30 over the two folds, its ViT 21 and 31.
+    lines = ordering_lines(ExperimentRecord(_stored_record(tmp_path, "exp1")))
+    assert lines == ["- within: ViT (LfI) 26.00 ± 7.07 > random 25.00 ± 7.07 (gaps: 1.00 "
+                     "against a spread of 7.07; ± is the sample std over seeds and folds)"]
+
+
 def test_report_refuses_a_file_that_is_not_a_record(tmp_path):
     path = tmp_path / "results.json"
     path.write_text(json.dumps({"auccess": 1.0}))

@@ -476,7 +476,7 @@ def build_parser() -> argparse.ArgumentParser:
         dest="data_command", required=True, metavar="ACTION")
     data_build = data.add_parser("build", help="frames of chosen solved/unsolved actions per task")
     data_build.add_argument("--preset", default="cpu",
-                            choices=("cpu", "paper-lfi", "paper-lfd", "rpin"))
+                            choices=("cpu", "cpu-lfi", "cpu-lfd", "paper-lfi", "paper-lfd", "rpin"))
     _add_task_args(data_build, default_split="train")
     data_build.add_argument("--positives", type=int, default=None, help="solved actions per task")
     data_build.add_argument("--negatives", type=int, default=None, help="unsolved actions per task")

@@ -19,7 +19,7 @@ from typing import Optional
 from lfid.data.show import write_sample_grid
 from lfid.experiment import RECORD, SCALES, load_experiment, run_experiment
 from lfid.files import write_json_atomic
-from lfid.report.experiments import ExperimentRecord, experiment_section
+from lfid.report.experiments import ExperimentRecord, experiment_section, ordering_lines
 from lfid.sim.pool import SimulatorPool
 
 DEMO_EXPERIMENT, DEMO_SCALE = "demo", "cpu"
@@ -40,10 +40,11 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     if not samples.exists():
         train_data = next(r["train_data"] for r in record.records if "train_data" in r)
         write_sample_grid(Path(train_data), samples, rows=6)
-    lines = ["# lfid CPU demo", "",
-             "Tiny models at 64 px from random init on a fixed subset of `ball_within_template` "
-             "fold 0 (the first 10 train and 2 test tasks of each of the 25 templates): a "
-             "pipeline check at CPU scale, not the paper's numbers.", ""]
+    lines = ["# lfid CPU demo", "", "The ordering (AUCCESS, best first):", ""]
+    lines += ordering_lines(record)
+    lines += ["", "Tiny models at 64 px from random init on a fixed subset of "
+              "`ball_within_template` fold 0 (the CPU miniature: `lfid.experiment.SCALES"
+              "[\"cpu\"]`), not the paper's pretrained models at 224 px.", ""]
     lines += experiment_section(record, folder)
     lines += ["", "Sample frames of the training data (the first frame with the red ball, then "
               "1 s steps of the rollout; each row's title gives its task, action and label):", "", f"![samples]({samples.name})", ""]
@@ -51,6 +52,6 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     report.write_text("\n".join(lines))
     write_json_atomic(folder / "demo.json", {
         "seconds": round(time.perf_counter() - started, 1), "stages_run": len(stages),
-        "auccess": {r["label"]: r["eval"]["auccess"] for r in record.records if "eval" in r}},
+        "auccess": {r["cell"]: r["eval"]["auccess"] for r in record.records if "eval" in r}},
         indent=1)
     return report

@@ -137,7 +137,14 @@ class DataConfig:
 
 # Presets: the paper's LfI data (authors' code: up to 1000 + 1000 per task from
 # the 100k cache, 224 px), its GD/AD data (100 + 100, 8 frames), RPIN's
-# 100 + 400 at 128 px, and the CPU scale that tests and the demo use.
+# 100 + 400 at 128 px, the small ``cpu`` set (20 + 20, 8 frames), and the
+# CPU miniature's two (the ``cpu`` scale; tuned on train against dev tasks,
+# docs/cpu-miniature.md). cpu-lfi keeps every valid action of the 1,000 the
+# status cache simulated (first frames are one render each, ~200 B stored)
+# and 100 near-solved draws: about 40 solved and 750 unsolved per task. Its
+# ViT reached 25.0 dev AUCCESS where 20 + 20 gave 21.3. cpu-lfd keeps every
+# solved action, 50 unsolved and 60 near-solved draws, about 90 rollouts per
+# task.
 PRESETS = {
     "paper-lfi": DataConfig(num_actions=100_000, positives=1000, negatives=1000, resolution=224,
                             frames=1),
@@ -145,6 +152,10 @@ PRESETS = {
                             frames=8),
     "rpin": DataConfig(num_actions=100_000, positives=100, negatives=400, resolution=128, frames=8),
     "cpu": DataConfig(num_actions=1000, positives=20, negatives=20, resolution=64, frames=8),
+    "cpu-lfi": DataConfig(num_actions=1000, positives=1000, negatives=1000, resolution=64,
+                          frames=1, near_solved=100, near_sigma=0.02),
+    "cpu-lfd": DataConfig(num_actions=1000, positives=1000, negatives=50, resolution=64,
+                          frames=8, near_solved=60, near_sigma=0.02),
 }
 
 

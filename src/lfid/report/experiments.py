@@ -226,6 +226,30 @@ def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
     return lines
 
 
+def ordering_lines(record: ExperimentRecord) -> list:
+    """Per setup, the evaluated cells from best to worst: mean ± sample std
+    over their seeds and folds, and each gap beside the larger spread of
+    the two cells it separates (a gap is clear when it is larger)."""
+    lines = []
+    for setup in record.setups:
+        rows = []
+        for cell in record.cells:
+            values = record.auccess(cell["id"], setup) if cell.get("evaluate", True) else []
+            if values:
+                spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+                rows.append((float(np.mean(values)), spread, len(values), cell["label"]))
+        rows.sort(reverse=True)
+        if len(rows) < 2:
+            continue
+        text = " > ".join(f"{label} {mean:.2f}" + (f" ± {spread:.2f}" if n > 1 else "")
+                          for mean, spread, n, label in rows)
+        gaps = [f"{a[0] - b[0]:.2f} against a spread of {max(a[1], b[1]):.2f}"
+                for a, b in zip(rows, rows[1:])]
+        lines.append(f"- {SETUP_NAMES[setup]}: {text} (gaps: {'; '.join(gaps)}; ± is the "
+                     f"sample std over seeds and folds)")
+    return lines
+
+
 def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     """The Markdown lines of one experiment (figures written into ``out_dir``)."""
     lines = [f"## {record.experiment['title']}", ""]
