@@ -207,12 +207,15 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
     cache, data, evaluation, total = (rows[k] for k in (
         "build the status cache", "build data", "evaluate", "total"))
     assert number(cache[0]) == 4 * 200 + 2 * 60
-    assert number(data[2]) == 4 * (20 + 20) + 2 * (4 + 4)  # the cpu caps; the test set's 4 + 4
-    # Stored frames at the codec's planning ratio (the measured one is higher).
-    assert float(data[3]) == pytest.approx(176 * 8 * 64 ** 2 / PLANNING_RATIO / 2 ** 20, abs=0.05)
+    # cpu-lfi's caps: every one of the 200 actions and 100 near-solved draws per
+    # train task (each draw's label a simulation); the test set's 4 + 4.
+    samples = 4 * (200 + 100) + 2 * (4 + 4)
+    assert (number(data[0]), number(data[1]), number(data[2])) == (400, samples, samples)
+    # Stored first frames at the codec's planning ratio (the measured one is higher).
+    assert float(data[3]) == pytest.approx(samples * 64 ** 2 / PLANNING_RATIO / 2 ** 20, abs=0.05)
     # RAND: at most 100 attempts per task; the ViT: the same plus a render per candidate.
     assert (number(evaluation[0]), number(evaluation[1])) == (2 * 100 * 2, 2 * 60)
-    assert number(total[0]) == 920 + 176 + 400
+    assert number(total[0]) == 920 + 400 + 400
     assert not (tmp_path / "home").exists() and not (tmp_path / "status").exists()
 
 

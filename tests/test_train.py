@@ -295,6 +295,23 @@ def test_guards(tiny_data, tmp_path):
         train(_config(tiny_data, epochs=1, seed=3), tmp_path / "c", progress=False)
 
 
+def test_mirrored_scoring_is_the_mean_over_the_input_and_its_mirror(tiny_data, pool, tmp_path):
+    from lfid.sim.pool import FirstFrames
+    from lfid.tasks import standard_actions
+
+    train(_config(tiny_data, epochs=1), tmp_path / "run", progress=False)
+    plain, mirrored = ModelScorer(tmp_path / "run"), ModelScorer(tmp_path / "run", mirror=True)
+    assert mirrored.describe()["mirror"] and "mirror" not in plain.describe()
+    frames = pool.first_frames(["00000:001"] * 16, standard_actions(16), resolution=64)
+    flipped = FirstFrames(frames=frames.frames[:, :, ::-1].copy(), valid=frames.valid)
+    args = (["00000:001"] * 16, np.arange(16), standard_actions(16))
+    a, b = plain.score(*args, frames), plain.score(*args, flipped)
+    assert not np.allclose(a, b), "the trained model is not mirror-symmetric by itself"
+    np.testing.assert_allclose(mirrored.score(*args, frames), (a + b) / 2, rtol=1e-5, atol=1e-6)
+    np.testing.assert_allclose(mirrored.score(*args, flipped), mirrored.score(*args, frames),
+                               rtol=1e-5, atol=1e-6)
+
+
 def test_gd_timesformer_trains_and_its_scorer_sees_the_dataset_frames(tiny_data, pool, cache_dir,
                                                                       tmp_path, fold0):
     """Ground-truth dynamics: a clip model trained on 2 frames at 1 s; its

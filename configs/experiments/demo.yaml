@@ -1,7 +1,9 @@
-# The CPU demo (`make demo`): LfI and GD against random on within fold 0,
-# at the cpu scale (10 train and 2 test tasks of each of the 25 templates).
-# Its cells are exp1's ViT and exp2's 4-frame TimeSformer, so the
-# experiments reuse what the demo trained.
+# The CPU demo (`make demo`): LfI and GD against random on within fold 0, at
+# the cpu scale (the CPU miniature: 10 train and 2 test tasks of each of the
+# 25 templates). Its cells are exp1's ViT and exp2's 4-frame TimeSformer, so
+# the experiments reuse what the demo trained. The ViT runs 3 seeds; the
+# TimeSformer one, since each of its seeds costs about a third of the demo's
+# 20-minute budget on 2 cores (docs/cpu-miniature.md).
 name: demo
 title: "lfid CPU demo: LfI (ViT) and GD (TimeSformer, 4 frames) against random"
 question: >-
@@ -19,10 +21,10 @@ cells:
     published: ViT
     model: vit
     heatmaps: true
+    seeds: [0, 1, 2]
   - id: gd-nf4
     label: TimeSformer, 4 simulator frames (GD)
     published: TimeSformer, 4 simulator frames
     model: timesformer
     input: clip
     num_frames: 4
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}

@@ -20,8 +20,6 @@ cells:
     model: timesformer
     input: clip
     num_frames: 1
-    # The tiny TimeSformer stays on the ln 2 plateau at the cpu recipe's lr 1e-3.
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}
   - <<: *gd
     id: gd-nf2
     label: TimeSformer, 2 simulator frames

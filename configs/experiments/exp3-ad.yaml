@@ -17,14 +17,13 @@ cells:
     model: timesformer
     input: clip
     num_frames: 1
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}
   - id: predrnn
     label: PredRNN-v2 alone (serial, part 1)
     model: predrnn
     input: clip
     num_frames: 4
     evaluate: false
-    train: {cpu: {lr: 1.0e-3, epochs: 8}}
+    train: {cpu: {lr: 1.0e-3, max_steps: 1500}}
   - id: ad-serial
     label: PredRNN + TimeSformer, serial
     published: PredRNN + TimeSformer, serial
@@ -33,18 +32,15 @@ cells:
     num_frames: 4
     predictor_from: predrnn
     model_config: {freeze_predictor: true}
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}
   - id: ad-parallel
     label: PredRNN + TimeSformer, parallel
     published: PredRNN + TimeSformer, parallel
     model: ad
     input: clip
     num_frames: 4
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}
   - id: gd-nf4
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
     model: timesformer
     input: clip
     num_frames: 4
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}

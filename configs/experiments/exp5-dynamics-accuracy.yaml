@@ -29,7 +29,6 @@ cells:
     model: timesformer
     input: clip
     num_frames: 4
-    train: {cpu: {lr: 3.0e-4, epochs: 8}}
 ladder:
   of: gd-nf4
   lfi: vit

@@ -354,7 +354,7 @@ def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
     if args.run is not None:
         from lfid.scoring import ModelScorer
 
-        return ModelScorer(args.run)
+        return ModelScorer(args.run, mirror=args.mirror)
     if args.scorer == "random":
         return RandomScorer()
     if args.scorer == "random-shuffled":
@@ -443,6 +443,10 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--candidates", type=_positive_int, default=10_000,
                           help="first K standard actions scored per task (default 10000)")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of random-shuffled")
+    evaluate.add_argument("--mirror", action="store_true",
+                          help="with --run: score each candidate by the mean logit of its input "
+                               "and the input's left-right mirror (for models trained on "
+                               "mirrored scenes)")
     evaluate.add_argument("--shard", default=None,
                           help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
                                "under torchrun, else all)")

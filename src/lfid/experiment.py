@@ -108,11 +108,12 @@ class Scale:
 
 
 SCALES = {
-    # Laptop scale: tiny models at 64 px on about 250 train and 50 test tasks
-    # (within: 10 and 2 of each template); one 8-frame dataset serves LfI and
-    # LfD cells alike.
+    # Laptop scale (the CPU miniature): tiny models at 64 px on about 250
+    # train and 50 test tasks (within: 10 and 2 of each template); LfI cells
+    # read every simulated action's first frame (cpu-lfi), LfD cells clips
+    # of every solved action and a sample of the rest (cpu-lfd).
     "cpu": Scale("cpu", train_tasks=250, test_tasks=50, candidates=1000,
-                 image_data="cpu", clip_data="cpu", test_samples=20, model_preset="cpu",
+                 image_data="cpu-lfi", clip_data="cpu-lfd", test_samples=20, model_preset="cpu",
                  train_preset="cpu"),
     # The paper's scale: every task of the fold, 224 px, pretrained models,
     # 10,000 candidates, the authors' data presets (100k-action cache), all
@@ -526,11 +527,13 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
         new = [t for t in selected if (store, t) not in ctx.planned
                and not (task_folder(store, t) / "meta.json").exists()]
         ctx.planned.update((store, t) for t in new)
+        near = config.near_solved * len(new)  # at most: invalid draws are dropped
         samples = sum(len(choose_actions(cache.statuses(t), config, t))
                       if cache is not None and cache.has(t)
-                      else config.positives + config.negatives for t in new) \
-            + config.near_solved * len(new)
-        cost = Cost(simulations=samples if config.frames > 1 else 0,
+                      else min(config.positives + config.negatives, config.num_actions)
+                      for t in new) + near
+        # First frames are renders, but a near-solved draw's label is simulated.
+        cost = Cost(simulations=samples if config.frames > 1 else near,
                     renders=samples if config.frames == 1 else 0, samples=samples,
                     bytes=samples * config.frames * config.resolution ** 2 // PLANNING_RATIO)
     else:

@@ -34,9 +34,14 @@ class ModelScorer:
             precision is part of the evaluation's fingerprint.
     """
 
-    def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32"):
+    def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32",
+                 mirror: bool = False):
         self.device = pick_device()
         self.model, self.config = load_model(run, device=self.device)
+        # Test-time mirroring: the mean logit of the input and its left-right
+        # mirror, for a model trained on mirrored scenes (augment), which
+        # obey the same physics and keep their labels.
+        self.mirror = bool(mirror)
         self.run = Path(run)
         self.name = f"{self.config.model}:{self.run.name}"
         # What the model reads when it scores: AD models predict their own
@@ -51,9 +56,12 @@ class ModelScorer:
         self.max_frames = self.config.num_frames
 
     def describe(self) -> dict:
-        return {"name": self.name, "run": str(self.run), "model": self.model.lfid_config,
-                "input": self.config.input, "num_frames": self.config.num_frames,
-                "precision": self.precision}
+        described = {"name": self.name, "run": str(self.run), "model": self.model.lfid_config,
+                     "input": self.config.input, "num_frames": self.config.num_frames,
+                     "precision": self.precision}
+        if self.mirror:  # only where set, so earlier evaluations keep their fingerprints
+            described["mirror"] = True
+        return described
 
     def _colour_frames(self, inputs) -> np.ndarray:
         """uint8 (N, T, R, R) model inputs from the pool's FirstFrames/Rollouts
@@ -77,8 +85,10 @@ class ModelScorer:
             if self.scoring_input == "image":
                 x = x[:, 0]
             with autocast_for(self.precision, self.device):
-                logits = self.model(x)
-            scores[start:start + len(x)] = logits.float().cpu().numpy()
+                logits = self.model(x).float()
+                if self.mirror:
+                    logits = (logits + self.model(x.flip(-1)).float()) / 2
+            scores[start:start + len(x)] = logits.cpu().numpy()
         return scores
 
 

@@ -136,13 +136,17 @@ class TrainConfig:
 
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
-# batches, no gradient clipping) and a CPU recipe for tiny models. The CPU
-# recipe mirrors scenes (physics and PHYRE's goals are left-right symmetric):
-# on the demo's subset it took the tiny ViT from 12.9 to 20.3 AUCCESS (random:
-# 11.7); it clips gradients at 1.0 for its 10x larger learning rate.
+# batches, no gradient clipping) and the CPU miniature's for tiny models,
+# tuned on fold 0's train split against its dev split (docs/cpu-miniature.md).
+# It mirrors scenes (physics and PHYRE's goals are left-right symmetric), warms
+# up over 10 % of the steps (without it the tiny ViT sat on the ln 2 plateau
+# and collapsed on harder data), and trains a fixed number of steps, since its
+# datasets (cpu-lfi: ~200k first frames) are far larger than 2 cores can pass
+# over 10 times.
 TRAIN_PRESETS = {
     "paper": dict(epochs=10, batch_size=128, lr=1e-4, lr_min=1e-6, grad_clip=None),
-    "cpu": dict(epochs=10, batch_size=32, lr=1e-3, lr_min=1e-5, augment=True, grad_clip=1.0),
+    "cpu": dict(epochs=10, max_steps=3000, batch_size=32, lr=3e-4, lr_min=1e-5, warmup=0.1,
+                augment=True, grad_clip=1.0),
 }
 # Per-model memory settings of a recipe (the mathematics stay one batch of
 # batch_size). TimeSformer-base on 8 x 224 px clips takes about 1 GB of
@@ -152,7 +156,8 @@ TRAIN_PRESETS = {
 MODEL_TRAIN_DEFAULTS = {
     "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
               "ad": dict(grad_checkpointing=True, micro_batch=32)},
-    "cpu": {},
+    # A clip step costs the TimeSformer about 4x a ViT step on 2 cores.
+    "cpu": {"timesformer": dict(max_steps=1500), "ad": dict(max_steps=1500)},
 }
 
 
