@@ -13,7 +13,12 @@ the plain loop drops each rollout's images): holding all 2,000 rollouts
 At ``--resolution`` below 256 the plain loop downsamples each rollout with
 lfid's function, as the pool's workers do before sending frames.
 
-Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200] [--resolution 256]
+``--truncated 4,8`` adds, for the pool with 2 workers, rollouts cut to that
+many frames simulated in full (then cut) against truncated (only the steps
+those frames need, ``SimulatorPool.rollouts(truncate=True)``), as GD scoring
+reads them.
+
+Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200] [--resolution 256] [--truncated 4,8]
 """
 
 from __future__ import annotations
@@ -79,6 +84,7 @@ def main() -> None:
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--batch", type=int, default=200)
     parser.add_argument("--resolution", type=int, default=256)
+    parser.add_argument("--truncated", default="", help="comma-separated frame counts")
     args = parser.parse_args()
     cache_dir, venv = default_cache_dir(), default_sim_venv()
     task_ids, actions = pairs(args.tasks, args.actions, cache_dir)
@@ -110,6 +116,17 @@ def main() -> None:
     for name, (status_s, rollout_s) in rows.items():
         print(f"{name:18} {n / status_s:11.0f} {base_status / status_s:6.2f} "
               f"{n / rollout_s:11.0f} {base_rollout / rollout_s:6.2f}")
+    for frames in [int(f) for f in args.truncated.split(",") if f]:
+        with SimulatorPool(num_workers=2, venv=venv, cache_dir=cache_dir) as pool:
+            def cut(truncate):
+                for k in range(0, n, args.batch):
+                    pool.rollouts(task_ids[k:k + args.batch], actions[k:k + args.batch],
+                                  stride=60, max_frames=frames, resolution=args.resolution,
+                                  truncate=truncate)
+
+            full, truncated = (best_of(args.repeats, lambda t=t: cut(t)) for t in (False, True))
+        print(f"pool, 2 workers, {frames} frames: {n / full:.0f} rollouts/s simulated in full, "
+              f"{n / truncated:.0f} truncated ({full / truncated:.2f}x)")
     fresh, reused = fresh_memory_rates()
     frames_mb = sum(len(f) for f in rollout_sample.frames) * 256 * 256 / 1e6
     print(f"rollout frames: {frames_mb / len(rollout_sample.frames):.2f} MB per pair; copying "

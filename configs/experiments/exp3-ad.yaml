@@ -23,7 +23,7 @@ cells:
     input: clip
     num_frames: 4
     evaluate: false
-    train: {cpu: {lr: 1.0e-3, max_steps: 1500}}
+    train: {cpu: {lr: 1.0e-3}}
   - id: ad-serial
     label: PredRNN + TimeSformer, serial
     published: PredRNN + TimeSformer, serial

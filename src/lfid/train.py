@@ -156,8 +156,7 @@ TRAIN_PRESETS = {
 MODEL_TRAIN_DEFAULTS = {
     "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
               "ad": dict(grad_checkpointing=True, micro_batch=32)},
-    # A clip step costs the TimeSformer about 4x a ViT step on 2 cores.
-    "cpu": {"timesformer": dict(max_steps=1500), "ad": dict(max_steps=1500)},
+    "cpu": {},
 }
 
 
