@@ -236,15 +236,21 @@ def ordering_lines(record: ExperimentRecord) -> list:
         for cell in record.cells:
             values = record.auccess(cell["id"], setup) if cell.get("evaluate", True) else []
             if values:
-                spread = float(np.std(values, ddof=1)) if len(values) > 1 else 0.0
+                spread = float(np.std(values, ddof=1)) if len(values) > 1 else None
                 rows.append((float(np.mean(values)), spread, len(values), cell["label"]))
-        rows.sort(reverse=True)
+        rows.sort(key=lambda row: row[0], reverse=True)
         if len(rows) < 2:
             continue
         text = " > ".join(f"{label} {mean:.2f}" + (f" ± {spread:.2f}" if n > 1 else "")
                           for mean, spread, n, label in rows)
-        gaps = [f"{a[0] - b[0]:.2f} against a spread of {max(a[1], b[1]):.2f}"
-                for a, b in zip(rows, rows[1:])]
+
+        def gap(a, b) -> str:
+            spreads = [x for x in (a[1], b[1]) if x is not None]
+            against = (f"against a spread of {max(spreads):.2f}" if spreads
+                       else "with one run each, no spread")
+            return f"{a[0] - b[0]:.2f} {against}"
+
+        gaps = [gap(a, b) for a, b in zip(rows, rows[1:])]
         lines.append(f"- {SETUP_NAMES[setup]}: {text} (gaps: {'; '.join(gaps)}; ± is the "
                      f"sample std over seeds and folds)")
     return lines
