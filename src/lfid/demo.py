@@ -38,7 +38,11 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     record = ExperimentRecord(folder / RECORD)
     samples = folder / "samples.png"
     if not samples.exists():
-        train_data = next(r["train_data"] for r in record.records if "train_data" in r)
+        # A clip cell's data shows the rollouts too; an image cell's only first frames.
+        clips = {c["id"] for c in record.experiment["cells"] if c.get("input") == "clip"}
+        trained = [r for r in record.records if "train_data" in r]
+        train_data = next((r["train_data"] for r in trained if r["cell"] in clips),
+                          trained[0]["train_data"])
         write_sample_grid(Path(train_data), samples, rows=6)
     lines = ["# lfid CPU demo", "", "The ordering (AUCCESS, best first):", ""]
     lines += ordering_lines(record)
