@@ -183,8 +183,11 @@ def test_bad_arguments_are_one_sentence(sim_venv, eval_home, argv, message):
 
 def test_ctrl_c_exits_130(sim_venv, tmp_path, eval_home):
     out = tmp_path / "interrupted"
+    # SIGINT's default action in the child, even where the suite itself runs
+    # as a background job (which a shell starts with SIGINT ignored).
     victim = subprocess.Popen(_evaluate_command(out), env=_env(sim_venv, eval_home),
-                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                              stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                              preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert _wait_for(lambda: (out / "progress.jsonl").exists())
     # Ctrl-C, pressed again if it has not stopped within 3 s: a KeyboardInterrupt
     # that lands inside a finaliser (__del__) is reported and dropped by Python.
