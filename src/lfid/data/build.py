@@ -143,7 +143,7 @@ class DataConfig:
 # status cache simulated (first frames are one render each, ~200 B stored)
 # and 100 near-solved draws: about 40 solved and 750 unsolved per task. Its
 # ViT reached 25.0 dev AUCCESS where 20 + 20 gave 21.3. cpu-lfd keeps every
-# solved action, 50 unsolved and 60 near-solved draws, about 90 rollouts per
+# solved action, 50 unsolved and 60 near-solved draws, about 100 rollouts per
 # task.
 PRESETS = {
     "paper-lfi": DataConfig(num_actions=100_000, positives=1000, negatives=1000, resolution=224,
