@@ -336,6 +336,14 @@ def test_the_ordering_line_sorts_cells_and_sets_each_gap_beside_its_spread(tmp_p
     lines = ordering_lines(ExperimentRecord(_stored_record(tmp_path, "exp1")))
     assert lines == ["- within: ViT (LfI) 26.00 ± 7.07 > random 25.00 ± 7.07 (gaps: 1.00 "
                      "against a spread of 7.07; ± is the sample std over seeds and folds)"]
+    # One fold: no spread to set a gap beside.
+    path = _stored_record(tmp_path / "one", "exp1")
+    data = json.loads(path.read_text())
+    data["records"] = [r for r in data["records"] if r["fold"] == 0]
+    path.write_text(json.dumps(data))
+    assert ordering_lines(ExperimentRecord(path)) == [
+        "- within: ViT (LfI) 21.00 > random 20.00 (gaps: 1.00 with one run each, no spread; "
+        "± is the sample std over seeds and folds)"]
 
 
 def test_report_refuses_a_file_that_is_not_a_record(tmp_path):
