@@ -29,6 +29,12 @@ TINY = {
 }
 
 
+def test_the_tuning_file_loads_and_publishes_nothing():
+    cells = load_experiment("tune-cpu").cells
+    assert [c.id for c in cells] == ["random", "vit-before", "vit-all-actions", "vit", "gd4"]
+    assert cells[1].data == {"cpu": {"positives": 20, "negatives": 20, "near_solved": 0}}
+
+
 @pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "exp5", "demo"])
 def test_every_experiment_file_loads_and_names_published_rows(name):
     experiment = load_experiment(name)
@@ -186,7 +192,7 @@ def test_a_cell_with_seeds_runs_once_per_seed_and_reports_the_spread(tmp_path, p
     assert text.count("Heat maps, ViT (LfI)") == 1
 
 
-@pytest.mark.parametrize("seeds", [[1, 1], [-1], ["a"]])
+@pytest.mark.parametrize("seeds", [[1, 1], [-1], ["a"], 3, 0, [[1]], "01"])
 def test_bad_seeds_fail_with_one_sentence(seeds):
     with pytest.raises(LfidError, match="seeds must be a list"):
         experiment_from_dict({**TINY, "cells": [{**TINY["cells"][1], "seeds": seeds}]}, "t.yaml")

@@ -48,7 +48,8 @@ class Scorer(Protocol):
 
     ``needs`` says what ``score`` is given as ``inputs``: NEEDS_NOTHING (None),
     NEEDS_FIRST_FRAMES (a FirstFrames of the pairs) or NEEDS_ROLLOUTS (a
-    Rollouts of the pairs at stride 60). A scorer may also have
+    Rollouts of the pairs at stride 60, truncated to ``max_frames`` where
+    the scorer has it). A scorer may also have
     ``resolution`` (frames arrive downsampled to it) and ``max_frames``, or
     fetch its own inputs with ``fetch(pool, task_ids, candidate_indices,
     actions)``, which returns an object whose ``known`` (int8 (N,)) holds the

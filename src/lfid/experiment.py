@@ -193,10 +193,11 @@ class Cell:
             if bad:
                 raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a data option; choose from "
                                 f"{', '.join(DATA_OVERRIDES)}.")
-        if self.seeds:
-            if (not isinstance(self.seeds, (list, tuple)) or len(set(self.seeds)) != len(self.seeds)
+        if not isinstance(self.seeds, (list, tuple)) or self.seeds:
+            if (not isinstance(self.seeds, (list, tuple))
                     or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
-                               for v in self.seeds)):
+                               for v in self.seeds)
+                    or len(set(self.seeds)) != len(self.seeds)):
                 raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
                                 f"non-negative integers, got {self.seeds!r}.")
             if self.scorer == "random":
@@ -342,7 +343,7 @@ def expand_seeds(cells: list) -> list:
             copy_id = cell.id if index == 0 else f"{cell.id}-s{seed}"
             copies[(cell.id, seed)] = copy_id
             predictor = copies.get((cell.predictor_from, seed), cell.predictor_from)
-            out.append(replace(cell, id=copy_id, seed=seed, seeds=(), group=cell.id,
+            out.append(replace(cell, id=copy_id, seed=int(seed), seeds=(), group=cell.id,
                                heatmaps=cell.heatmaps and index == 0, predictor_from=predictor))
     return out
 
@@ -366,7 +367,7 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
         bad = sorted(set(item) - cell_keys)
         if bad:
             raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
-        cells.append(Cell(**{**item, "seeds": tuple(item.get("seeds") or ())}))
+        cells.append(Cell(**item))
     cells = expand_seeds(cells)
     if data.get("ladder") is not None:
         cells += expand_ladder(data["ladder"], cells, source)
@@ -489,19 +490,18 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     """The dataset a cell trains (split train) or is tested (split test) on,
     its clips degraded where ``degradation`` (exp5) is given."""
     name = ctx.scale.image_data if cell.input == "image" else ctx.scale.clip_data
-    overrides = dict(cell.data.get(ctx.scale.name, {}))
-    if split == ctx.test_split:  # test samples come from the candidates, all of one kind
-        overrides.pop("num_actions", None)
-        overrides.update(near_solved=0)
+    testing = split == ctx.test_split
+    overrides = {k: v for k, v in cell.data.get(ctx.scale.name, {}).items()
+                 if not (testing and k == "num_actions")}  # test actions are the candidates
     config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks,
                          **overrides)
     if degradation is not None:  # only this cell reads it: its own frames, no more
         config = replace(config, degradation=degradation.to_json(), frames=cell.num_frames)
     if ctx.scale.num_actions is not None:
         config = replace(config, num_actions=ctx.scale.num_actions)
-    if split == ctx.test_split:  # a few samples per task, from the candidates the evaluation ranks
+    if testing:  # a few samples per task, from the candidates the evaluation ranks
         config = replace(config, positives=ctx.scale.test_samples, negatives=ctx.scale.test_samples,
-                         num_actions=min(config.num_actions, ctx.scale.candidates))
+                         num_actions=min(config.num_actions, ctx.scale.candidates), near_solved=0)
     label = split.replace("+", "") + ("" if degradation is None else
                                       f"-{degradation.kind}{degradation.level:g}")
     folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{label}-{_digest(config.to_json())}"
@@ -608,8 +608,11 @@ def _evaluation_cost(ctx: Context, needs: str, eval_setup: str, fold: int,
     first-frame render or a full rollout of every candidate."""
     count = len(tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(ctx.test_split))
     scored = count * ctx.scale.candidates
-    if needs == NEEDS_ROLLOUTS:  # the rollouts reveal every status: no attempt is simulated again
-        return Cost(simulations=scored)
+    if needs == NEEDS_ROLLOUTS:
+        # A rollout per candidate, counted as a full simulation (an upper
+        # bound: scoring truncates them to the frames read), and the
+        # attempts whose status the truncated rollouts did not tell.
+        return Cost(simulations=scored + count * MAX_ATTEMPTS)
     return Cost(simulations=count * MAX_ATTEMPTS, renders=scored if needs == NEEDS_FIRST_FRAMES
                 else 0)
 

@@ -84,7 +84,7 @@ class DataConfig:
         solved standard action plus Gaussian noise of std ``near_sigma`` on
         x, y and radius, clipped to [0, 1]), each simulated for its true
         label; invalid draws are dropped. Solving regions are contiguous, so
-        about half of them solve: many more positives, and hard negatives
+        about a third of them solve: many more positives, and hard negatives
         at the region's edge, for a few simulations each where the status
         cache paid ~100 per solved action (PHYRE-B's random solve rate is
         about 1 %). Tasks without a solved action get none.
@@ -142,7 +142,7 @@ class DataConfig:
 # docs/cpu-miniature.md). cpu-lfi keeps every valid action of the 1,000 the
 # status cache simulated (first frames are one render each, ~200 B stored)
 # and 100 near-solved draws: about 40 solved and 750 unsolved per task. Its
-# ViT reached 25.0 dev AUCCESS where 20 + 20 gave 21.3. cpu-lfd keeps every
+# ViT reached 26.4 AUCCESS on 50 dev tasks where 20 + 20 gave 21.3. cpu-lfd keeps every
 # solved action, 50 unsolved and 60 near-solved draws, about 100 rollouts per
 # task.
 PRESETS = {
@@ -300,11 +300,12 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
 
     all_statuses = status_cache.statuses(task_id)
     statuses = all_statuses[chosen]
-    actions = standard_actions(config.num_actions)[chosen]
+    standard = standard_actions(config.num_actions)
+    actions = standard[chosen]
     frames = _frames_of(pool, task_id, actions, chosen, statuses, config)
     if config.near_solved:
         near_actions, near_statuses, near_frames = _near_solved_samples(
-            config, pool, task_id, np.flatnonzero(all_statuses == 1))
+            config, pool, task_id, standard[all_statuses == 1])
         chosen = np.concatenate([chosen, np.full(len(near_actions), -1, np.int64)])
         statuses = np.concatenate([statuses, near_statuses])
         actions = np.concatenate([actions, near_actions])
@@ -337,16 +338,15 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
 def _near_solved_samples(config: DataConfig, pool: SimulatorPool, task_id: str,
                          solved: np.ndarray) -> tuple:
     """(float32 (n, 3) actions, int8 (n,) statuses, uint8 (n, frames, R, R))
-    of the task's valid near-solved draws (``DataConfig.near_solved``), from
-    a generator seeded by (seed, task) apart from ``choose_actions``'."""
-    from lfid.tasks import standard_actions
-
+    of the task's valid near-solved draws (``DataConfig.near_solved``) around
+    its solved standard actions ``solved`` (m, 3), from a generator seeded by
+    (seed, task) apart from ``choose_actions``'."""
     size = config.resolution
     if len(solved) == 0:
         return (np.zeros((0, 3), np.float32), np.zeros(0, np.int8),
                 np.zeros((0, config.frames, size, size), np.uint8))
     rng = np.random.default_rng([config.seed, zlib.crc32(task_id.encode()), 1])
-    base = standard_actions(config.num_actions)[rng.choice(solved, size=config.near_solved)]
+    base = solved[rng.choice(len(solved), size=config.near_solved)]
     draws = np.clip(base + rng.normal(0.0, config.near_sigma, base.shape), 0.0, 1.0)
     draws = draws.astype(np.float32)
     task_ids = [task_id] * len(draws)
