@@ -30,17 +30,16 @@ RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same f
              "the same tasks (15.8 against 13.3 on within fold 0).")
 
 
-def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1) -> str:
+def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1, folds: int = 1) -> str:
     """'m ± s (k of 10 folds)' over folds, s the sample std (n - 1); one fold
     gives the value and says so, all ten give 'm ± s'. With several seeds
-    (``values`` then holds every seed of every fold) the spread is over all
-    of them and the text says how many seeds."""
+    (``values`` then holds every seed of each of ``folds`` folds) the
+    spread is over all of them and the text says how many seeds."""
     if not values:
         return "not run"
     if seeds > 1:
-        folds = max(1, len(values) // seeds)
         return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
-                f"({len(values) // folds} seeds, {folds} of {ALL_FOLDS} folds)")
+                f"({seeds} seeds, {folds} of {ALL_FOLDS} folds)")
     if len(values) == 1:
         return f"{values[0]:.{digits}f} (1 of {ALL_FOLDS} folds)"
     text = f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}"
@@ -115,7 +114,9 @@ def _main_table(record: ExperimentRecord) -> list:
     for cell in record.cells:
         values = [cell["label"]]
         for setup in record.setups:
-            ours = (mean_std(record.auccess(cell["id"], setup), seeds=record.seeds(cell["id"]))
+            evaluated = {r["fold"] for r in record.rows(cell["id"], setup) if "eval" in r}
+            ours = (mean_std(record.auccess(cell["id"], setup), seeds=record.seeds(cell["id"]),
+                             folds=len(evaluated))
                     if cell.get("evaluate", True)
                     else "no classifier")  # PredRNN alone: trained, not ranked
             values += [ours, _published(cell.get("published"), setup)]
