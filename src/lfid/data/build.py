@@ -84,7 +84,7 @@ class DataConfig:
         solved standard action plus Gaussian noise of std ``near_sigma`` on
         x, y and radius, clipped to [0, 1]), each simulated for its true
         label; invalid draws are dropped. Solving regions are contiguous, so
-        about a third of them solve: many more positives, and hard negatives
+        a third to two fifths of them solve: many more positives, and hard negatives
         at the region's edge, for a few simulations each where the status
         cache paid ~100 per solved action (PHYRE-B's random solve rate is
         about 1 %). Tasks without a solved action get none.
