@@ -141,3 +141,24 @@ def test_workers_downsample_like_the_main_process(pool, sample_pairs, sample_tru
         np.testing.assert_array_equal(frames, downsample(expected[:4], 32))
     with pytest.raises(SimulatorError, match="resolution must be"):
         pool.first_frames(task_ids, actions, resolution=300)
+
+
+def test_worker_frame_buffers_keep_every_reply_whole(pool, sample_pairs, sample_truth):
+    """The workers downsample each rollout (or block of first frames) into a
+    buffer they reuse from reply to reply: every reply must still hold its
+    own frames, in order, whatever came before it."""
+    from lfid.sim.frames import downsample
+
+    truth = _split(sample_truth)
+    full = pool.rollouts(*sample_pairs, resolution=224)      # several chunks, 7-17 frames each
+    single = pool.rollouts(*sample_pairs, max_frames=1, resolution=224)  # staged like first frames
+    first = pool.first_frames(*sample_pairs, resolution=224)  # invalid ones in between
+    again = pool.rollouts(*sample_pairs, max_frames=2, resolution=224)
+    for k, expected in enumerate(truth):
+        np.testing.assert_array_equal(full.frames[k], downsample(expected, 224))
+        np.testing.assert_array_equal(single.frames[k], downsample(expected[:1], 224))
+        np.testing.assert_array_equal(again.frames[k], downsample(expected[:2], 224))
+        if len(expected):
+            np.testing.assert_array_equal(first.frames[k], downsample(expected[0], 224))
+        else:
+            assert not first.frames[k].any(), "an invalid action's first frame stays empty"

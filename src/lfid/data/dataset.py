@@ -154,13 +154,22 @@ class PhyreSamples(Dataset):
     def task_id(self, index: int) -> str:
         return self.manifest["tasks"][int(self.task_index[index])]
 
-    def colour_frames(self, indices: Sequence[int]) -> np.ndarray:
-        """uint8 (B, T, R, R) colour indices of the samples (T = num_frames)."""
+    def frames_shape(self, count: int) -> tuple:
+        """(count, T, R, R): the shape of ``count`` samples' colour frames."""
+        return (count, self.num_frames, self.resolution, self.resolution)
+
+    def colour_frames(self, indices: Sequence[int], out: Optional[np.ndarray] = None) -> np.ndarray:
+        """uint8 (B, T, R, R) colour indices of the samples (T = num_frames),
+        decoded into ``out`` where given (uint8, ``frames_shape(B)``)."""
         indices = np.asarray(indices, dtype=np.int64)
         if indices.size and (indices.min() < 0 or indices.max() >= len(self)):
             raise IndexError(f"sample index out of range [0, {len(self)})")
         task_of = np.searchsorted(self._offsets, indices, side="right") - 1
-        out = np.empty((len(indices), self.num_frames, self.resolution, self.resolution), np.uint8)
+        if out is None:
+            out = np.empty(self.frames_shape(len(indices)), np.uint8)
+        elif out.shape != self.frames_shape(len(indices)) or out.dtype != np.uint8:
+            raise ValueError(f"out must be uint8 {self.frames_shape(len(indices))}, "
+                             f"got {out.dtype} {out.shape}")
         for task in np.unique(task_of):
             rows = np.flatnonzero(task_of == task)
             local = indices[rows] - self._offsets[task]
@@ -177,10 +186,11 @@ class PhyreSamples(Dataset):
                 os.close(fd)
         return out
 
-    def index_batch(self, indices: Sequence[int]) -> tuple:
+    def index_batch(self, indices: Sequence[int], out: Optional[np.ndarray] = None) -> tuple:
         """(uint8 colour indices (B, T, R, R), mirrored where augmentation
-        draws it; float32 labels (B,)): what the loader ships to the device."""
-        frames = self.colour_frames(indices)
+        draws it; float32 labels (B,)): what the loader ships to the device.
+        ``out``: as in ``colour_frames``."""
+        frames = self.colour_frames(indices, out)
         if self.augment:
             flips = self._flips(indices).numpy()
             frames[flips] = frames[flips][..., ::-1]

@@ -16,7 +16,7 @@ from typing import Iterator, Sequence
 
 import numpy as np
 import torch
-from torch.utils.data import DataLoader, Dataset
+from torch.utils.data import DataLoader, Dataset, get_worker_info
 
 from lfid.data.dataset import PhyreSamples, frames_to_tensor
 from lfid.overlap import prefetched
@@ -33,8 +33,18 @@ class IndexBatches(Dataset):
         return len(self.batches)
 
     def __getitem__(self, k: int) -> tuple:
-        frames, labels = self.samples.index_batch(self.batches[k])
-        return torch.from_numpy(frames), torch.from_numpy(labels)
+        indices = self.batches[k]
+        out = None
+        if get_worker_info() is not None:
+            # In a DataLoader worker: decode straight into shared memory. A
+            # tensor already there crosses to the main process as a handle;
+            # any other is first copied into fresh shared pages (a 224 px
+            # batch of 64 8-frame clips is 26 MB, copied at page-fault speed).
+            shape = self.samples.frames_shape(len(indices))
+            shared = torch.UntypedStorage._new_shared(int(np.prod(shape)))
+            out = torch.empty(0, dtype=torch.uint8).set_(shared).view(shape)
+        frames, labels = self.samples.index_batch(indices, None if out is None else out.numpy())
+        return (torch.from_numpy(frames) if out is None else out), torch.from_numpy(labels)
 
 
 def palette_on(device: torch.device) -> torch.Tensor:

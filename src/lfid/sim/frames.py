@@ -94,12 +94,15 @@ def _or_blocks(bits, size, axis):
     return out
 
 
-def downsample(frames, size):
+def downsample(frames, size, out=None):
     """uint8 (..., 256, 256) colour indices -> uint8 (..., size, size).
 
     Each output pixel covers a block of 1-2 (224 px) or 4 (64 px) input pixels
     per side and takes the highest-priority colour present in it: the blocks'
     colour sets are ORed as bit masks, then one small table picks the winner.
+
+    out: optional uint8 (..., size, size) array to write into (the workers
+        reuse one buffer, so that no reply's frames need fresh memory).
     """
     frames = np.asarray(frames)
     source = frames.shape[-1]
@@ -108,10 +111,14 @@ def downsample(frames, size):
     if not 1 <= size <= source:
         raise ValueError("size must be between 1 and %d, got %s" % (source, size))
     if size == source:
-        return frames.astype(np.uint8, copy=True)
+        if out is None:
+            return frames.astype(np.uint8, copy=True)
+        np.copyto(out, frames)
+        return out
     bits = np.left_shift(np.ones((), np.uint8), frames.astype(np.uint8, copy=False))
     masks = _or_blocks(_or_blocks(bits, size, -2), size, -1)
-    return _WINNER_OF_MASK[masks]
+    # mode="clip": masks are always < 256, and "raise" would buffer the output.
+    return np.take(_WINNER_OF_MASK, masks, out=out, mode="clip")
 
 
 def to_rgb(frames):

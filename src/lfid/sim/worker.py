@@ -41,6 +41,14 @@ class Worker(object):
         self._task_dict = None
         self._simulators = {}
         self._mapper = phyre.action_mappers.SingleBallActionMapper()
+        self._writers = {}  # size -> FrameWriter, reused from one reply to the next
+
+    def _frame_writer(self, size):
+        writer = self._writers.get(size)
+        if writer is None:
+            writer = self._writers[size] = FrameWriter(size)
+        writer.reset()
+        return writer
 
     def _simulator(self, task_id):
         simulator = self._simulators.get(task_id)
@@ -114,33 +122,29 @@ class Worker(object):
         # simulate_action(...).images[0] and the same validity verdict
         # (the 'occluded' flag), without simulating the whole rollout.
         task_ids, actions = header["task_ids"], arrays["actions"]
-        size = header.get("resolution") or SCENE_SIZE
-        frames = np.zeros((len(task_ids), SCENE_SIZE, SCENE_SIZE), np.uint8)
+        writer = self._frame_writer(header.get("resolution") or SCENE_SIZE)
         valid = np.zeros(len(task_ids), np.bool_)
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
             simulator = self._simulator(task_id)
             user_input, is_valid = simulator._action_mapper.action_to_user_input(actions[i])
-            if not is_valid:
-                continue
-            _, occluded, images, _ = phyre.simulator.magic_ponies(
-                simulator._serialized[0], user_input, steps=1, stride=1,
-                keep_space_around_bodies=simulator._action_mapper.KEEP_SPACE_AROUND_BODIES,
-                need_images=True)
-            if occluded:
-                continue
-            frames[i] = images[0]
-            valid[i] = True
-        return {}, {"frames": _resize(frames, size), "valid": valid}  # one batched downsample
+            images = None
+            if is_valid:
+                _, occluded, images, _ = phyre.simulator.magic_ponies(
+                    simulator._serialized[0], user_input, steps=1, stride=1,
+                    keep_space_around_bodies=simulator._action_mapper.KEEP_SPACE_AROUND_BODIES,
+                    need_images=True)
+                valid[i] = not occluded
+            writer.add(images[:1] if valid[i] else None)
+        return {}, {"frames": writer.frames(), "valid": valid}
 
     def op_rollouts(self, request_id, header, arrays):
         task_ids, actions = header["task_ids"], arrays["actions"]
         stride = int(header["stride"])
         max_frames = header.get("max_frames")
-        size = header.get("resolution") or SCENE_SIZE
+        writer = self._frame_writer(header.get("resolution") or SCENE_SIZE)
         statuses = np.zeros(len(task_ids), np.int8)
         lengths = np.zeros(len(task_ids), np.int32)
-        pieces = []
         truncate = bool(header.get("truncate")) and max_frames is not None
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
@@ -154,14 +158,9 @@ class Worker(object):
                 if images is not None and max_frames is not None:
                     images = images[:int(max_frames)]
             if images is not None:
-                pieces.append(images.astype(np.uint8, copy=False))
+                writer.add(images)
                 lengths[i] = len(images)
-        if size != SCENE_SIZE and pieces:  # one batched downsample
-            pieces = [_resize(np.concatenate(pieces), size)]
-        # Pieces are joined on the wire: no concatenation copy here.
-        frames = pieces or np.zeros((0, size, size), np.uint8)
-        return {}, {"statuses": statuses, "lengths": lengths, "frames": frames}
-
+        return {}, {"statuses": statuses, "lengths": lengths, "frames": writer.frames()}
 
     def _truncated_rollout(self, task_id, action, stride, max_frames):
         """(status, images) of simulate_action(..., stride) cut to its first
@@ -185,8 +184,75 @@ class Worker(object):
         return (1 if is_solved else protocol.UNKNOWN_STATUS), images[:max_frames]
 
 
-def _resize(images, size):
-    return images if size == SCENE_SIZE else frame_ops.downsample(images, size)
+class FrameWriter(object):
+    """Collects one reply's frames, downsampled to ``size`` as they come.
+
+    Why: a batched downsample of a whole chunk (24 rollouts, ~26 MB) runs each
+    of its passes through main memory and allocates ~90 MB of fresh pages per
+    chunk, which cost as much as a fifth of the simulation. Here each rollout
+    (or each block of BLOCK first frames) is downsampled while it is still in
+    cache, straight into a buffer this worker keeps from one reply to the next
+    (its pages stay mapped). At 256 px the frames go on as pieces, which the
+    protocol joins on the wire, so nothing is copied here at all.
+    """
+
+    BLOCK = 16
+
+    def __init__(self, size):
+        self.size = size
+        self._buffer = np.empty((0, size, size), np.uint8)  # grows, then is reused
+        # First frames wait here (uint8 (BLOCK, 256, 256)) to be downsampled in blocks.
+        self._staging = np.zeros((self.BLOCK, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        self.reset()
+
+    def reset(self):
+        """Start a new reply (the previous reply's frames are overwritten)."""
+        self._filled = 0
+        self._staged = 0
+        self._pieces = []
+
+    def add(self, images):
+        """images: uint8 (T, 256, 256), or None for an empty (invalid)
+        first frame, which stays all zeros."""
+        if self.size == SCENE_SIZE:
+            self._pieces.append(np.zeros((1, SCENE_SIZE, SCENE_SIZE), np.uint8)
+                                if images is None else images.astype(np.uint8, copy=False))
+            return
+        if images is None or len(images) == 1:  # a first frame: staged in blocks
+            if images is None:
+                self._staging[self._staged] = 0
+            else:
+                self._staging[self._staged] = images[0]
+            self._staged += 1
+            if self._staged == self.BLOCK:
+                self._flush()
+            return
+        self._flush()
+        self._put(images)
+
+    def _flush(self):
+        if self._staged:
+            self._put(self._staging[:self._staged])
+            self._staged = 0
+
+    def _put(self, images):
+        count = len(images)
+        if self._filled + count > len(self._buffer):
+            grown = np.empty((max(2 * len(self._buffer), self._filled + count),
+                              self.size, self.size), np.uint8)
+            grown[:self._filled] = self._buffer[:self._filled]
+            self._buffer = grown
+        frame_ops.downsample(images, self.size, out=self._buffer[self._filled:self._filled + count])
+        self._filled += count
+
+    def frames(self):
+        """The reply's frames, uint8 (N, size, size): a list of pieces at
+        256 px, else a view of the reused buffer (valid until the next reply
+        starts; write_message copies it out before then)."""
+        if self.size == SCENE_SIZE:
+            return self._pieces or np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        self._flush()
+        return self._buffer[:self._filled]
 
 
 def _die_with_parent():
