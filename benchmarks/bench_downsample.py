@@ -1,7 +1,9 @@
-"""Downsampling 256 -> 224 px (the paper's resolution): the blockwise
-``reduceat`` that served every non-divisible size before, against the fixed
-8 -> 7 pattern of slice-wise ORs (``lfid.sim.frames``), on the same real
-first frames, in one run. Both give the same pixels (checked here too).
+"""Downsampling 256 -> 224 px (the paper's resolution), three exact ways on the
+same real first frames, in one run: the blockwise ``reduceat`` of bit masks
+that served every non-divisible size first; the bit masks ORed in the fixed
+8 -> 7 pattern of slices (the second path); and the pixel picks with one
+table lookup per pair (``lfid.sim.frames.downsample`` now). All three give the
+same pixels (checked here too).
 
 Usage: python benchmarks/bench_downsample.py [--frames 512] [--repeats 3]
 """
@@ -14,7 +16,7 @@ import time
 import numpy as np
 
 from lfid.paths import default_cache_dir
-from lfid.sim.frames import _WINNER_OF_MASK, block_starts, downsample
+from lfid.sim.frames import _WINNER_OF_MASK, _or_blocks, block_starts, downsample
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, group_by_template, standard_actions
 
@@ -25,6 +27,12 @@ def reduceat_downsample(frames: np.ndarray, size: int) -> np.ndarray:
     starts = block_starts(frames.shape[-1], size)
     masks = np.bitwise_or.reduceat(np.bitwise_or.reduceat(bits, starts, axis=-2), starts, axis=-1)
     return _WINNER_OF_MASK[masks]
+
+
+def mask_pattern_downsample(frames: np.ndarray, size: int) -> np.ndarray:
+    """The second path: bit masks ORed slice by slice in the 8 -> 7 pattern."""
+    bits = np.left_shift(np.ones((), np.uint8), frames)
+    return _WINNER_OF_MASK[_or_blocks(_or_blocks(bits, size, -2), size, -1)]
 
 
 def frames_per_second(function, frames, repeats: int) -> float:
@@ -49,15 +57,16 @@ def main() -> None:
     with SimulatorPool(num_workers=2, cache_dir=cache_dir) as pool:
         frames = pool.first_frames([t for t in tasks for _ in actions],
                                    np.tile(actions, (len(tasks), 1))).frames[:args.frames]
-    assert np.array_equal(reduceat_downsample(frames, 224), downsample(frames, 224))
-    before = frames_per_second(reduceat_downsample, frames, args.repeats)
-    after = frames_per_second(downsample, frames, args.repeats)
+    reference = reduceat_downsample(frames, 224)
+    assert np.array_equal(reference, mask_pattern_downsample(frames, 224))
+    assert np.array_equal(reference, downsample(frames, 224))
+    rates = [frames_per_second(f, frames, args.repeats)
+             for f in (reduceat_downsample, mask_pattern_downsample, downsample)]
     print(f"256 -> 224 px, {len(frames)} real first frames (25 templates), one thread, best of "
           f"{args.repeats}; identical pixels")
-    print(f"  reduceat blocks (before)   {before:8.0f} frames/s")
-    print(f"  8 -> 7 pattern (now)       {after:8.0f} frames/s")
-    print(f"  ratio                      {after / before:8.2f}x")
-
+    for name, value in zip(("reduceat of bit masks (first)", "8 -> 7 ORs of bit masks",
+                            "pixel picks + pair lookups (now)"), rates):
+        print(f"  {name:34} {value:8.0f} frames/s  {value / rates[0]:5.2f}x")
 
 if __name__ == "__main__":
     main()

@@ -30,8 +30,12 @@ cells:
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
     num_frames: 4
+  # The 8-frame cell runs 3 seeds: it is the one clearly above LfI at the cpu
+  # scale, and its gap is worth setting beside its own spread. 3 seeds of every
+  # cell would take about 112 min on 2 cores; this file takes about 75 fresh.
   - <<: *gd
     id: gd-nf8
     label: TimeSformer, 8 simulator frames
     published: TimeSformer, 8 simulator frames
     num_frames: 8
+    seeds: [0, 1, 2]

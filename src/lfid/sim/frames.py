@@ -38,6 +38,13 @@ for _mask in range(1, 256):
     _WINNER_OF_MASK[_mask] = next(c for c in PRIORITY if _mask >> c & 1)
 
 
+# The winner of a block of two pixels with colours a and b: _WINNER_OF_PAIR[a, b].
+_RANK = np.empty(len(PRIORITY), np.intp)
+_RANK[list(PRIORITY)] = np.arange(len(PRIORITY))
+_WINNER_OF_PAIR = np.array([[a if _RANK[a] <= _RANK[b] else b for b in range(len(PRIORITY))]
+                            for a in range(len(PRIORITY))], np.uint8)
+
+
 def block_starts(source, size):
     """First input index of each of ``size`` blocks tiling ``source`` pixels."""
     return np.floor(np.arange(size) * source / size).astype(np.intp)
@@ -69,6 +76,67 @@ def _or_periodic(bits, size, axis, period_in, period_out):
     if axis == -1:
         return out.reshape(bits.shape[:-1] + (size,))
     return out.reshape(bits.shape[:-2] + (size, bits.shape[-1]))
+
+
+def _winner_of_pairs(first, second):
+    """The higher-priority colour of two uint8 colour-index arrays, pixel by
+    pixel: one uint8 index first * 8 + second (< 64) into a flat table, which
+    costs a fifth of a two-array fancy index."""
+    index = np.left_shift(first, 3)
+    index |= second
+    return np.take(_WINNER_OF_PAIR.reshape(-1), index, mode="clip")
+
+
+def _first_of_each_group(view, count, axis):
+    """The first ``count`` pixels of each group of ``view``'s ``axis`` (the
+    group axis, -1 or -2), as a new C-contiguous array. Along the last axis
+    each group's pixels are read as one ``count``-byte item, which numpy
+    copies 3x faster than a slice with ``count`` bytes at its inner end."""
+    if axis == -2:
+        return view[..., :count, :].copy()
+    items = np.ndarray(shape=view.shape[:-1], dtype="V%d" % count, buffer=view,
+                       strides=view.strides[:-1])
+    return items.copy().view(np.uint8).reshape(view.shape[:-1] + (count,))
+
+
+def _pick_pairs(frames, size, axis):
+    """Downsample one axis (-2 or -1) of C-contiguous colour indices where
+    every block is one or two pixels (size >= source / 2) and the blocks repeat
+    with a short period, as 256 -> 224 (32 groups of 8 -> 7: six single
+    pixels, then one pair): each output pixel is its block's first pixel, and
+    a pair's is the higher-priority colour of its two. Priority is a total
+    order, so rows, then columns give the winner of each 2 x 2 block, exactly
+    as the bit masks do; but only the pairs (1 in 7 at 224 px) are looked up,
+    and no mask arrays are made (benchmarks/bench_downsample.py has the
+    rates)."""
+    source = frames.shape[axis]
+    common = int(np.gcd(source, size))
+    period_in, period_out = source // common, size // common
+    starts = block_starts(period_in, period_out)
+    pairs = np.flatnonzero(np.diff(np.append(starts, period_in)) == 2)
+    if axis == -1:
+        view = frames.reshape(frames.shape[:-1] + (common, period_in))
+        at = lambda array, j: array[..., j]  # noqa: E731
+    else:
+        view = frames.reshape(frames.shape[:-2] + (common, period_in, frames.shape[-1]))
+        at = lambda array, j: array[..., j, :]  # noqa: E731
+    if np.array_equal(starts, np.arange(period_out)):
+        out = _first_of_each_group(view, period_out, axis)
+    else:
+        out = np.take(view, starts, axis=axis)
+    for j in pairs:
+        at(out, j)[...] = _winner_of_pairs(at(out, j), at(view, starts[j] + 1))
+    if axis == -1:
+        return out.reshape(frames.shape[:-1] + (size,))
+    return out.reshape(frames.shape[:-2] + (size, frames.shape[-1]))
+
+
+def _pairs_only(source, size):
+    """True where every block of ``source`` -> ``size`` is 1 or 2 pixels and
+    the pattern repeats within 16 pixels (256 -> 224 and 160, not 64 or 100)."""
+    if size * 2 < source or source % size == 0:
+        return False
+    return source // int(np.gcd(source, size)) <= 16
 
 
 def _or_blocks(bits, size, axis):
@@ -115,7 +183,14 @@ def downsample(frames, size, out=None):
             return frames.astype(np.uint8, copy=True)
         np.copyto(out, frames)
         return out
-    bits = np.left_shift(np.ones((), np.uint8), frames.astype(np.uint8, copy=False))
+    frames = np.ascontiguousarray(frames, dtype=np.uint8)
+    if _pairs_only(source, size):
+        small = _pick_pairs(_pick_pairs(frames, size, -2), size, -1)
+        if out is None:
+            return small
+        np.copyto(out, small)
+        return out
+    bits = np.left_shift(np.ones((), np.uint8), frames)
     masks = _or_blocks(_or_blocks(bits, size, -2), size, -1)
     # mode="clip": masks are always < 256, and "raise" would buffer the output.
     return np.take(_WINNER_OF_MASK, masks, out=out, mode="clip")

@@ -83,7 +83,8 @@ class Rollouts:
         truncated rollout that had not solved by its last frame).
     frames: N uint8 arrays (T_i, 256, 256), one frame every ``stride`` steps
         (stride 60 = one per simulated second) from the first; T_i = 0 for an
-        invalid action. Unsolved runs give 17 frames at stride 60, solved 7-15.
+        invalid action. Unsolved runs give 17 frames at stride 60, solved 6-17
+        (median 11 over 204 solved actions of 111 tasks).
     """
 
     statuses: np.ndarray
