@@ -3,8 +3,10 @@ workers, on the same ~2,000 (task, action) pairs, measured in one run.
 
 Prints simulations per second for statuses (no images) and rollouts (frames
 every 60 steps) and the ratios pool/plain. Each figure is the best of
-``--repeats`` timed passes after one untimed warm-up pass (which loads the
-tasks in every process, as phyre's own initialisation does for the loop).
+``--repeats`` rounds, each round timing the loop, then the pools, one pass
+each, so that drift of the machine's speed hits all three alike; the pools
+first take one untimed pass (which loads the tasks in every worker, as
+phyre's own initialisation does for the loop).
 The pool is called with ``--batch`` pairs at a time and each answer is let go
 before the next call, as a consumer such as the dataset builder does (and as
 the plain loop drops each rollout's images): holding all 2,000 rollouts
@@ -18,7 +20,7 @@ many frames simulated in full (then cut) against truncated (only the steps
 those frames need, ``SimulatorPool.rollouts(truncate=True)``), as GD scoring
 reads them.
 
-Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 2] [--batch 200] [--resolution 256] [--truncated 4,8]
+Usage: python benchmarks/bench_simulator.py [--tasks 20] [--actions 100] [--repeats 3] [--batch 200] [--resolution 256] [--truncated 4,8]
 """
 
 from __future__ import annotations
@@ -46,6 +48,20 @@ def pairs(num_tasks: int, num_actions: int, cache_dir: Path):
     tasks = [ids[k] for k in range(100) for ids in groups.values() if k < len(ids)][:num_tasks]
     actions = standard_actions(num_actions)
     return [t for t in tasks for _ in actions], np.tile(actions, (len(tasks), 1))
+
+
+def plain_loops(venv: Path, request: str, count: int) -> list:
+    """Timings of ``count`` plain phyre loops run at the same time."""
+    python = str(require_sim_python(venv))
+    loops = [subprocess.Popen([python, str(LOOP)], stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                              text=True) for _ in range(count)]
+    for loop in loops:
+        loop.stdin.write(request)
+        loop.stdin.close()
+    timings = [json.loads(loop.stdout.read()) for loop in loops]
+    if any(loop.wait() for loop in loops):
+        raise SystemExit("the plain phyre loop failed")
+    return timings
 
 
 def best_of(repeats: int, work) -> float:
@@ -81,7 +97,7 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--tasks", type=int, default=20)
     parser.add_argument("--actions", type=int, default=100)
-    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=3, help="interleaved rounds")
     parser.add_argument("--batch", type=int, default=200)
     parser.add_argument("--resolution", type=int, default=256)
     parser.add_argument("--truncated", default="", help="comma-separated frame counts")
@@ -91,20 +107,44 @@ def main() -> None:
     n = len(task_ids)
 
     request = json.dumps({"task_ids": task_ids, "actions": actions.tolist(),
-                          "repeats": args.repeats, "resolution": args.resolution})
-    plain = json.loads(subprocess.run([str(require_sim_python(venv)), str(LOOP)], input=request,
-                                      capture_output=True, text=True, check=True).stdout)
-    rows = {"plain phyre loop": (plain["statuses_s"], plain["rollouts_s"])}
-    for workers in (1, 2):
-        with SimulatorPool(num_workers=workers, venv=venv, cache_dir=cache_dir) as pool:
-            def run(method, **kwargs):
-                for k in range(0, n, args.batch):
-                    method(task_ids[k:k + args.batch], actions[k:k + args.batch], **kwargs)
+                          "repeats": 1, "resolution": args.resolution})
+    names = ["plain phyre loop", "pool, 1 worker", "pool, 2 workers", "2 plain loops at once"]
+    best = {name: [float("inf"), float("inf")] for name in names}
 
-            rows[f"pool, {workers} worker{'s' * (workers > 1)}"] = (
-                best_of(args.repeats, lambda: run(pool.statuses)),
-                best_of(args.repeats, lambda: run(pool.rollouts, stride=60,
-                                                  resolution=args.resolution)))
+    def keep(name, status_s, rollout_s):
+        best[name] = [min(best[name][0], status_s), min(best[name][1], rollout_s)]
+
+    with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as one, \
+            SimulatorPool(num_workers=2, venv=venv, cache_dir=cache_dir) as two:
+        pools = {"pool, 1 worker": one, "pool, 2 workers": two}
+
+        def run(method, **kwargs):
+            for k in range(0, n, args.batch):
+                method(task_ids[k:k + args.batch], actions[k:k + args.batch], **kwargs)
+
+        def timed(work) -> float:
+            started = time.perf_counter()
+            work()
+            return time.perf_counter() - started
+
+        for pool in pools.values():  # warm-up: every worker loads its tasks
+            run(pool.statuses)
+            run(pool.rollouts, stride=60, resolution=args.resolution)
+        # Rounds interleave the three, and each keeps its best: this machine's
+        # speed drifts by a third over minutes, which would skew ratios of
+        # figures taken one after the other.
+        for _ in range(args.repeats):
+            plain = plain_loops(venv, request, 1)[0]
+            keep(names[0], plain["statuses_s"], plain["rollouts_s"])
+            # The ceiling for 2 workers: two plain loops at once, each on all pairs
+            # (seconds per n pairs, from their summed rates).
+            side = plain_loops(venv, request, 2)
+            keep(names[3], 1 / sum(1 / t["statuses_s"] for t in side),
+                 1 / sum(1 / t["rollouts_s"] for t in side))
+            for name, pool in pools.items():
+                keep(name, timed(lambda: run(pool.statuses)),
+                     timed(lambda: run(pool.rollouts, stride=60, resolution=args.resolution)))
+    rows = {name: tuple(best[name]) for name in names}
 
     with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as pool:
         rollout_sample = pool.rollouts(task_ids[:200], actions[:200])

@@ -55,7 +55,7 @@ def decode_into(blob: bytes, reference: np.ndarray, out: np.ndarray) -> None:
         raise ValueError(f"a stored sample holds {len(raw)} bytes, {wanted} were asked for")
     deltas = np.frombuffer(raw, np.uint8).reshape(out.shape)
     # Frame by frame, each add over one cached frame: np.cumsum along axis 0
-    # took 3.6x as long for a 224 px 8-frame clip (1.03 ms against 0.29 ms,
+    # took 3.6x as long for a synthetic 224 px 8-frame clip (1.03 ms against 0.29 ms,
     # zlib itself 0.24 ms), the loader's main cost for clips.
     np.add(deltas[0], reference, out=out[0])
     for t in range(1, len(out)):

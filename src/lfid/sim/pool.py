@@ -45,6 +45,7 @@ from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.phyre_b import SCENE_SIZE, ball_task_ids, standard_actions, template_of
 from lfid.sim import protocol
 from lfid.sim.environment import require_sim_python, venv_python
+from lfid.sim.recycle import ReplyBuffers
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
 # Chunk sizes per op: small enough to spread work over workers and to bound
@@ -104,7 +105,8 @@ class _WorkerProcess:
 
     _spawned = itertools.count()
 
-    def __init__(self, python: Path, workdir: Path, slot: int):
+    def __init__(self, python: Path, workdir: Path, slot: int, buffers: ReplyBuffers):
+        self.buffers = buffers
         # A fresh file per process: the old one may still be mapped.
         serial = next(self._spawned)
         self.progress_path = workdir / f"progress-{slot}-{serial}.bin"
@@ -139,7 +141,7 @@ class _WorkerProcess:
         protocol.write_message(self.stdin, header, arrays)
 
     def receive(self) -> tuple[dict, dict]:
-        return protocol.read_message(self.stdout, self.bulk)
+        return protocol.read_message(self.stdout, self.bulk, self.buffers.empty)
 
     def position(self, request_id: int) -> Optional[int]:
         """Index (within its chunk) of the pair the worker was last simulating
@@ -305,6 +307,9 @@ class SimulatorPool(PairChecks):
             raise SimulatorError(f"No simulator interpreter at {self._python}; run `lfid setup`.")
         self._workdir = _make_workdir()
         self._workers: dict[int, _WorkerProcess] = {}  # slot -> worker
+        # Large replies land in recycled memory (see recycle.py: fresh pages,
+        # not the workers, bounded the pool at 256 px).
+        self._buffers = ReplyBuffers()
         self._request_id = 0
         self._known_tasks: Optional[frozenset] = None
         self._closed = False
@@ -323,6 +328,7 @@ class SimulatorPool(PairChecks):
         """Stop all workers; the pool cannot be used afterwards."""
         self._closed = True
         self._finalizer()
+        self._buffers.clear()
 
     def worker_pids(self) -> list[int]:
         """Process ids of the running workers (started lazily)."""
@@ -422,7 +428,7 @@ class SimulatorPool(PairChecks):
         return self._request_id
 
     def _spawn(self, slot: int) -> _WorkerProcess:
-        worker = _WorkerProcess(self._python, self._workdir, slot)
+        worker = _WorkerProcess(self._python, self._workdir, slot, self._buffers)
         self._workers[slot] = worker
         return worker
 
@@ -493,9 +499,9 @@ class SimulatorPool(PairChecks):
         if n == 0:
             return []
         self._ensure_workers()
-        size = max(1, min(MAX_CHUNK[op], math.ceil(n / (self.num_workers * CHUNKS_PER_WORKER))))
-        pending = collections.deque(_Chunk(i, s, min(s + size, n))
-                                    for i, s in enumerate(range(0, n, size)))
+        pending = collections.deque(
+            _Chunk(i, start, stop)
+            for i, (start, stop) in enumerate(chunk_bounds(n, self.num_workers, MAX_CHUNK[op])))
         results: list[Optional[dict]] = [None] * len(pending)
         # slot -> queue of (chunk, request id) sent to that worker, oldest first;
         # the oldest is the one being simulated, and its deadline is in `deadlines`.
@@ -596,6 +602,22 @@ def _check_resolution(resolution: Optional[int]) -> int:
         raise SimulatorError(f"resolution must be an integer from 1 to {SCENE_SIZE} or None, "
                              f"got {resolution!r}.")
     return int(resolution)
+
+
+def chunk_bounds(n: int, workers: int, cap: int) -> list[tuple[int, int]]:
+    """(start, stop) of the chunks that ``n`` pairs are cut into, in order:
+    chunks of ``cap`` pairs (fewer where n is small, so that each worker gets
+    several), then ever smaller ones, each a share of the pairs left, so
+    that the workers finish a call together. With equal chunks the last one
+    kept one worker busy while the others waited: about a fifth of a
+    200-pair call on 2 workers."""
+    size = max(1, min(cap, math.ceil(n / (workers * CHUNKS_PER_WORKER))))
+    bounds, start = [], 0
+    while start < n:
+        step = max(1, min(size, math.ceil((n - start) / (2 * workers))))
+        bounds.append((start, start + step))
+        start += step
+    return bounds
 
 
 def _describe_exit(code: int) -> str:

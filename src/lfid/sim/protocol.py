@@ -153,9 +153,15 @@ class BulkArea(object):
             self._map[offset:offset + len(part)] = part
             offset += len(part)
 
-    def read_array(self, offset, length):
-        """A copy of the .npy array at [offset, offset + length)."""
-        return np.array(bytes_to_array(memoryview(self._map)[offset:offset + length]))
+    def read_array(self, offset, length, empty=None):
+        """A copy of the .npy array at [offset, offset + length), into
+        ``empty(shape, dtype)`` where given (else a new array)."""
+        source = bytes_to_array(memoryview(self._map)[offset:offset + length])
+        if empty is None:
+            return np.array(source)
+        out = empty(source.shape, source.dtype)
+        np.copyto(out, source)
+        return out
 
     def close(self):
         try:
@@ -202,11 +208,12 @@ def write_message(stream, header, arrays=None, bulk=None):
     stream.flush()
 
 
-def read_message(stream, bulk=None):
+def read_message(stream, bulk=None, empty=None):
     """Read one message; returns (header dict, dict name -> array).
 
     ``bulk`` is the BulkArea the sender writes large arrays into; they are
-    copied out before this returns."""
+    copied out before this returns, into arrays from ``empty(shape, dtype)``
+    where given (the pool's recycled buffers)."""
     try:
         header = json.loads(bytes(_read_frame(stream)).decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as error:
@@ -220,5 +227,5 @@ def read_message(stream, bulk=None):
     for name, (offset, length) in header.pop("bulk", {}).items():
         if bulk is None:
             raise ProtocolError("message refers to a bulk area, but there is none")
-        arrays[name] = bulk.read_array(offset, length)
+        arrays[name] = bulk.read_array(offset, length, empty)
     return header, arrays
