@@ -49,7 +49,9 @@ def test_experiment_files_cover_the_paper():
         "exp1-vit-vs-lfd", "exp2-gd-frames", "exp3-ad", "exp4-lfi-models",
         "exp5-dynamics-accuracy"]
     exp2 = load_experiment("exp2")
-    assert [c.num_frames for c in exp2.cells if c.model == "timesformer"] == [1, 2, 4, 8]
+    clips = [c for c in exp2.cells if c.model == "timesformer"]
+    assert [c.num_frames for c in clips if c.id == c.group or not c.group] == [1, 2, 4, 8]
+    assert [c.seed for c in clips if c.group == "gd-nf8"] == [0, 1, 2], "GD-8 runs 3 seeds"
     exp3 = {c.id: c for c in load_experiment("exp3").cells}
     assert exp3["ad-serial"].predictor_from == "predrnn"
     assert exp3["ad-serial"].model_config == {"freeze_predictor": True}
@@ -325,7 +327,9 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 |" in text
     assert "| ViT (LfI) | 26.00 ± 7.07 (2 of 10 folds) | 84.16 ± 0.30 |" in text
     assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 (fold 0: 85.49) |" in text
-    assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (2 of 10 folds) | 96.64 |" in text  # cell 4
+    # exp2's 8-frame cell runs 3 seeds (cells 4-6): 24-26 and 34-36 over the folds, one row.
+    assert ("| TimeSformer, 8 simulator frames | 30.00 ± 5.55 (3 seeds, 2 of 10 folds) | 96.64 |"
+            in text)
     assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
     assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 of 10 folds) | 0.1285 | "
