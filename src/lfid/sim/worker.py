@@ -189,7 +189,8 @@ class FrameWriter(object):
 
     Why: a batched downsample of a whole chunk (24 rollouts, ~26 MB) runs each
     of its passes through main memory and allocates ~90 MB of fresh pages per
-    chunk, which cost as much as a fifth of the simulation. Here each rollout
+    chunk (fresh pages fault in at about 0.35 GB/s on the development VM, see
+    recycle.py). Here each rollout
     (or each block of BLOCK first frames) is downsampled while it is still in
     cache, straight into a buffer this worker keeps from one reply to the next
     (its pages stay mapped). At 256 px the frames go on as pieces, which the
