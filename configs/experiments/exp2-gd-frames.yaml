@@ -30,9 +30,10 @@ cells:
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
     num_frames: 4
-  # The 8-frame cell runs 3 seeds: it is the one clearly above LfI at the cpu
-  # scale, and its gap is worth setting beside its own spread. 3 seeds of every
-  # cell would take about 112 min on 2 cores; this file takes about 75 fresh.
+  # The 8-frame cell runs 3 seeds: it is the one above LfI at the cpu scale,
+  # and its gap belongs beside its own spread (seeds 34.22, 24.51, 26.70 on
+  # within fold 0). 3 seeds of every cell would take about 112 min on 2 cores;
+  # this file takes about 77 min fresh (summed from measured cells).
   - <<: *gd
     id: gd-nf8
     label: TimeSformer, 8 simulator frames
