@@ -193,16 +193,15 @@ class Cell:
             if bad:
                 raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a data option; choose from "
                                 f"{', '.join(DATA_OVERRIDES)}.")
-        if not isinstance(self.seeds, (list, tuple)) or self.seeds:
-            if (not isinstance(self.seeds, (list, tuple))
-                    or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
-                               for v in self.seeds)
-                    or len(set(self.seeds)) != len(self.seeds)):
-                raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
-                                f"non-negative integers, got {self.seeds!r}.")
-            if self.scorer == "random":
-                raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
-                                f"random-shuffled for seeded random orders.")
+        if (not isinstance(self.seeds, (list, tuple))
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                           for v in self.seeds)
+                or len(set(self.seeds)) != len(self.seeds)):
+            raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
+                            f"non-negative integers, got {self.seeds!r}.")
+        if self.seeds and self.scorer == "random":
+            raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
+                            f"random-shuffled for seeded random orders.")
         if self.degrade is not None:
             self.degradation  # validates kind, level and seed
             if self.degrade.get("regime") not in REGIMES:

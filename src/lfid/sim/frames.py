@@ -162,6 +162,14 @@ def _or_blocks(bits, size, axis):
     return out
 
 
+def _into(out, array):
+    """``array``, or a copy of it in ``out`` where ``out`` is given."""
+    if out is None:
+        return array
+    np.copyto(out, array)
+    return out
+
+
 def downsample(frames, size, out=None):
     """uint8 (..., 256, 256) colour indices -> uint8 (..., size, size).
 
@@ -179,17 +187,10 @@ def downsample(frames, size, out=None):
     if not 1 <= size <= source:
         raise ValueError("size must be between 1 and %d, got %s" % (source, size))
     if size == source:
-        if out is None:
-            return frames.astype(np.uint8, copy=True)
-        np.copyto(out, frames)
-        return out
+        return frames.astype(np.uint8, copy=True) if out is None else _into(out, frames)
     frames = np.ascontiguousarray(frames, dtype=np.uint8)
     if _pairs_only(source, size):
-        small = _pick_pairs(_pick_pairs(frames, size, -2), size, -1)
-        if out is None:
-            return small
-        np.copyto(out, small)
-        return out
+        return _into(out, _pick_pairs(_pick_pairs(frames, size, -2), size, -1))
     bits = np.left_shift(np.ones((), np.uint8), frames)
     masks = _or_blocks(_or_blocks(bits, size, -2), size, -1)
     # mode="clip": masks are always < 256, and "raise" would buffer the output.

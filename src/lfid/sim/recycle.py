@@ -41,7 +41,7 @@ class ReplyBuffers:
         self.keep_bytes = int(keep_bytes)
         self._spares: list[mmap.mmap] = []
         self._lock = threading.Lock()
-        self.reused = 0  # buffers handed out again (for tests and benchmarks)
+        self.reused = 0  # buffers handed out again (tests read it)
 
     def empty(self, shape: tuple, dtype) -> np.ndarray:
         """A writable, uninitialised array of ``shape`` and ``dtype``."""

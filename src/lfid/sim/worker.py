@@ -190,9 +190,8 @@ class FrameWriter(object):
     Why: a batched downsample of a whole chunk (24 rollouts, ~26 MB) runs each
     of its passes through main memory and allocates ~90 MB of fresh pages per
     chunk (fresh pages fault in at about 0.35 GB/s on the development VM, see
-    recycle.py). Here each rollout
-    (or each block of BLOCK first frames) is downsampled while it is still in
-    cache, straight into a buffer this worker keeps from one reply to the next
+    recycle.py). Here each rollout (or each block of BLOCK first frames) is
+    downsampled while it is still in cache, straight into a buffer this worker keeps from one reply to the next
     (its pages stay mapped). At 256 px the frames go on as pieces, which the
     protocol joins on the wire, so nothing is copied here at all.
     """
@@ -220,10 +219,7 @@ class FrameWriter(object):
                                 if images is None else images.astype(np.uint8, copy=False))
             return
         if images is None or len(images) == 1:  # a first frame: staged in blocks
-            if images is None:
-                self._staging[self._staged] = 0
-            else:
-                self._staging[self._staged] = images[0]
+            self._staging[self._staged] = 0 if images is None else images[0]
             self._staged += 1
             if self._staged == self.BLOCK:
                 self._flush()
