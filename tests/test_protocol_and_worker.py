@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import ast
+import importlib
 import io
+import json
 import subprocess
 import sys
 from pathlib import Path
@@ -44,6 +46,74 @@ def test_truncated_and_garbage_streams_raise():
         protocol.read_message(io.BytesIO(data[:-10]))
     with pytest.raises(protocol.ProtocolError):
         protocol.read_message(io.BytesIO(b"\x05\x00\x00\x00\x00\x00\x00\x00hello"))
+
+
+def _header_of(stream: io.BytesIO) -> dict:
+    """The JSON header of the next message, read without its arrays."""
+    start = stream.tell()
+    (length,) = protocol._LENGTH.unpack(stream.read(8))
+    header = json.loads(stream.read(length))
+    stream.seek(start)
+    return header
+
+
+def test_bulk_area_sends_in_place_copies_large_and_inlines_what_does_not_fit(tmp_path):
+    path = tmp_path / "bulk.bin"
+    protocol.BulkArea.create(path, 2 * (4 << 20))  # halves of 4 MiB
+    sender, receiver = protocol.BulkArea(path, True), protocol.BulkArea(path, False)
+    rng = np.random.default_rng(0)
+    # Built in the reply's half (as the worker's FrameWriter does), 64 KiB in:
+    # a copy would start at the half's start.
+    start, region = sender.reply_region()
+    in_place = region[1 << 16:(1 << 16) + (2 << 20)].reshape(32, 256, 256)
+    in_place[:] = rng.integers(0, 7, in_place.shape, dtype=np.uint8)
+    large = rng.standard_normal((1 << 20) // 8 * 1, dtype=np.float64)  # 1 MiB: copied in
+    small = np.arange(5, dtype=np.int32)
+    stream = io.BytesIO()
+    protocol.write_message(stream, {"id": 1}, {"frames": in_place, "large": large,
+                                               "small": small}, bulk=sender)
+    too_big = np.ones((5 << 20,), np.uint8)  # over a half: through the pipe
+    protocol.write_message(stream, {"id": 2}, {"big": too_big}, bulk=sender)
+    stream.seek(0)
+    first = _header_of(stream)
+    assert first["bulk"]["frames"] == [start + (1 << 16), "|u1", [32, 256, 256]]
+    assert first["bulk"]["large"][0] >= start + (1 << 16) + in_place.nbytes  # not over them
+    assert first["arrays"] == ["small"]
+    header, got = protocol.read_message(stream, receiver)
+    expected_frames = in_place.copy()
+    for name, array in {"frames": expected_frames, "large": large, "small": small}.items():
+        assert got[name].dtype == array.dtype
+        np.testing.assert_array_equal(got[name], array)
+    assert _header_of(stream)["arrays"] == ["big"]
+    _, second = protocol.read_message(stream, receiver)
+    np.testing.assert_array_equal(second["big"], too_big)
+    # The received arrays are copies: the sender reusing the half leaves them whole.
+    assert sender.reply_region()[0] == start
+    sender.reply_region()[1][:] = 255
+    np.testing.assert_array_equal(got["frames"], expected_frames)
+    for area in (sender, receiver):
+        area.close()
+
+
+def test_frame_writer_builds_frames_in_the_region_and_moves_out_when_it_overflows(monkeypatch):
+    from lfid.sim.frames import downsample
+
+    monkeypatch.syspath_prepend(str(SIM_DIR))
+    worker = importlib.import_module("worker")
+    rng = np.random.default_rng(1)
+    rollouts = [rng.integers(0, 7, (n, 256, 256), dtype=np.uint8) for n in (2, 1, 3)]
+    expected = np.concatenate([downsample(r, 224) for r in rollouts])
+    region = np.zeros(5 * 224 * 224 + 100, np.uint8)  # room for 5 frames of 224 px
+    writer = worker.FrameWriter(224)
+    for fits in (True, False):
+        writer.reset(region)
+        for rollout in rollouts[:2] if fits else rollouts:
+            writer.add(rollout)
+        frames = writer.frames()
+        np.testing.assert_array_equal(frames, expected[:len(frames)])
+        assert len(frames) == (3 if fits else 6)
+        inside = frames.__array_interface__["data"][0] == region.__array_interface__["data"][0]
+        assert inside == fits, "in the region while it fits, in the worker's own buffer after"
 
 
 @pytest.mark.parametrize("path", WORKER_FILES, ids=lambda p: p.name)

@@ -10,8 +10,8 @@ A message is::
     u64 header_length | header (UTF-8 JSON) | for each inline array: u64 length | .npy bytes
 
 The header is a JSON object. Its ``"arrays"`` key lists the names of the inline
-arrays that follow, in order; its ``"bulk"`` key maps names to (offset, length)
-of ``.npy`` bytes in a BulkArea. Arrays are always ``.npy`` data (never
+arrays that follow, in order; its ``"bulk"`` key maps names to [offset, dtype,
+shape] of raw array bytes in a BulkArea. Inline arrays are ``.npy`` data (never
 pickles), which both numpy versions read and write.
 
 Why a BulkArea: a rollout is ~1 MB of frames per action. Through a pipe that
@@ -21,6 +21,14 @@ already allocated, takes a copy in at ~12 GB/s and out at ~11 GB/s. The sender
 alternates between the area's two halves, one per reply; the receiver copies a
 reply out before it sends the request whose reply could reuse that half, so
 with at most two requests outstanding per worker no half is overwritten early.
+
+The sender may also build an array in place, in ``BulkArea.reply_region()``
+(the worker writes each rollout's frames there as they are simulated), and
+``write_message`` then sends only its offset. Measured in the worker at 256 px
+(``benchmarks/bench_simulator.py``): holding a chunk's 24 rollouts (26 MB of
+phyre's arrays) until the reply and copying them in then cost ~10 % of its
+simulation rate; one copy per rollout, while its frames are still in cache
+and before phyre's array is freed, costs about a third of that.
 """
 
 import io
@@ -69,21 +77,12 @@ def _read_frame(stream):
     return _read_exact(stream, length)
 
 
-def _as_pieces(value):
-    """An array, or a list of arrays to be joined along axis 0 on the wire
-    (so that the sender never concatenates): (pieces, dtype, shape)."""
-    pieces = [np.ascontiguousarray(p) for p in (value if isinstance(value, list) else [value])]
-    if not pieces:
-        raise ProtocolError("an array given as pieces needs at least one piece")
-    first = pieces[0]
-    if first.dtype.hasobject:
+def _sendable(value):
+    """A C-contiguous array that can travel (no object arrays: no pickles)."""
+    array = np.ascontiguousarray(value)
+    if array.dtype.hasobject:
         raise ProtocolError("object arrays cannot travel (no pickles)")
-    if len(pieces) == 1:
-        return pieces, first.dtype, first.shape
-    for piece in pieces:
-        if piece.dtype != first.dtype or piece.shape[1:] != first.shape[1:]:
-            raise ProtocolError("pieces of one array must share dtype and trailing shape")
-    return pieces, first.dtype, (sum(len(p) for p in pieces),) + first.shape[1:]
+    return array
 
 
 def _npy_header(dtype, shape):
@@ -96,11 +95,6 @@ def _npy_header(dtype, shape):
 
 def _data(piece):
     return memoryview(piece.reshape(-1).view(np.uint8))
-
-
-def array_to_bytes(value):
-    pieces, dtype, shape = _as_pieces(value)
-    return _npy_header(dtype, shape) + b"".join(_data(p).tobytes() for p in pieces)
 
 
 def bytes_to_array(data):
@@ -134,6 +128,7 @@ class BulkArea(object):
         size = os.fstat(self._file.fileno()).st_size
         self._map = mmap.mmap(self._file.fileno(), size,
                               access=mmap.ACCESS_WRITE if writable else mmap.ACCESS_READ)
+        self._bytes = np.frombuffer(self._map, np.uint8)  # read-only where the map is
         self.half = size // 2
         self._next_half = 0
 
@@ -142,28 +137,46 @@ class BulkArea(object):
         with open(path, "wb") as stream:
             stream.truncate(size)
 
-    def next_half(self):
-        """(start, stop) of the half the next reply uses."""
+    def reply_region(self):
+        """(offset, uint8 view) of the half the next reply uses, for the
+        sender to build arrays in; ``write_message`` then moves to the other."""
         start = self._next_half * self.half
+        return start, self._bytes[start:start + self.half]
+
+    def offset_of(self, array):
+        """The offset of a contiguous ``array`` that lies in the next reply's
+        half, else None."""
+        start, region = self.reply_region()
+        if not array.flags["C_CONTIGUOUS"] or array.size == 0:
+            return None
+        begin = array.__array_interface__["data"][0] - region.__array_interface__["data"][0]
+        if 0 <= begin and begin + array.nbytes <= len(region):
+            return start + begin
+        return None
+
+    def _finish_reply(self):
         self._next_half ^= 1
-        return start, start + self.half
 
-    def write(self, offset, parts):
-        for part in parts:
-            self._map[offset:offset + len(part)] = part
-            offset += len(part)
+    def write(self, offset, array):
+        self._bytes[offset:offset + array.nbytes] = _data(array)
 
-    def read_array(self, offset, length, empty=None):
-        """A copy of the .npy array at [offset, offset + length), into
-        ``empty(shape, dtype)`` where given (else a new array)."""
-        source = bytes_to_array(memoryview(self._map)[offset:offset + length])
-        if empty is None:
-            return np.array(source)
-        out = empty(source.shape, source.dtype)
+    def read_array(self, offset, dtype, shape, empty=None):
+        """A copy of the array at ``offset``, into ``empty(shape, dtype)``
+        where given (else a new array)."""
+        dtype = np.dtype(str(dtype))
+        if dtype.hasobject:
+            raise ProtocolError("object arrays cannot travel (no pickles)")
+        shape = tuple(int(n) for n in shape)
+        nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
+        if offset < 0 or offset + nbytes > len(self._bytes):
+            raise ProtocolError("bulk array at %d (%d bytes) is outside the area" % (offset, nbytes))
+        source = self._bytes[offset:offset + nbytes].view(dtype).reshape(shape)
+        out = np.empty(shape, dtype) if empty is None else empty(shape, dtype)
         np.copyto(out, source)
         return out
 
     def close(self):
+        self._bytes = None
         try:
             self._map.close()
         except (BufferError, ValueError):
@@ -177,34 +190,44 @@ def write_message(stream, header, arrays=None, bulk=None):
     Args:
         stream: a binary file object.
         header: a JSON-serialisable dict (must not use the keys "arrays", "bulk").
-        arrays: optional dict name -> numpy array, or name -> list of arrays
-            joined along axis 0.
-        bulk: a writable BulkArea for arrays of at least BULK_BYTES (those that
-            do not fit in its free half go inline).
+        arrays: optional dict name -> numpy array.
+        bulk: a writable BulkArea. Arrays already built in its
+            ``reply_region()`` go by offset; others of at least BULK_BYTES are
+            copied into the rest of that half; what does not fit goes inline.
     """
     header = dict(header)
-    inline = []
     header["bulk"] = {}
-    cursor, stop = bulk.next_half() if bulk is not None else (0, 0)
-    for name, value in (arrays or {}).items():
-        pieces, dtype, shape = _as_pieces(value)
-        nbytes = sum(p.nbytes for p in pieces)
-        npy_header = _npy_header(dtype, shape)
-        length = len(npy_header) + nbytes
-        if bulk is not None and nbytes >= BULK_BYTES and cursor + length <= stop:
-            bulk.write(cursor, [npy_header] + [_data(p) for p in pieces])
-            header["bulk"][name] = [cursor, length]
-            cursor += -(-length // _ALIGN) * _ALIGN
-        else:
-            inline.append((name, pieces, dtype, shape, nbytes))
+    queued = [(name, _sendable(value)) for name, value in (arrays or {}).items()]
+    inline = []
+    if bulk is None:
+        inline = queued
+    else:
+        start, region = bulk.reply_region()
+        stop = start + len(region)
+        cursor, to_copy = start, []
+        for name, array in queued:
+            offset = bulk.offset_of(array)
+            if offset is not None:  # built in place: nothing to copy
+                header["bulk"][name] = [offset, array.dtype.str, list(array.shape)]
+                cursor = max(cursor, offset + array.nbytes)
+            else:
+                to_copy.append((name, array))
+        for name, array in to_copy:
+            cursor = -(-cursor // _ALIGN) * _ALIGN
+            if array.nbytes >= BULK_BYTES and cursor + array.nbytes <= stop:
+                bulk.write(cursor, array)
+                header["bulk"][name] = [cursor, array.dtype.str, list(array.shape)]
+                cursor += array.nbytes
+            else:
+                inline.append((name, array))
+        bulk._finish_reply()
     header["arrays"] = [item[0] for item in inline]
     encoded = json.dumps(header).encode("utf-8")
     stream.write(_LENGTH.pack(len(encoded)) + encoded)
-    for _, pieces, dtype, shape, nbytes in inline:
-        npy_header = _npy_header(dtype, shape)
-        stream.write(_LENGTH.pack(len(npy_header) + nbytes) + npy_header)
-        for piece in pieces:
-            stream.write(_data(piece))
+    for _, array in inline:
+        npy_header = _npy_header(array.dtype, array.shape)
+        stream.write(_LENGTH.pack(len(npy_header) + array.nbytes) + npy_header)
+        stream.write(_data(array))
     stream.flush()
 
 
@@ -224,8 +247,12 @@ def read_message(stream, bulk=None, empty=None):
     arrays = {}
     for name in header.pop("arrays"):
         arrays[name] = bytes_to_array(_read_frame(stream))
-    for name, (offset, length) in header.pop("bulk", {}).items():
+    for name, place in header.pop("bulk", {}).items():
         if bulk is None:
             raise ProtocolError("message refers to a bulk area, but there is none")
-        arrays[name] = bulk.read_array(offset, length, empty)
+        try:
+            offset, dtype, shape = place
+            arrays[name] = bulk.read_array(int(offset), dtype, shape, empty)
+        except (TypeError, ValueError) as error:
+            raise ProtocolError("bulk array %r is not [offset, dtype, shape]: %s" % (name, error))
     return header, arrays

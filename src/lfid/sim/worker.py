@@ -36,8 +36,9 @@ class Worker(object):
     """Holds phyre state: the task dump (loaded on first need) and one
     single-task ActionSimulator per task that a request has named."""
 
-    def __init__(self, progress):
+    def __init__(self, progress, bulk=None):
         self.progress = progress
+        self._bulk = bulk
         self._task_dict = None
         self._simulators = {}
         self._mapper = phyre.action_mappers.SingleBallActionMapper()
@@ -47,7 +48,7 @@ class Worker(object):
         writer = self._writers.get(size)
         if writer is None:
             writer = self._writers[size] = FrameWriter(size)
-        writer.reset()
+        writer.reset(None if self._bulk is None else self._bulk.reply_region()[1])
         return writer
 
     def _simulator(self, task_id):
@@ -146,30 +147,33 @@ class Worker(object):
         statuses = np.zeros(len(task_ids), np.int8)
         lengths = np.zeros(len(task_ids), np.int32)
         truncate = bool(header.get("truncate")) and max_frames is not None
+        # Unsolved runs last phyre's 1,000 steps; a truncated one only the
+        # steps its frames need (4 frames at stride 60: 181).
+        steps = ((int(max_frames) - 1) * stride + 1 if truncate
+                 else phyre.simulator.DEFAULT_MAX_STEPS)
         for i, task_id in enumerate(task_ids):
             self._mark(request_id, i)
-            if truncate:
-                statuses[i], images = self._truncated_rollout(task_id, actions[i], stride,
-                                                              int(max_frames))
-            else:
-                simulation = self._simulator(task_id).simulate_action(
-                    0, actions[i], need_images=True, stride=stride)
-                statuses[i], images = int(simulation.status), simulation.images
-                if images is not None and max_frames is not None:
-                    images = images[:int(max_frames)]
-            if images is not None:
-                writer.add(images)
-                lengths[i] = len(images)
+            is_valid, is_solved, images = self._rollout(task_id, actions[i], stride, steps)
+            if not is_valid:
+                continue  # status 0, no frames
+            statuses[i] = 1 if is_solved else (protocol.UNKNOWN_STATUS if truncate else -1)
+            if max_frames is not None:
+                images = images[:int(max_frames)]
+            writer.add(images)
+            lengths[i] = len(images)
         return {}, {"statuses": statuses, "lengths": lengths, "frames": writer.frames()}
 
-    def _truncated_rollout(self, task_id, action, stride, max_frames):
-        """(status, images) of simulate_action(..., stride) cut to its first
-        ``max_frames`` frames, simulating only the steps those frames need
-        (the same calls as phyre's ``_simulate_user_input``, with a step
-        limit: the physics is deterministic, so the frames are the full
-        run's). The status is 1 where the run solved the task within those
-        steps, else ``protocol.UNKNOWN_STATUS`` (the full run would be needed); 0 for an
-        invalid action, with no images."""
+    def _rollout(self, task_id, action, stride, steps):
+        """(is_valid, is_solved, images) of a run of at most ``steps`` steps,
+        images uint8 (T, 256, 256) every ``stride`` steps from the first.
+
+        The same calls as phyre's ``ActionSimulator.simulate_action`` (its
+        ``_simulate_user_input``: the occlusion check, then the simulator
+        binding), with a step limit: the physics is deterministic, so a
+        truncated run's frames are the full run's first ones. The binding is
+        called directly because phyre's wrapper copies its frames once more
+        (``np.array``), ~7 % of a rollout at 256 px; here the frames are
+        copied once, into the reply (FrameWriter)."""
         simulator = self._simulator(task_id)
         user_input, is_valid = simulator._action_mapper.action_to_user_input(action)
         serialized = simulator._serialized[0]
@@ -177,47 +181,55 @@ class Worker(object):
         if not is_valid or (not simulator._action_mapper.OCCLUSIONS_ALLOWED and
                             phyre.simulator.check_for_occlusions(
                                 serialized, user_input, keep_space_around_bodies=keep)):
-            return 0, None
-        is_solved, _, images, _ = phyre.simulator.magic_ponies(
-            serialized, user_input, steps=(max_frames - 1) * stride + 1, stride=stride,
-            keep_space_around_bodies=keep, need_images=True)
-        return (1 if is_solved else protocol.UNKNOWN_STATUS), images[:max_frames]
+            return False, False, None
+        is_solved, _, packed, _, _, _, _ = phyre.simulator_bindings.magic_ponies_general(
+            serialized, phyre.simulator.serialize(user_input), keep, steps, stride, True, False)
+        return True, bool(is_solved), packed.reshape(-1, SCENE_SIZE, SCENE_SIZE)
 
 
 class FrameWriter(object):
-    """Collects one reply's frames, downsampled to ``size`` as they come.
+    """Collects one reply's frames, downsampled to ``size`` as they come,
+    straight into the bulk area's next reply half where there is one.
 
     Why: a batched downsample of a whole chunk (24 rollouts, ~26 MB) runs each
     of its passes through main memory and allocates ~90 MB of fresh pages per
     chunk (fresh pages fault in at about 0.35 GB/s on the development VM, see
-    recycle.py). Here each rollout (or each block of BLOCK first frames) is
-    downsampled while it is still in cache, straight into a buffer this worker keeps from one reply to the next
-    (its pages stay mapped). At 256 px the frames go on as pieces, which the
-    protocol joins on the wire, so nothing is copied here at all.
+    recycle.py); and holding phyre's arrays for a whole chunk, to copy them
+    into the reply at the end, cost ~10 % of the simulation rate at 256 px
+    (protocol.py). Here each rollout (or each block of BLOCK first frames) is
+    downsampled, or at 256 px copied, while it is still in cache, into the
+    reply's place in shared memory, so ``write_message`` sends its offset
+    only. Where there is no bulk area or the frames outgrow it, they go on in
+    a buffer this worker keeps from one reply to the next (its pages stay
+    mapped), and through the pipe.
     """
 
     BLOCK = 16
 
     def __init__(self, size):
         self.size = size
-        self._buffer = np.empty((0, size, size), np.uint8)  # grows, then is reused
-        # First frames wait here (uint8 (BLOCK, 256, 256)) to be downsampled in blocks.
+        self._own = np.empty((0, size, size), np.uint8)  # grows, then is reused
+        # First frames wait here (uint8 (BLOCK, 256, 256)) to be processed in blocks.
         self._staging = np.zeros((self.BLOCK, SCENE_SIZE, SCENE_SIZE), np.uint8)
         self.reset()
 
-    def reset(self):
-        """Start a new reply (the previous reply's frames are overwritten)."""
+    def reset(self, region=None):
+        """Start a new reply (the previous reply's frames are overwritten).
+
+        region: a uint8 byte view to build the frames in (the bulk area's
+            next reply half), or None."""
         self._filled = 0
         self._staged = 0
-        self._pieces = []
+        frame = self.size * self.size
+        if region is not None and len(region) >= frame:
+            count = len(region) // frame
+            self._buffer = region[:count * frame].reshape(count, self.size, self.size)
+        else:
+            self._buffer = self._own
 
     def add(self, images):
         """images: uint8 (T, 256, 256), or None for an empty (invalid)
         first frame, which stays all zeros."""
-        if self.size == SCENE_SIZE:
-            self._pieces.append(np.zeros((1, SCENE_SIZE, SCENE_SIZE), np.uint8)
-                                if images is None else images.astype(np.uint8, copy=False))
-            return
         if images is None or len(images) == 1:  # a first frame: staged in blocks
             self._staging[self._staged] = 0 if images is None else images[0]
             self._staged += 1
@@ -235,19 +247,19 @@ class FrameWriter(object):
     def _put(self, images):
         count = len(images)
         if self._filled + count > len(self._buffer):
-            grown = np.empty((max(2 * len(self._buffer), self._filled + count),
-                              self.size, self.size), np.uint8)
-            grown[:self._filled] = self._buffer[:self._filled]
-            self._buffer = grown
+            if len(self._own) < self._filled + count:
+                self._own = np.empty((max(2 * len(self._own), self._filled + count),
+                                      self.size, self.size), np.uint8)
+            if self._buffer is not self._own:
+                self._own[:self._filled] = self._buffer[:self._filled]
+            self._buffer = self._own
         frame_ops.downsample(images, self.size, out=self._buffer[self._filled:self._filled + count])
         self._filled += count
 
     def frames(self):
-        """The reply's frames, uint8 (N, size, size): a list of pieces at
-        256 px, else a view of the reused buffer (valid until the next reply
-        starts; write_message copies it out before then)."""
-        if self.size == SCENE_SIZE:
-            return self._pieces or np.zeros((0, SCENE_SIZE, SCENE_SIZE), np.uint8)
+        """The reply's frames, uint8 (N, size, size): a view of the bulk
+        area's half or of the reused buffer, valid until the next reply
+        starts (write_message sends or copies it before then)."""
         self._flush()
         return self._buffer[:self._filled]
 
@@ -284,7 +296,7 @@ def main():
 
     progress = np.memmap(args.progress, dtype=np.int64, mode="r+", shape=(2,))
     bulk = protocol.BulkArea(args.bulk_file, writable=True) if args.bulk_file else None
-    worker = Worker(progress)
+    worker = Worker(progress, bulk)
     while True:
         try:
             header, arrays = protocol.read_message(requests)
