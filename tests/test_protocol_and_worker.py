@@ -59,38 +59,41 @@ def _header_of(stream: io.BytesIO) -> dict:
 
 def test_bulk_area_sends_in_place_copies_large_and_inlines_what_does_not_fit(tmp_path):
     path = tmp_path / "bulk.bin"
-    protocol.BulkArea.create(path, 2 * (4 << 20))  # halves of 4 MiB
-    sender, receiver = protocol.BulkArea(path, True), protocol.BulkArea(path, False)
+    protocol.BulkArea.create(path, 8 << 20)
+    sender, receiver = protocol.BulkArea(path), protocol.BulkArea(path)
     rng = np.random.default_rng(0)
-    # Built in the reply's half (as the worker's FrameWriter does), 64 KiB in:
-    # a copy would start at the half's start.
-    start, region = sender.reply_region()
+    start = 1 << 20
+    sender.use([start, 4 << 20])  # the region the request named
+    # Built in the region (as the worker's FrameWriter does), 64 KiB in: a
+    # copy would start at the region's start.
+    region = sender.reply_region()[1]
     in_place = region[1 << 16:(1 << 16) + (2 << 20)].reshape(32, 256, 256)
     in_place[:] = rng.integers(0, 7, in_place.shape, dtype=np.uint8)
-    large = rng.standard_normal((1 << 20) // 8 * 1, dtype=np.float64)  # 1 MiB: copied in
+    large = rng.standard_normal((1 << 20) // 8)  # 1 MiB: copied in after the frames
     small = np.arange(5, dtype=np.int32)
     stream = io.BytesIO()
     protocol.write_message(stream, {"id": 1}, {"frames": in_place, "large": large,
                                                "small": small}, bulk=sender)
-    too_big = np.ones((5 << 20,), np.uint8)  # over a half: through the pipe
-    protocol.write_message(stream, {"id": 2}, {"big": too_big}, bulk=sender)
+    assert sender.reply_region() is None, "a region serves one reply"
+    protocol.write_message(stream, {"id": 2}, {"big": np.ones(2 << 20, np.uint8)}, bulk=sender)
+    sender.use([0, 1 << 20])
+    protocol.write_message(stream, {"id": 3}, {"big": np.ones(2 << 20, np.uint8)}, bulk=sender)
     stream.seek(0)
     first = _header_of(stream)
     assert first["bulk"]["frames"] == [start + (1 << 16), "|u1", [32, 256, 256]]
     assert first["bulk"]["large"][0] >= start + (1 << 16) + in_place.nbytes  # not over them
     assert first["arrays"] == ["small"]
     header, got = protocol.read_message(stream, receiver)
-    expected_frames = in_place.copy()
-    for name, array in {"frames": expected_frames, "large": large, "small": small}.items():
+    for name, array in {"frames": in_place, "large": large, "small": small}.items():
         assert got[name].dtype == array.dtype
         np.testing.assert_array_equal(got[name], array)
-    assert _header_of(stream)["arrays"] == ["big"]
-    _, second = protocol.read_message(stream, receiver)
-    np.testing.assert_array_equal(second["big"], too_big)
-    # The received arrays are copies: the sender reusing the half leaves them whole.
-    assert sender.reply_region()[0] == start
-    sender.reply_region()[1][:] = 255
-    np.testing.assert_array_equal(got["frames"], expected_frames)
+    assert receiver.offset_of(got["frames"]) == start + (1 << 16), "read in place, not copied"
+    for request in (2, 3):  # no region, then one too small: through the pipe
+        assert _header_of(stream)["arrays"] == ["big"]
+        header, got = protocol.read_message(stream, receiver)
+        assert header["id"] == request and (got["big"] == 1).all()
+    with pytest.raises(protocol.ProtocolError):
+        sender.use([7 << 20, 2 << 20])
     for area in (sender, receiver):
         area.close()
 

@@ -6,7 +6,8 @@ import gc
 
 import numpy as np
 
-from lfid.sim.recycle import MIN_BYTES, ReplyBuffers
+from lfid.sim.protocol import BulkArea
+from lfid.sim.recycle import MIN_BYTES, ReplyBuffers, SharedReplies
 
 
 def test_a_buffer_is_reused_only_after_its_last_view_is_gone():
@@ -38,3 +39,39 @@ def test_small_arrays_and_the_spare_limit():
     assert buffers.spare_bytes() <= 3 * MIN_BYTES
     buffers.clear()
     assert buffers.spare_bytes() == 0
+
+
+def test_shared_replies_view_the_area_until_their_last_view_is_gone(tmp_path):
+    BulkArea.create(tmp_path / "bulk", 8 << 20)
+    bulk = BulkArea(tmp_path / "bulk")
+    replies = SharedReplies(bulk, ReplyBuffers(), keep_free=2 << 20)
+    region = replies.reserve(3 << 20)  # as a request's bound
+    assert region == [0, 3 << 20] and replies.free_bytes() == 5 << 20
+    frames = bulk.view(0, np.uint8, (16, 256, 256))  # what the worker wrote
+    frames[:] = 3
+    settled = replies.settle(region, {"frames": frames, "valid": np.ones(16, bool)})
+    assert replies.free_bytes() == 7 << 20, "the unused tail is free at once"
+    assert bulk.offset_of(settled["frames"]) == 0, "handed out in place"
+    pieces = np.split(settled["frames"], [5])   # what SimulatorPool.rollouts hands out
+    del settled, frames
+    gc.collect()
+    assert replies.free_bytes() == 7 << 20, "a live view keeps its region"
+    assert (pieces[1] == 3).all()
+    del pieces
+    gc.collect()
+    assert replies.free_bytes() == 8 << 20 and replies.reserve(8 << 20) == [0, 8 << 20]
+
+
+def test_shared_replies_copy_out_when_the_area_runs_short(tmp_path):
+    BulkArea.create(tmp_path / "bulk", 8 << 20)
+    bulk = BulkArea(tmp_path / "bulk")
+    replies = SharedReplies(bulk, ReplyBuffers(), keep_free=2 << 20)
+    held = replies.reserve(5 << 20)                 # a consumer keeps these
+    region = replies.reserve(2 << 20)
+    reply = bulk.view(region[0], np.uint8, (2 << 20,))
+    reply[:] = 9
+    settled = replies.settle(region, {"frames": reply})
+    assert replies.copied == 1 and bulk.offset_of(settled["frames"]) is None
+    assert (settled["frames"] == 9).all() and replies.free_bytes() == 3 << 20
+    replies.release(*held)
+    assert replies.reserve(8 << 20) == [0, 8 << 20], "released regions merge"

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import gc
+
 import numpy as np
 import pytest
 
@@ -141,6 +143,31 @@ def test_workers_downsample_like_the_main_process(pool, sample_pairs, sample_tru
         np.testing.assert_array_equal(frames, downsample(expected[:4], 32))
     with pytest.raises(SimulatorError, match="resolution must be"):
         pool.first_frames(task_ids, actions, resolution=300)
+
+
+def test_held_replies_stay_whole_when_the_bulk_area_runs_short(
+        sim_venv, cache_dir, sample_pairs, sample_truth, monkeypatch):
+    """Replies are views of a worker's bulk area; a consumer that holds more
+    of them than the area keeps gets copies (or, with no region free, the
+    pipe), and every held reply keeps its own frames."""
+    from lfid.sim import pool as pool_module
+
+    monkeypatch.setattr(pool_module, "BULK_AREA_BYTES", 24 << 20)
+    monkeypatch.setattr(pool_module, "KEEP_FREE", 8 << 20)
+    truth = _split(sample_truth)
+    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as small:
+        held = [small.rollouts(*sample_pairs) for _ in range(4)]
+        for rollouts in held:
+            np.testing.assert_array_equal(rollouts.statuses, sample_truth["statuses"])
+            for k, expected in enumerate(truth):
+                np.testing.assert_array_equal(rollouts.frames[k], expected)
+        replies = small._workers[0].replies
+        assert replies.copied > 0, "the area ran short, so later replies were copied"
+        in_place = sum(replies.bulk.offset_of(f) is not None for r in held for f in r.frames)
+        assert in_place > 0, "the first replies were handed out in place"
+        del held, rollouts
+        gc.collect()
+        assert replies.free_bytes() == 24 << 20, "every region came back"
 
 
 def test_worker_frame_buffers_keep_every_reply_whole(pool, sample_pairs, sample_truth):

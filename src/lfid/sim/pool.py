@@ -45,7 +45,7 @@ from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.phyre_b import SCENE_SIZE, ball_task_ids, standard_actions, template_of
 from lfid.sim import protocol
 from lfid.sim.environment import require_sim_python, venv_python
-from lfid.sim.recycle import ReplyBuffers
+from lfid.sim.recycle import ReplyBuffers, SharedReplies
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
 # Chunk sizes per op: small enough to spread work over workers and to bound
@@ -57,9 +57,17 @@ PIPELINE_DEPTH = 2
 # Pipes of 1 MiB instead of Linux's 64 KiB: 16x fewer reads and context
 # switches for frames (a 17-frame rollout is 1.1 MB).
 PIPE_BYTES = 1 << 20
-# Two halves, each holding one reply's large arrays (a rollouts chunk of 24 is
-# at most 24 x 17 frames x 64 KiB = 27 MB); larger replies go through the pipe.
-BULK_AREA_BYTES = 2 * (32 << 20)
+# Each request gets a region of its worker's bulk area as large as its reply
+# can be (a rollouts chunk of 24 is at most 24 x 17 frames x 64 KiB = 27 MB);
+# larger replies go through the pipe. The area holds a few replies that a
+# consumer keeps (they are views of it); beyond that they are copied out, so
+# that KEEP_FREE stays free for the requests in flight. tmpfs pages are
+# allocated only where written.
+REPLY_CAP = 32 << 20
+BULK_AREA_BYTES = 8 * REPLY_CAP
+KEEP_FREE = PIPELINE_DEPTH * REPLY_CAP
+# phyre's steps per rollout (simulator.DEFAULT_MAX_STEPS): bounds a reply's frames.
+MAX_STEPS = 1000
 STATUS_NAMES = {-1: "unsolved", 0: "invalid", 1: "solved"}
 
 
@@ -106,7 +114,6 @@ class _WorkerProcess:
     _spawned = itertools.count()
 
     def __init__(self, python: Path, workdir: Path, slot: int, buffers: ReplyBuffers):
-        self.buffers = buffers
         # A fresh file per process: the old one may still be mapped.
         serial = next(self._spawned)
         self.progress_path = workdir / f"progress-{slot}-{serial}.bin"
@@ -114,7 +121,9 @@ class _WorkerProcess:
         self.bulk_path = workdir / f"bulk-{slot}-{serial}.bin"
         np.zeros(2, np.int64).tofile(self.progress_path)
         protocol.BulkArea.create(self.bulk_path, BULK_AREA_BYTES)
-        self.bulk = protocol.BulkArea(self.bulk_path, writable=False)
+        self.bulk = protocol.BulkArea(self.bulk_path)
+        self.replies = SharedReplies(self.bulk, buffers, KEEP_FREE)
+        self._regions: dict[int, list] = {}  # request id -> its reply's region
         self.progress = np.memmap(self.progress_path, dtype=np.int64, mode="r", shape=(2,))
         env = {k: v for k, v in os.environ.items() if not k.startswith("PYTHON")}
         env["PYTHONUNBUFFERED"] = "1"
@@ -137,11 +146,23 @@ class _WorkerProcess:
     def fileno(self) -> int:
         return self.stdout.fileno()
 
-    def send(self, header: dict, arrays: Optional[dict] = None) -> None:
+    def send(self, header: dict, arrays: Optional[dict] = None, reply_bytes: int = 0) -> None:
+        """Send a request; ``reply_bytes`` bounds its reply's large arrays,
+        which then go to a region of the bulk area where one is free."""
+        if protocol.BULK_BYTES <= reply_bytes <= REPLY_CAP:
+            region = self.replies.reserve(reply_bytes)
+            if region is not None:
+                header = dict(header, reply_at=region)
+                self._regions[header["id"]] = region
         protocol.write_message(self.stdin, header, arrays)
 
     def receive(self) -> tuple[dict, dict]:
-        return protocol.read_message(self.stdout, self.bulk, self.buffers.empty)
+        """The next reply; its large arrays view the bulk area (see SharedReplies)."""
+        header, arrays = protocol.read_message(self.stdout, self.bulk)
+        region = self._regions.pop(header.get("id"), None)
+        if region is not None:
+            arrays = self.replies.settle(region, arrays)
+        return header, arrays
 
     def position(self, request_id: int) -> Optional[int]:
         """Index (within its chunk) of the pair the worker was last simulating
@@ -472,7 +493,7 @@ class SimulatorPool(PairChecks):
             worker = self._workers[0]
             request_id = self._next_id()
             try:
-                worker.send(dict(header, id=request_id))
+                worker.send(dict(header, id=request_id), reply_bytes=REPLY_CAP)
                 reply, arrays = self._await_reply(worker, request_id,
                                                   time.monotonic() + self.timeout_s)
             except (OSError, protocol.ProtocolError, TimeoutError) as error:
@@ -516,7 +537,8 @@ class SimulatorPool(PairChecks):
                 deadlines[slot] = time.monotonic() + self.timeout_s
             queues[slot].append((chunk, request_id))
             try:
-                self._workers[slot].send(header, arrays)
+                self._workers[slot].send(header, arrays,
+                                         _reply_bytes(op, chunk.stop - chunk.start, extra))
             except OSError:
                 pass  # a dead worker: the select below sees its EOF
 
@@ -602,6 +624,21 @@ def _check_resolution(resolution: Optional[int]) -> int:
         raise SimulatorError(f"resolution must be an integer from 1 to {SCENE_SIZE} or None, "
                              f"got {resolution!r}.")
     return int(resolution)
+
+
+def _reply_bytes(op: str, pairs: int, extra: dict) -> int:
+    """The most bytes of frames a reply of ``pairs`` pairs can hold."""
+    size = extra.get("resolution") or SCENE_SIZE
+    if op == "rollouts":
+        frames = (MAX_STEPS - 1) // extra["stride"] + 1
+        if extra.get("max_frames") is not None:
+            frames = min(frames, extra["max_frames"])
+        return pairs * frames * size * size
+    if op == "first_frames":
+        return pairs * size * size
+    if op == "initial_scenes":
+        return pairs * SCENE_SIZE * SCENE_SIZE
+    return 0
 
 
 def chunk_bounds(n: int, workers: int, cap: int) -> list[tuple[int, int]]:

@@ -17,10 +17,11 @@ pickles), which both numpy versions read and write.
 Why a BulkArea: a rollout is ~1 MB of frames per action. Through a pipe that
 costs two copies and a read per 64 KiB (~1 GB/s); into a fresh tmpfs file ~3
 GB/s. A shared-memory file that both processes keep mapped, whose pages are
-already allocated, takes a copy in at ~12 GB/s and out at ~11 GB/s. The sender
-alternates between the area's two halves, one per reply; the receiver copies a
-reply out before it sends the request whose reply could reuse that half, so
-with at most two requests outstanding per worker no half is overwritten early.
+already allocated, takes a copy in at ~12 GB/s. The receiver hands each
+request a region of the area (the request's ``"reply_at"``: [offset, length])
+and the reply's large arrays go there; the receiver decides when the region
+is free again (the pool: when the last array viewing it is collected), so it
+reads them in place and nothing is overwritten under it.
 
 The sender may also build an array in place, in ``BulkArea.reply_region()``
 (the worker writes each rollout's frames there as they are simulated), and
@@ -116,71 +117,69 @@ def bytes_to_array(data):
 
 
 class BulkArea(object):
-    """A file in shared memory that sender and receiver both map.
+    """A file in shared memory that sender and receiver both map (both
+    writable: the receiver's arrays view it in place).
 
     Args:
-        path: the file; its size (set by ``create``) is split into two halves.
-        writable: True on the sending side.
+        path: the file, made by ``create``.
     """
 
-    def __init__(self, path, writable):
-        self._file = open(path, "r+b" if writable else "rb")
+    def __init__(self, path):
+        self._file = open(path, "r+b")
         size = os.fstat(self._file.fileno()).st_size
-        self._map = mmap.mmap(self._file.fileno(), size,
-                              access=mmap.ACCESS_WRITE if writable else mmap.ACCESS_READ)
-        self._bytes = np.frombuffer(self._map, np.uint8)  # read-only where the map is
-        self.half = size // 2
-        self._next_half = 0
+        self._map = mmap.mmap(self._file.fileno(), size, access=mmap.ACCESS_WRITE)
+        self.bytes = np.frombuffer(self._map, np.uint8)
+        self._region = None
 
     @staticmethod
     def create(path, size):
         with open(path, "wb") as stream:
             stream.truncate(size)
 
-    def reply_region(self):
-        """(offset, uint8 view) of the half the next reply uses, for the
-        sender to build arrays in; ``write_message`` then moves to the other."""
-        start = self._next_half * self.half
-        return start, self._bytes[start:start + self.half]
+    def use(self, region):
+        """The sender's next reply goes to ``region`` ([offset, length], from
+        the request), or inline where it is None."""
+        if region is not None:
+            offset, length = int(region[0]), int(region[1])
+            if offset < 0 or length < 0 or offset + length > len(self.bytes):
+                raise ProtocolError("reply region %r is outside the bulk area" % (region,))
+            region = (offset, length)
+        self._region = region
 
-    def offset_of(self, array):
-        """The offset of a contiguous ``array`` that lies in the next reply's
-        half, else None."""
-        start, region = self.reply_region()
+    def reply_region(self):
+        """(offset, uint8 view) of the region the next reply goes to, for the
+        sender to build arrays in, or None."""
+        if self._region is None:
+            return None
+        start, length = self._region
+        return start, self.bytes[start:start + length]
+
+    def offset_of(self, array, start=0, stop=None):
+        """The offset of a contiguous, non-empty ``array`` that lies within
+        [start, stop) of the area, else None."""
+        stop = len(self.bytes) if stop is None else stop
         if not array.flags["C_CONTIGUOUS"] or array.size == 0:
             return None
-        begin = array.__array_interface__["data"][0] - region.__array_interface__["data"][0]
-        if 0 <= begin and begin + array.nbytes <= len(region):
-            return start + begin
-        return None
+        offset = array.__array_interface__["data"][0] - self.bytes.__array_interface__["data"][0]
+        return offset if start <= offset and offset + array.nbytes <= stop else None
 
-    def _finish_reply(self):
-        self._next_half ^= 1
-
-    def write(self, offset, array):
-        self._bytes[offset:offset + array.nbytes] = _data(array)
-
-    def read_array(self, offset, dtype, shape, empty=None):
-        """A copy of the array at ``offset``, into ``empty(shape, dtype)``
-        where given (else a new array)."""
-        dtype = np.dtype(str(dtype))
+    def view(self, offset, dtype, shape):
+        """The array at ``offset``, in place (no copy)."""
+        dtype = np.dtype(dtype)
         if dtype.hasobject:
             raise ProtocolError("object arrays cannot travel (no pickles)")
         shape = tuple(int(n) for n in shape)
         nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
-        if offset < 0 or offset + nbytes > len(self._bytes):
+        if offset < 0 or offset + nbytes > len(self.bytes):
             raise ProtocolError("bulk array at %d (%d bytes) is outside the area" % (offset, nbytes))
-        source = self._bytes[offset:offset + nbytes].view(dtype).reshape(shape)
-        out = np.empty(shape, dtype) if empty is None else empty(shape, dtype)
-        np.copyto(out, source)
-        return out
+        return self.bytes[offset:offset + nbytes].view(dtype).reshape(shape)
 
     def close(self):
-        self._bytes = None
+        self.bytes = None
         try:
             self._map.close()
         except (BufferError, ValueError):
-            pass  # a view is still alive; the mapping goes with the process
+            pass  # a view is still alive; the mapping goes when the last one does
         self._file.close()
 
 
@@ -191,22 +190,23 @@ def write_message(stream, header, arrays=None, bulk=None):
         stream: a binary file object.
         header: a JSON-serialisable dict (must not use the keys "arrays", "bulk").
         arrays: optional dict name -> numpy array.
-        bulk: a writable BulkArea. Arrays already built in its
-            ``reply_region()`` go by offset; others of at least BULK_BYTES are
-            copied into the rest of that half; what does not fit goes inline.
+        bulk: a BulkArea whose ``reply_region()`` this reply may use: arrays
+            already built in it go by offset, others of at least BULK_BYTES
+            are copied into the rest of it, and what does not fit (or all,
+            where there is no region) goes inline.
     """
     header = dict(header)
     header["bulk"] = {}
     queued = [(name, _sendable(value)) for name, value in (arrays or {}).items()]
     inline = []
-    if bulk is None:
+    region = None if bulk is None else bulk.reply_region()
+    if region is None:
         inline = queued
     else:
-        start, region = bulk.reply_region()
-        stop = start + len(region)
+        start, stop = region[0], region[0] + len(region[1])
         cursor, to_copy = start, []
         for name, array in queued:
-            offset = bulk.offset_of(array)
+            offset = bulk.offset_of(array, start, stop)
             if offset is not None:  # built in place: nothing to copy
                 header["bulk"][name] = [offset, array.dtype.str, list(array.shape)]
                 cursor = max(cursor, offset + array.nbytes)
@@ -215,12 +215,12 @@ def write_message(stream, header, arrays=None, bulk=None):
         for name, array in to_copy:
             cursor = -(-cursor // _ALIGN) * _ALIGN
             if array.nbytes >= BULK_BYTES and cursor + array.nbytes <= stop:
-                bulk.write(cursor, array)
+                bulk.bytes[cursor:cursor + array.nbytes] = _data(array)
                 header["bulk"][name] = [cursor, array.dtype.str, list(array.shape)]
                 cursor += array.nbytes
             else:
                 inline.append((name, array))
-        bulk._finish_reply()
+        bulk.use(None)  # the region is the receiver's again
     header["arrays"] = [item[0] for item in inline]
     encoded = json.dumps(header).encode("utf-8")
     stream.write(_LENGTH.pack(len(encoded)) + encoded)
@@ -231,12 +231,12 @@ def write_message(stream, header, arrays=None, bulk=None):
     stream.flush()
 
 
-def read_message(stream, bulk=None, empty=None):
+def read_message(stream, bulk=None):
     """Read one message; returns (header dict, dict name -> array).
 
-    ``bulk`` is the BulkArea the sender writes large arrays into; they are
-    copied out before this returns, into arrays from ``empty(shape, dtype)``
-    where given (the pool's recycled buffers)."""
+    ``bulk`` is the BulkArea the sender writes large arrays into; those come
+    back as views of it, valid while their region is not handed out again
+    (the caller's to decide; see ``SimulatorPool``)."""
     try:
         header = json.loads(bytes(_read_frame(stream)).decode("utf-8"))
     except (UnicodeDecodeError, ValueError) as error:
@@ -252,7 +252,7 @@ def read_message(stream, bulk=None, empty=None):
             raise ProtocolError("message refers to a bulk area, but there is none")
         try:
             offset, dtype, shape = place
-            arrays[name] = bulk.read_array(int(offset), dtype, shape, empty)
+            arrays[name] = bulk.view(int(offset), str(dtype), shape)
         except (TypeError, ValueError) as error:
             raise ProtocolError("bulk array %r is not [offset, dtype, shape]: %s" % (name, error))
     return header, arrays

@@ -77,3 +77,93 @@ class ReplyBuffers:
             self._spares.append(buffer)
             while sum(len(b) for b in self._spares) > self.keep_bytes:
                 self._spares.pop(0)  # the oldest spare goes back to the kernel
+
+
+class SharedReplies:
+    """The pool's side of one worker's bulk area: regions handed to requests,
+    and reply arrays that view them in place.
+
+    Why: at 256 px, copying each reply out of the area (~1 MB a rollout) took
+    about a fifth of a core in the pool's process, the core two workers
+    needed. Here a request reserves a region as large as its reply can be;
+    the reply's arrays are views of it, and the region goes back to the free
+    list when the last of them is collected (the same rule as ReplyBuffers).
+    While less than ``keep_free`` bytes would stay free (a consumer holding
+    many replies), a reply is copied into ``buffers`` instead and its region
+    freed at once, so requests always find room.
+
+    Args:
+        bulk: the worker's BulkArea, as this process maps it.
+        buffers: where replies are copied when the area runs short.
+        keep_free: bytes kept free for the requests that follow.
+    """
+
+    def __init__(self, bulk, buffers: ReplyBuffers, keep_free: int):
+        self.bulk = bulk
+        self.buffers = buffers
+        self.keep_free = int(keep_free)
+        self._free = [(0, len(bulk.bytes))]  # (offset, length), sorted, coalesced
+        self._lock = threading.Lock()
+        self.copied = 0  # replies copied out because the area ran short (tests read it)
+
+    def free_bytes(self) -> int:
+        with self._lock:
+            return sum(length for _, length in self._free)
+
+    def reserve(self, nbytes: int):
+        """A free region [offset, length] of at least ``nbytes`` (rounded up
+        to 64), or None where none is large enough."""
+        nbytes = -(-int(nbytes) // 64) * 64
+        with self._lock:
+            for k, (offset, length) in enumerate(self._free):
+                if length >= nbytes:
+                    self._free[k] = (offset + nbytes, length - nbytes)
+                    if self._free[k][1] == 0:
+                        del self._free[k]
+                    return [offset, nbytes]
+        return None
+
+    def release(self, offset: int, length: int) -> None:
+        if length <= 0:
+            return
+        with self._lock:
+            self._free.append((offset, length))
+            self._free.sort()
+            merged = [self._free[0]]
+            for start, size in self._free[1:]:
+                last_start, last_size = merged[-1]
+                if last_start + last_size == start:
+                    merged[-1] = (last_start, last_size + size)
+                else:
+                    merged.append((start, size))
+            self._free = merged
+
+    def settle(self, region, arrays: dict) -> dict:
+        """The reply arrays of a request that had ``region``: those in it
+        become views of one buffer that frees the used part when collected
+        (or copies, where the area runs short); the unused tail is freed now."""
+        start, length = region
+        inside = {name: self.bulk.offset_of(array, start, start + length)
+                  for name, array in arrays.items()}
+        inside = {name: offset for name, offset in inside.items() if offset is not None}
+        used = max((inside[name] + arrays[name].nbytes for name in inside), default=start) - start
+        used = -(-used // 64) * 64
+        self.release(start + used, length - used)
+        if not inside:
+            return arrays
+        if self.free_bytes() < self.keep_free:
+            self.copied += 1
+            for name in inside:
+                copy = self.buffers.empty(arrays[name].shape, arrays[name].dtype)
+                np.copyto(copy, arrays[name])
+                arrays[name] = copy
+            self.release(start, used)
+            return arrays
+        # Its base is a memoryview, not an ndarray, so views of it stop at it.
+        owner = np.frombuffer(memoryview(self.bulk.bytes)[start:start + used], np.uint8)
+        weakref.finalize(owner, self.release, start, used)
+        for name, offset in inside.items():
+            array = arrays[name]
+            arrays[name] = owner[offset - start:offset - start + array.nbytes].view(
+                array.dtype).reshape(array.shape)
+        return arrays

@@ -48,7 +48,8 @@ class Worker(object):
         writer = self._writers.get(size)
         if writer is None:
             writer = self._writers[size] = FrameWriter(size)
-        writer.reset(None if self._bulk is None else self._bulk.reply_region()[1])
+        region = None if self._bulk is None else self._bulk.reply_region()
+        writer.reset(None if region is None else region[1])
         return writer
 
     def _simulator(self, task_id):
@@ -189,7 +190,7 @@ class Worker(object):
 
 class FrameWriter(object):
     """Collects one reply's frames, downsampled to ``size`` as they come,
-    straight into the bulk area's next reply half where there is one.
+    straight into the reply's region of the bulk area where it has one.
 
     Why: a batched downsample of a whole chunk (24 rollouts, ~26 MB) runs each
     of its passes through main memory and allocates ~90 MB of fresh pages per
@@ -217,7 +218,7 @@ class FrameWriter(object):
         """Start a new reply (the previous reply's frames are overwritten).
 
         region: a uint8 byte view to build the frames in (the bulk area's
-            next reply half), or None."""
+            region for this reply), or None."""
         self._filled = 0
         self._staged = 0
         frame = self.size * self.size
@@ -258,7 +259,7 @@ class FrameWriter(object):
 
     def frames(self):
         """The reply's frames, uint8 (N, size, size): a view of the bulk
-        area's half or of the reused buffer, valid until the next reply
+        area's region or of the reused buffer, valid until the next reply
         starts (write_message sends or copies it before then)."""
         self._flush()
         return self._buffer[:self._filled]
@@ -295,7 +296,7 @@ def main():
     phyre = phyre_module
 
     progress = np.memmap(args.progress, dtype=np.int64, mode="r+", shape=(2,))
-    bulk = protocol.BulkArea(args.bulk_file, writable=True) if args.bulk_file else None
+    bulk = protocol.BulkArea(args.bulk_file) if args.bulk_file else None
     worker = Worker(progress, bulk)
     while True:
         try:
@@ -309,6 +310,9 @@ def main():
             return 0
         handler = getattr(worker, "op_" + str(op), None)
         try:
+            if bulk is not None:
+                bulk.use(None)
+                bulk.use(header.get("reply_at"))  # where the pool wants this reply
             if handler is None:
                 raise ValueError("unknown op %r" % (op,))
             reply, reply_arrays = handler(request_id, header, arrays)
