@@ -20,6 +20,7 @@ buffers; nothing is ever reused under a live array.
 
 from __future__ import annotations
 
+import collections
 import mmap
 import threading
 import weakref
@@ -28,6 +29,11 @@ import numpy as np
 
 MIN_BYTES = 1 << 20  # smaller arrays come from malloc, whose small blocks it recycles itself
 _GRAIN = 1 << 20
+
+# Finalizers only append what they give back to a deque (thread-safe, no lock):
+# one can run inside a locked section of the same thread (the cyclic garbage
+# collector runs on any allocation), where taking the lock would deadlock.
+# Each locked section first takes in what the deque holds.
 
 
 class ReplyBuffers:
@@ -40,6 +46,7 @@ class ReplyBuffers:
     def __init__(self, keep_bytes: int = 512 << 20):
         self.keep_bytes = int(keep_bytes)
         self._spares: list[mmap.mmap] = []
+        self._returned: collections.deque = collections.deque()
         self._lock = threading.Lock()
         self.reused = 0  # buffers handed out again (tests read it)
 
@@ -52,19 +59,22 @@ class ReplyBuffers:
         buffer = self._take(nbytes)
         # Its base is the mmap, not an ndarray, so views of it stop at it.
         array = np.ndarray(shape, dtype, buffer=buffer)
-        weakref.finalize(array, self._give_back, buffer)
+        weakref.finalize(array, self._returned.append, buffer)
         return array
 
     def spare_bytes(self) -> int:
         with self._lock:
+            self._take_in_returned()
             return sum(len(b) for b in self._spares)
 
     def clear(self) -> None:
         with self._lock:
+            self._take_in_returned()
             self._spares.clear()
 
     def _take(self, nbytes: int) -> mmap.mmap:
         with self._lock:
+            self._take_in_returned()
             # The smallest spare that fits and wastes at most half of itself.
             fits = [k for k, b in enumerate(self._spares) if nbytes <= len(b) <= 2 * nbytes]
             if fits:
@@ -72,11 +82,11 @@ class ReplyBuffers:
                 return self._spares.pop(min(fits, key=lambda k: len(self._spares[k])))
         return mmap.mmap(-1, -(-nbytes // _GRAIN) * _GRAIN)
 
-    def _give_back(self, buffer: mmap.mmap) -> None:
-        with self._lock:
-            self._spares.append(buffer)
-            while sum(len(b) for b in self._spares) > self.keep_bytes:
-                self._spares.pop(0)  # the oldest spare goes back to the kernel
+    def _take_in_returned(self) -> None:
+        while self._returned:
+            self._spares.append(self._returned.popleft())
+        while sum(len(b) for b in self._spares) > self.keep_bytes:
+            self._spares.pop(0)  # the oldest spare goes back to the kernel
 
 
 class SharedReplies:
@@ -103,11 +113,13 @@ class SharedReplies:
         self.buffers = buffers
         self.keep_free = int(keep_free)
         self._free = [(0, len(bulk.bytes))]  # (offset, length), sorted, coalesced
+        self._returned: collections.deque = collections.deque()
         self._lock = threading.Lock()
         self.copied = 0  # replies copied out because the area ran short (tests read it)
 
     def free_bytes(self) -> int:
         with self._lock:
+            self._take_in_returned()
             return sum(length for _, length in self._free)
 
     def reserve(self, nbytes: int):
@@ -115,6 +127,7 @@ class SharedReplies:
         to 64), or None where none is large enough."""
         nbytes = -(-int(nbytes) // 64) * 64
         with self._lock:
+            self._take_in_returned()
             for k, (offset, length) in enumerate(self._free):
                 if length >= nbytes:
                     self._free[k] = (offset + nbytes, length - nbytes)
@@ -124,10 +137,14 @@ class SharedReplies:
         return None
 
     def release(self, offset: int, length: int) -> None:
-        if length <= 0:
-            return
-        with self._lock:
-            self._free.append((offset, length))
+        """Give a region back (safe from a finalizer, see the note above)."""
+        if length > 0:
+            self._returned.append((offset, length))
+
+    def _take_in_returned(self) -> None:
+        if self._returned:
+            while self._returned:
+                self._free.append(self._returned.popleft())
             self._free.sort()
             merged = [self._free[0]]
             for start, size in self._free[1:]:
