@@ -35,7 +35,16 @@ def test_the_tuning_file_loads_and_publishes_nothing():
     assert cells[1].data == {"cpu": {"positives": 20, "negatives": 20, "near_solved": 0}}
 
 
-@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "exp5", "demo"])
+def test_the_fold_check_runs_lfi_and_gd8_on_a_fold_the_recipe_was_not_tuned_on():
+    experiment = load_experiment("check-fold1")
+    assert tuple(experiment.folds) == (1,) and tuple(experiment.setups) == ("ball_within_template",)
+    seeds = {}
+    for cell in experiment.cells:
+        seeds.setdefault(cell.group or cell.id, []).append(cell.seed)
+    assert seeds == {"random": [0], "vit": [0, 1, 2], "gd-nf8": [0, 1, 2]}
+
+
+@pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "exp5", "demo", "check-fold1"])
 def test_every_experiment_file_loads_and_names_published_rows(name):
     experiment = load_experiment(name)
     assert experiment.cells and experiment.setups

@@ -26,10 +26,9 @@ reads them in place and nothing is overwritten under it.
 The sender may also build an array in place, in ``BulkArea.reply_region()``
 (the worker writes each rollout's frames there as they are simulated), and
 ``write_message`` then sends only its offset. Measured in the worker at 256 px
-(``benchmarks/bench_simulator.py``): holding a chunk's 24 rollouts (26 MB of
-phyre's arrays) until the reply and copying them in then cost ~10 % of its
-simulation rate; one copy per rollout, while its frames are still in cache
-and before phyre's array is freed, costs about a third of that.
+(docs/measurements.md): holding a chunk's 24 rollouts (26 MB of phyre's
+arrays) and copying them in at the reply left it at 0.85x the plain phyre
+loop; one copy per rollout as it comes, while its frames are in cache, at 0.90x.
 """
 
 import io

@@ -9,13 +9,13 @@ both), so at 256 px the pool's main process, not its workers, set the pace.
 glibc returns such large blocks to the kernel on free, so a plain loop over
 calls gets fresh pages every time.
 
-Here each reply array is a view of a buffer this object hands out. The
-array given to the caller is an ndarray over an anonymous mmap (its buffer), so
-numpy's view chains stop at it: every slice, split or reshape of it keeps it
-alive, and its finalizer runs only when the last of them is gone. Then the
-buffer goes back to the spare list (up to ``keep_bytes`` of spares), and the
-next reply reuses its pages. A consumer that holds its results keeps its
-buffers; nothing is ever reused under a live array.
+Two kinds of memory, one rule: a reply array is a view of a buffer whose
+base is not an ndarray (an anonymous mmap, or a memoryview of the bulk
+area), so numpy's view chains stop at it: every slice, split or reshape of
+it keeps it alive, and its finalizer runs only when the last of them is
+gone. ``SharedReplies`` hands out regions of a worker's bulk area, which the
+reply arrays view in place; ``ReplyBuffers`` holds the copies made when the
+area runs short, and reuses their pages. Nothing is reused under a live array.
 """
 
 from __future__ import annotations

@@ -173,8 +173,9 @@ class Worker(object):
         binding), with a step limit: the physics is deterministic, so a
         truncated run's frames are the full run's first ones. The binding is
         called directly because phyre's wrapper copies its frames once more
-        (``np.array``), ~7 % of a rollout at 256 px; here the frames are
-        copied once, into the reply (FrameWriter)."""
+        (``np.array``): the worker went from 0.90x to 0.96x the plain loop at
+        256 px (docs/measurements.md); here the frames are copied once, into
+        the reply (FrameWriter)."""
         simulator = self._simulator(task_id)
         user_input, is_valid = simulator._action_mapper.action_to_user_input(action)
         serialized = simulator._serialized[0]
@@ -196,11 +197,11 @@ class FrameWriter(object):
     of its passes through main memory and allocates ~90 MB of fresh pages per
     chunk (fresh pages fault in at about 0.35 GB/s on the development VM, see
     recycle.py); and holding phyre's arrays for a whole chunk, to copy them
-    into the reply at the end, cost ~10 % of the simulation rate at 256 px
-    (protocol.py). Here each rollout (or each block of BLOCK first frames) is
-    downsampled, or at 256 px copied, while it is still in cache, into the
-    reply's place in shared memory, so ``write_message`` sends its offset
-    only. Where there is no bulk area or the frames outgrow it, they go on in
+    into the reply at the end, left the worker at 0.85x the plain loop at
+    256 px, against 0.90x for this (protocol.py). Here each rollout (or
+    each block of BLOCK first frames) is downsampled, or at 256 px copied,
+    while it is still in cache, into the reply's place in shared memory, so
+    ``write_message`` sends its offset only. Where there is no bulk area or the frames outgrow it, they go on in
     a buffer this worker keeps from one reply to the next (its pages stay
     mapped), and through the pipe.
     """
