@@ -189,3 +189,23 @@ def test_worker_frame_buffers_keep_every_reply_whole(pool, sample_pairs, sample_
             np.testing.assert_array_equal(first.frames[k], downsample(expected[0], 224))
         else:
             assert not first.frames[k].any(), "an invalid action's first frame stays empty"
+
+
+def test_the_work_folder_leaves_shared_memory_that_is_too_small(monkeypatch):
+    """Writing past a full tmpfs through a mapping kills the process (SIGBUS):
+    a /dev/shm without room for every worker's bulk area is not used."""
+    import shutil
+    import tempfile
+    from pathlib import Path
+
+    from lfid.sim import pool as pool_module
+
+    if not Path("/dev/shm").is_dir():
+        pytest.skip("no /dev/shm here")
+    for free, parent in ((0, Path(tempfile.gettempdir())), (1 << 40, Path("/dev/shm"))):
+        monkeypatch.setattr(pool_module, "_free_bytes", lambda folder, free=free: free)
+        folder = pool_module._make_workdir(1 << 30)
+        try:
+            assert folder.parent == parent
+        finally:
+            shutil.rmtree(folder)

@@ -215,12 +215,15 @@ def _shutdown(workers: dict, workdir: Path) -> None:
     shutil.rmtree(workdir, ignore_errors=True)
 
 
-def _make_workdir() -> Path:
+def _make_workdir(needed_bytes: int) -> Path:
     """A private folder for progress files, logs and bulk arrays: in shared
-    memory where there is some, named by this process id so that folders left
-    by a killed process are found and removed by the next pool."""
+    memory where it has ``needed_bytes`` free (a container's /dev/shm is
+    often 64 MB, and writing past a full tmpfs through a mapping kills the
+    process with SIGBUS), else in the temporary folder; named by this process
+    id so that folders left by a killed process are found and removed by the
+    next pool."""
     base = Path("/dev/shm")
-    if not (base.is_dir() and os.access(base, os.W_OK)):
+    if not (base.is_dir() and os.access(base, os.W_OK)) or _free_bytes(base) < needed_bytes:
         base = Path(tempfile.gettempdir())
     for stale in base.glob("lfid-sim-*-*"):
         try:
@@ -230,6 +233,11 @@ def _make_workdir() -> Path:
         except (ValueError, PermissionError, IndexError):
             pass
     return Path(tempfile.mkdtemp(prefix=f"lfid-sim-{os.getpid()}-", dir=base))
+
+
+def _free_bytes(folder: Path) -> int:
+    stats = os.statvfs(folder)
+    return stats.f_bavail * stats.f_frsize
 
 
 def _default_num_workers() -> int:
@@ -326,7 +334,7 @@ class SimulatorPool(PairChecks):
         self._python = require_sim_python(self.venv) if require_record else venv_python(self.venv)
         if not self._python.exists():
             raise SimulatorError(f"No simulator interpreter at {self._python}; run `lfid setup`.")
-        self._workdir = _make_workdir()
+        self._workdir = _make_workdir(num_workers * BULK_AREA_BYTES)
         self._workers: dict[int, _WorkerProcess] = {}  # slot -> worker
         # Large replies land in recycled memory (see recycle.py: fresh pages,
         # not the workers, bounded the pool at 256 px).

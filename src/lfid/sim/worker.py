@@ -311,9 +311,8 @@ def main():
             return 0
         handler = getattr(worker, "op_" + str(op), None)
         try:
-            if bulk is not None:
-                bulk.use(None)
-                bulk.use(header.get("reply_at"))  # where the pool wants this reply
+            if bulk is not None:  # where the pool wants this reply (write_message resets it)
+                bulk.use(header.get("reply_at"))
             if handler is None:
                 raise ValueError("unknown op %r" % (op,))
             reply, reply_arrays = handler(request_id, header, arrays)
