@@ -581,7 +581,8 @@ def build_parser() -> argparse.ArgumentParser:
     experiment = commands.add_parser(
         "experiment", help="run an experiment file: cache, data, train, evaluate per cell; report")
     experiment.add_argument("experiment",
-                            help="a YAML file, or a name in configs/experiments (exp1 .. exp4, demo)")
+                            help="a YAML file, or a name in configs/experiments (exp1 .. "
+                                 "exp5, demo, tune-cpu, check-fold1)")
     experiment.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
                             help="the scale: cpu (tiny models, task subset) or paper")
     experiment.add_argument("--setups", default=None,
