@@ -170,7 +170,8 @@ class BulkArea(object):
         shape = tuple(int(n) for n in shape)
         nbytes = int(np.prod(shape, dtype=np.int64)) * dtype.itemsize
         if offset < 0 or offset + nbytes > len(self.bytes):
-            raise ProtocolError("bulk array at %d (%d bytes) is outside the area" % (offset, nbytes))
+            raise ProtocolError("bulk array at %d (%d bytes) is outside the area"
+                                % (offset, nbytes))
         return self.bytes[offset:offset + nbytes].view(dtype).reshape(shape)
 
     def close(self):

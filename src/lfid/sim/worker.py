@@ -201,9 +201,9 @@ class FrameWriter(object):
     256 px, against 0.90x for this (protocol.py). Here each rollout (or
     each block of BLOCK first frames) is downsampled, or at 256 px copied,
     while it is still in cache, into the reply's place in shared memory, so
-    ``write_message`` sends its offset only. Where there is no bulk area or the frames outgrow it, they go on in
-    a buffer this worker keeps from one reply to the next (its pages stay
-    mapped), and through the pipe.
+    ``write_message`` sends its offset only. Where there is no bulk area or
+    the frames outgrow it, they go on in a buffer this worker keeps from one
+    reply to the next (its pages stay mapped), and through the pipe.
     """
 
     BLOCK = 16
