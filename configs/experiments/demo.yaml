@@ -2,7 +2,7 @@
 # the cpu scale (the CPU miniature: 10 train and 2 test tasks of each of the
 # 25 templates). Its cells are exp1's ViT and exp2's 4-frame TimeSformer, so
 # the experiments reuse what the demo trained. The ViT runs 3 seeds; the
-# TimeSformer one, since each of its seeds costs about 10 of the demo's 20
+# TimeSformer one, since each of its seeds costs about 9 of the demo's 19
 # minutes on 2 cores (docs/cpu-miniature.md).
 name: demo
 title: "lfid CPU demo: LfI (ViT) and GD (TimeSformer, 4 frames) against random"
