@@ -197,13 +197,15 @@ def test_the_work_folder_leaves_shared_memory_that_is_too_small(monkeypatch):
     import shutil
     import tempfile
     from pathlib import Path
+    from types import SimpleNamespace
 
     from lfid.sim import pool as pool_module
 
     if not Path("/dev/shm").is_dir():
         pytest.skip("no /dev/shm here")
     for free, parent in ((0, Path(tempfile.gettempdir())), (1 << 40, Path("/dev/shm"))):
-        monkeypatch.setattr(pool_module, "_free_bytes", lambda folder, free=free: free)
+        monkeypatch.setattr(shutil, "disk_usage",
+                            lambda folder, free=free: SimpleNamespace(free=free))
         folder = pool_module._make_workdir(1 << 30)
         try:
             assert folder.parent == parent

@@ -223,7 +223,7 @@ def _make_workdir(needed_bytes: int) -> Path:
     id so that folders left by a killed process are found and removed by the
     next pool."""
     base = Path("/dev/shm")
-    if not (base.is_dir() and os.access(base, os.W_OK)) or _free_bytes(base) < needed_bytes:
+    if not (base.is_dir() and os.access(base, os.W_OK)) or shutil.disk_usage(base).free < needed_bytes:
         base = Path(tempfile.gettempdir())
     for stale in base.glob("lfid-sim-*-*"):
         try:
@@ -233,11 +233,6 @@ def _make_workdir(needed_bytes: int) -> Path:
         except (ValueError, PermissionError, IndexError):
             pass
     return Path(tempfile.mkdtemp(prefix=f"lfid-sim-{os.getpid()}-", dir=base))
-
-
-def _free_bytes(folder: Path) -> int:
-    stats = os.statvfs(folder)
-    return stats.f_bavail * stats.f_frsize
 
 
 def _default_num_workers() -> int:

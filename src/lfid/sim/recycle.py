@@ -160,9 +160,9 @@ class SharedReplies:
         become views of one buffer that frees the used part when collected
         (or copies, where the area runs short); the unused tail is freed now."""
         start, length = region
-        inside = {name: self.bulk.offset_of(array, start, start + length)
-                  for name, array in arrays.items()}
-        inside = {name: offset for name, offset in inside.items() if offset is not None}
+        offsets = {name: self.bulk.offset_of(array, start, start + length)
+                   for name, array in arrays.items()}
+        inside = {name: offset for name, offset in offsets.items() if offset is not None}
         used = max((inside[name] + arrays[name].nbytes for name in inside), default=start) - start
         used = -(-used // 64) * 64
         self.release(start + used, length - used)
