@@ -64,14 +64,16 @@ def plain_loops(venv: Path, request: str, count: int) -> list:
     return timings
 
 
+def timed(work) -> float:
+    """Seconds one call of ``work()`` takes."""
+    started = time.perf_counter()
+    work()
+    return time.perf_counter() - started
+
+
 def best_of(repeats: int, work) -> float:
     work()  # warm-up: every worker loads its tasks
-    best = float("inf")
-    for _ in range(repeats):
-        started = time.perf_counter()
-        work()
-        best = min(best, time.perf_counter() - started)
-    return best
+    return min(timed(work) for _ in range(repeats))
 
 
 def fresh_memory_rates(megabytes: int = 20, copies: int = 40) -> tuple[float, float]:
@@ -121,11 +123,6 @@ def main() -> None:
         def run(method, **kwargs):
             for k in range(0, n, args.batch):
                 method(task_ids[k:k + args.batch], actions[k:k + args.batch], **kwargs)
-
-        def timed(work) -> float:
-            started = time.perf_counter()
-            work()
-            return time.perf_counter() - started
 
         for pool in pools.values():  # warm-up: every worker loads its tasks
             run(pool.statuses)
