@@ -25,7 +25,7 @@ import numpy as np
 
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.data.dataset import PhyreSamples
-from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.paths import default_sim_venv
 from lfid.sim.environment import require_sim_python
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import standard_actions
@@ -69,14 +69,13 @@ def main() -> None:
     print(f"  lfid PhyreSamples             {n / ours:10.0f} samples/s")
     print(f"  ratio lfid / re-simulating    {peer / ours:10.1f}x")
 
-    cache_dir = default_cache_dir()
     tasks = sorted(set(data.task_id(i) for i in range(len(data))))[:args.cache_tasks]
     actions = standard_actions(args.cache_actions)
     pairs = len(tasks) * len(actions)
     plain = run_in_sim_venv("phyre_loop.py", {
         "task_ids": [t for t in tasks for _ in actions],
         "actions": np.tile(actions, (len(tasks), 1)).tolist(), "repeats": 1})["statuses_s"]
-    with SimulatorPool(cache_dir=cache_dir) as pool, tempfile.TemporaryDirectory() as root:
+    with SimulatorPool() as pool, tempfile.TemporaryDirectory() as root:
         pool.statuses(tasks, actions[:len(tasks)])  # start and load the tasks, as the loop does
         cache = StatusCache(Path(root), args.cache_actions, create=True)
         started = time.perf_counter()

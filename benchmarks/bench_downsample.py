@@ -15,7 +15,6 @@ import time
 
 import numpy as np
 
-from lfid.paths import default_cache_dir
 from lfid.sim.frames import _WINNER_OF_MASK, _or_blocks, block_starts, downsample
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, group_by_template, standard_actions
@@ -49,12 +48,11 @@ def main() -> None:
     parser.add_argument("--frames", type=int, default=512)
     parser.add_argument("--repeats", type=int, default=3)
     args = parser.parse_args()
-    cache_dir = default_cache_dir()
-    groups = group_by_template(get_fold("ball_within_template", 0, cache_dir).test)
+    groups = group_by_template(get_fold("ball_within_template", 0).test)
     tasks = [ids[0] for ids in groups.values()]
     per_task = -(-args.frames // len(tasks))
     actions = standard_actions(per_task)
-    with SimulatorPool(num_workers=2, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=2) as pool:
         frames = pool.first_frames([t for t in tasks for _ in actions],
                                    np.tile(actions, (len(tasks), 1))).frames[:args.frames]
     reference = reduceat_downsample(frames, 224)

@@ -26,7 +26,6 @@ import numpy as np
 from lfid.data.build import DataConfig, build_dataset
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.evaluate import fetch_inputs, rank_candidates, score_tasks
-from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, group_by_template, standard_actions
@@ -61,17 +60,16 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=6)
     parser.add_argument("--candidates", type=int, default=500)
     args = parser.parse_args()
-    cache_dir = default_cache_dir()
-    with tempfile.TemporaryDirectory() as tmp, SimulatorPool(cache_dir=cache_dir) as pool:
+    with tempfile.TemporaryDirectory() as tmp, SimulatorPool() as pool:
         tmp = Path(tmp)
-        test = get_fold("ball_within_template", 0, cache_dir, pool).test
+        test = get_fold("ball_within_template", 0).test
         tasks = [ids[0] for ids in group_by_template(test).values()][:args.tasks]
         cache = StatusCache(tmp / "status", 100, create=True)
         build_status_cache(cache, tasks[:2], pool, progress=False)
         data = tmp / "data"
         build_dataset(DataConfig(split="test", tasks=tuple(tasks[:2]), num_actions=100,
                                  positives=4, negatives=4, resolution=224, frames=4),
-                      data, cache, pool, cache_dir, progress=False)
+                      data, cache, pool, progress=False)
         candidates = standard_actions(args.candidates)
         print(f"{len(tasks)} test tasks x {args.candidates} candidates, 224 px, "
               f"{pool.num_workers} simulator workers")

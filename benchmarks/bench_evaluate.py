@@ -19,7 +19,6 @@ import time
 from pathlib import Path
 
 from lfid.evaluate import EvalConfig, evaluate
-from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, group_by_template, standard_actions
@@ -31,9 +30,8 @@ def main() -> None:
     parser.add_argument("--tasks", type=int, default=20)
     parser.add_argument("--candidates", type=int, default=1000)
     args = parser.parse_args()
-    cache_dir = default_cache_dir()
-    with SimulatorPool(cache_dir=cache_dir) as pool:
-        test = get_fold("ball_within_template", 0, cache_dir, pool).test
+    with SimulatorPool() as pool:
+        test = get_fold("ball_within_template", 0).test
         groups = list(group_by_template(test).values())
         tasks = tuple(sorted(g[k] for k in range(4) for g in groups if k < len(g))[:args.tasks])
         actions = standard_actions(args.candidates)
@@ -48,8 +46,7 @@ def main() -> None:
         scorer = ModelScorer(args.run)
         with tempfile.TemporaryDirectory() as out:
             started = time.perf_counter()
-            results = evaluate(scorer, EvalConfig(candidates=args.candidates, tasks=tasks), pool,
-                               cache_dir, Path(out), progress=False)
+            results = evaluate(scorer, EvalConfig(candidates=args.candidates, tasks=tasks), pool, Path(out), progress=False)
             ours = time.perf_counter() - started
     n = len(tasks)
     ours_sims = results["simulations"]

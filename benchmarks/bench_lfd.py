@@ -18,7 +18,6 @@ import torch
 from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.evaluate import EvalConfig, evaluate
 from lfid.models import build_model
-from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold
@@ -49,14 +48,12 @@ def main() -> None:
                                   args.batch)
         print(f"  {name:12} {rate:8.0f} samples/s")
 
-    cache_dir = default_cache_dir()
-    with SimulatorPool(cache_dir=cache_dir) as pool, tempfile.TemporaryDirectory() as out:
-        task = get_fold("ball_within_template", 0, cache_dir, pool).test[0]
+    with SimulatorPool() as pool, tempfile.TemporaryDirectory() as out:
+        task = get_fold("ball_within_template", 0).test[0]
         scorer = ModelScorer(args.gd_run)
         pool.statuses([task], [[0.5, 0.5, 0.5]])
         started = time.perf_counter()
-        results = evaluate(scorer, EvalConfig(candidates=args.candidates, tasks=(task,)), pool,
-                           cache_dir, Path(out), progress=False)
+        results = evaluate(scorer, EvalConfig(candidates=args.candidates, tasks=(task,)), pool, Path(out), progress=False)
         seconds = time.perf_counter() - started
     print(f"GD evaluation ({scorer.name}, {scorer.max_frames} frames, {pool.num_workers} workers), "
           f"one task, {args.candidates} candidates:")

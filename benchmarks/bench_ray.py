@@ -46,10 +46,10 @@ def main() -> None:
     cache_dir, venv = default_cache_dir(), default_sim_venv()
     cores = len(os.sched_getaffinity(0))
     task_ids, actions = pairs(args.tasks, args.actions, cache_dir)
-    with SimulatorPool(num_workers=cores, venv=venv, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=cores, venv=venv) as pool:
         local = rates(pool, task_ids, actions, args.repeats)
     ray = connect("local")
-    with RaySimulatorPool(num_actors=cores, venv=venv, cache_dir=cache_dir) as pool:
+    with RaySimulatorPool(num_actors=cores, venv=venv) as pool:
         remote = rates(pool, task_ids, actions, args.repeats)
     ray.shutdown()
     print(f"{len(task_ids)} pairs ({args.tasks} tasks x {args.actions} standard actions), "

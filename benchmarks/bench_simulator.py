@@ -44,7 +44,7 @@ LOOP = Path(__file__).with_name("phyre_loop.py")
 def pairs(num_tasks: int, num_actions: int, cache_dir: Path):
     """``num_tasks`` test tasks of fold 0, spread over all templates, each with
     the first ``num_actions`` standard actions."""
-    groups = group_by_template(get_fold("ball_within_template", 0, cache_dir).test)
+    groups = group_by_template(get_fold("ball_within_template", 0).test)
     tasks = [ids[k] for k in range(100) for ids in groups.values() if k < len(ids)][:num_tasks]
     actions = standard_actions(num_actions)
     return [t for t in tasks for _ in actions], np.tile(actions, (len(tasks), 1))
@@ -116,8 +116,8 @@ def main() -> None:
     def keep(name, status_s, rollout_s):
         best[name] = [min(best[name][0], status_s), min(best[name][1], rollout_s)]
 
-    with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as one, \
-            SimulatorPool(num_workers=2, venv=venv, cache_dir=cache_dir) as two:
+    with SimulatorPool(num_workers=1, venv=venv) as one, \
+            SimulatorPool(num_workers=2, venv=venv) as two:
         pools = {"pool, 1 worker": one, "pool, 2 workers": two}
 
         def run(method, **kwargs):
@@ -143,7 +143,7 @@ def main() -> None:
                      timed(lambda: run(pool.rollouts, stride=60, resolution=args.resolution)))
     rows = {name: tuple(best[name]) for name in names}
 
-    with SimulatorPool(num_workers=1, venv=venv, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=1, venv=venv) as pool:
         rollout_sample = pool.rollouts(task_ids[:200], actions[:200])
     base_status, base_rollout = rows["plain phyre loop"]
     print(f"{n} pairs ({args.tasks} tasks x {args.actions} standard actions), "
@@ -154,7 +154,7 @@ def main() -> None:
         print(f"{name:18} {n / status_s:11.0f} {base_status / status_s:6.2f} "
               f"{n / rollout_s:11.0f} {base_rollout / rollout_s:6.2f}")
     for frames in [int(f) for f in args.truncated.split(",") if f]:
-        with SimulatorPool(num_workers=2, venv=venv, cache_dir=cache_dir) as pool:
+        with SimulatorPool(num_workers=2, venv=venv) as pool:
             def cut(truncate):
                 for k in range(0, n, args.batch):
                     pool.rollouts(task_ids[k:k + args.batch], actions[k:k + args.batch],

@@ -93,7 +93,7 @@ def main() -> None:
     counts = paper_counts(cache, cached)
     total = 0.0
     with tempfile.TemporaryDirectory() as tmp, SimulatorPool() as pool:
-        training = set(get_fold("ball_within_template", 0, cache_dir, pool).split("train+dev"))
+        training = set(get_fold("ball_within_template", 0).split("train+dev"))
         usable = [t for t in reversed(cached) if t in training]
         tasks = tuple(sorted({template_of(t): t for t in usable}.values()))
         if len(tasks) < 25:
@@ -106,7 +106,7 @@ def main() -> None:
         for name in ("paper-lfi", "paper-lfd"):
             config = preset(name, split="train+dev", tasks=tasks, num_actions=args.actions)
             started = time.perf_counter()
-            manifest = build_dataset(config, Path(tmp) / name, cache, pool, cache_dir,
+            manifest = build_dataset(config, Path(tmp) / name, cache, pool,
                                      progress=False)
             seconds = time.perf_counter() - started
             per_sample = manifest["stored_bytes"] / manifest["samples"]

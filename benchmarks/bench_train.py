@@ -23,7 +23,6 @@ import torch
 
 from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.models import build_model
-from lfid.paths import default_cache_dir
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, standard_actions
@@ -84,7 +83,7 @@ def main() -> None:
         train(TrainConfig(train_data=str(args.dataset), model=args.model, max_steps=2,
                           batch_size=args.batch), run, resume="auto", progress=False)
         scorer = ModelScorer(run)
-        task = get_fold("ball_within_template", 0, default_cache_dir(), pool).test[0]
+        task = get_fold("ball_within_template", 0).test[0]
         actions = standard_actions(args.candidates)
         tasks = [task] * len(actions)
         pool.first_frames(tasks[:100], actions[:100])  # load the task in the workers

@@ -35,13 +35,13 @@ def cache_dir() -> Path:
 
 @pytest.fixture(scope="session")
 def pool(sim_venv, cache_dir):
-    with SimulatorPool(num_workers=2, venv=sim_venv, cache_dir=cache_dir) as shared:
+    with SimulatorPool(num_workers=2, venv=sim_venv) as shared:
         yield shared
 
 
 @pytest.fixture(scope="session")
 def fold0(pool, cache_dir):
-    return get_fold("ball_within_template", 0, cache_dir, pool)
+    return get_fold("ball_within_template", 0)
 
 
 @pytest.fixture(scope="session")
@@ -104,6 +104,6 @@ def tiny_data(pool, fold0, cache_dir, tmp_path_factory):
     for split, tasks in (("train", train_tasks), ("dev", dev_tasks)):
         config = DataConfig(split=split, tasks=tasks, num_actions=300, positives=8, negatives=8,
                             resolution=64, frames=4)
-        build_dataset(config, root / split, cache, pool, cache_dir, progress=False)
+        build_dataset(config, root / split, cache, pool, progress=False)
         folders[split] = root / split
     return {**folders, "tasks": train_tasks}

@@ -7,7 +7,9 @@ import pytest
 import torch
 from scipy import ndimage
 
-from lfid.data.build import DataConfig, balance_table, build_dataset, choose_actions, pad_rollout
+from lfid.data.build import DataConfig, balance_table, build_dataset, choose_actions
+from lfid.locks import LOCKS
+from lfid.sim.clips import pad_rollout
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch, frames_to_tensor
 from lfid.sim.frames import PALETTE, downsample
@@ -41,7 +43,7 @@ def _config(tasks, **kwargs):
 def native(pool, cache_dir, status_cache, data_tasks, tmp_path_factory):
     """A dataset at 256 px (no downsampling), 4 frames."""
     root = tmp_path_factory.mktemp("native")
-    build_dataset(_config(data_tasks, resolution=256), root, status_cache, pool, cache_dir,
+    build_dataset(_config(data_tasks, resolution=256), root, status_cache, pool,
                   progress=False)
     return root
 
@@ -88,20 +90,22 @@ def test_clip_padding_rule():
 
 
 def _task_files(root):
+    """The stored samples (the builders' locks in .locks/ are not data)."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file() and p.parent.parent.name.startswith("a") and p.name != "config.json"}
+            if p.is_file() and p.parent.parent.name.startswith("a") and p.name != "config.json"
+            and LOCKS not in p.parts}
 
 
 def test_sharded_and_resumed_builds_give_identical_bytes(pool, cache_dir, status_cache, data_tasks,
                                                          tmp_path):
     config = _config(data_tasks)
     whole, parts = tmp_path / "whole", tmp_path / "parts"
-    build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
-    assert build_dataset(config, parts, status_cache, pool, cache_dir, shard=(0, 2),
+    build_dataset(config, whole, status_cache, pool, progress=False)
+    assert build_dataset(config, parts, status_cache, pool, shard=(0, 2),
                          progress=False) is None  # shard 1's tasks still missing: no manifest yet
     assert not (parts / "manifest.json").exists()
     assert len(list(parts.glob("samples/*/*/meta.json"))) == 2
-    build_dataset(config, parts, status_cache, pool, cache_dir, shard=(1, 2), progress=False)
+    build_dataset(config, parts, status_cache, pool, shard=(1, 2), progress=False)
     files = _task_files(whole / "samples")
     assert len(files) == 4 * 7 and files == _task_files(parts / "samples")
     # An interrupted build: one task gone, no manifest; running again restores it.
@@ -111,10 +115,10 @@ def test_sharded_and_resumed_builds_give_identical_bytes(pool, cache_dir, status
         path.unlink()
     victim.rmdir()
     (whole / "manifest.json").unlink()
-    build_dataset(config, whole, status_cache, pool, cache_dir, progress=False)
+    build_dataset(config, whole, status_cache, pool, progress=False)
     assert (victim / "frames.bin").read_bytes() == before
     with pytest.raises(LfidError, match="another config"):
-        build_dataset(_config(data_tasks, positives=1), whole, status_cache, pool, cache_dir,
+        build_dataset(_config(data_tasks, positives=1), whole, status_cache, pool,
                       progress=False)
 
 
@@ -124,12 +128,12 @@ def test_datasets_share_the_tasks_of_one_store(pool, cache_dir, status_cache, da
     them) reuses what the store holds and builds only what it lacks; the
     samples read back the same through either dataset."""
     store = tmp_path / "samples"
-    first = build_dataset(_config(data_tasks[:3]), tmp_path / "a", status_cache, pool, cache_dir,
+    first = build_dataset(_config(data_tasks[:3]), tmp_path / "a", status_cache, pool,
                           progress=False, samples_root=store)
     built = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
     assert len(built) == 3
     second = build_dataset(_config(data_tasks[1:], eval_setup="ball_cross_template"),
-                           tmp_path / "b", status_cache, pool, cache_dir, progress=False,
+                           tmp_path / "b", status_cache, pool, progress=False,
                            samples_root=store)
     after = {p: p.stat().st_mtime_ns for p in store.rglob("meta.json")}
     assert len(after) == 4 and all(after[p] == built[p] for p in built)  # 1 task built, 2 reused
@@ -165,7 +169,7 @@ def test_the_store_is_compact_and_reads_back_exactly(native, tmp_path):
 
 
 def test_corrupt_or_truncated_tasks_are_named(pool, cache_dir, status_cache, data_tasks, tmp_path):
-    build_dataset(_config(data_tasks), tmp_path, status_cache, pool, cache_dir, progress=False)
+    build_dataset(_config(data_tasks), tmp_path, status_cache, pool, progress=False)
     task = next((tmp_path / "samples").glob("*/00012-*"))
     frames = task / "frames.bin"
     data = bytearray(frames.read_bytes())
@@ -303,7 +307,7 @@ def test_near_solved_draws_are_labelled_and_rendered_by_the_simulator(
     near = _config(data_tasks, resolution=256, near_solved=12, near_sigma=0.02)
     assert "near_solved" not in plain.to_json() and "near_sigma" not in plain.to_json(), \
         "datasets built before near-solved draws keep their names"
-    build_dataset(near, tmp_path, status_cache, pool, cache_dir, progress=False)
+    build_dataset(near, tmp_path, status_cache, pool, progress=False)
     data = PhyreSamples(tmp_path, mode="clip", num_frames=4)
     drawn = data.action_index == -1
     assert drawn.any() and (~drawn).any()
@@ -322,5 +326,5 @@ def test_near_solved_draws_are_labelled_and_rendered_by_the_simulator(
         np.testing.assert_array_equal(got, pad_rollout(expected, 4))
     assert data.labels[drawn].mean() > 0.2, "draws near solutions solve far above the ~1 % rate"
     again = tmp_path / "again"
-    build_dataset(near, again, status_cache, pool, cache_dir, progress=False)
+    build_dataset(near, again, status_cache, pool, progress=False)
     np.testing.assert_array_equal(PhyreSamples(again, mode="image").actions, data.actions)

@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from lfid.data.build import rollout_clips as true_clips
+from lfid.sim.clips import rollout_clips as true_clips
 from lfid.degrade import (KINDS, MAX_DRAWS, Degradation, degraded_clips, dynamics_error,
                           perturbed_draws)
 from lfid.errors import LfidError

@@ -19,7 +19,7 @@ def test_demo_subset_covers_all_25_templates(fold0):
 def test_cpu_scale_spreads_cross_template_tasks_over_the_split_templates(pool, cache_dir):
     from lfid.tasks import get_fold
 
-    fold = get_fold("ball_cross_template", 0, cache_dir, pool)
+    fold = get_fold("ball_cross_template", 0)
     test = spread_over_templates(fold.test, SCALES["cpu"].test_tasks)
     counts = {t: sum(template_of(x) == t for x in test) for t in {template_of(x) for x in test}}
     assert len(counts) == len({template_of(x) for x in fold.test}) == 5

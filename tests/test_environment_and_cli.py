@@ -8,7 +8,8 @@ import sys
 
 import pytest
 
-from lfid.sim.environment import SimEnvironmentError, find_python39, setup_sim_env
+from lfid.sim.environment import SimEnvironmentError, find_python39
+from lfid.sim.setup import setup_sim_env
 
 LFID = [sys.executable, "-m", "lfid.cli"]
 

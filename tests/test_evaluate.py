@@ -52,7 +52,7 @@ def _config(tasks, **kwargs):
 
 def test_a_scorer_that_knows_the_answer_solves_at_the_first_attempt(pool, cache_dir, tmp_path,
                                                                     tasks, truth):
-    results = evaluate(KnownStatusScorer(truth), _config(tasks), pool, cache_dir, tmp_path,
+    results = evaluate(KnownStatusScorer(truth), _config(tasks), pool, tmp_path,
                        progress=False)
     for task_id in tasks:
         row = results["tasks"][task_id]
@@ -79,7 +79,7 @@ def test_a_scorer_that_knows_the_answer_solves_at_the_first_attempt(pool, cache_
 def test_random_is_phyres_random_agent(pool, cache_dir, tmp_path, tasks, truth):
     """RAND as PHYRE ran it: each task tries the standard order, so it stops
     at the first solving action among the first 100 valid ones."""
-    results = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    results = evaluate(RandomScorer(), _config(tasks), pool, tmp_path, progress=False)
     for task_id in tasks:
         attempts, solved = walk(truth[task_id])
         assert results["tasks"][task_id]["attempts"] == attempts
@@ -88,7 +88,7 @@ def test_random_is_phyres_random_agent(pool, cache_dir, tmp_path, tasks, truth):
 
 
 def test_shuffled_random_is_deterministic_and_the_seed_matters(pool, cache_dir, tmp_path, tasks):
-    runs = [evaluate(ShuffledRandomScorer(seed=seed), _config(tasks), pool, cache_dir,
+    runs = [evaluate(ShuffledRandomScorer(seed=seed), _config(tasks), pool,
                      tmp_path / str(i), progress=False) for i, seed in enumerate((0, 0, 1))]
     assert runs[0]["tasks"] == runs[1]["tasks"]
     assert runs[0]["tasks"] != runs[2]["tasks"]
@@ -126,7 +126,7 @@ def test_mem_through_the_protocol(pool, cache_dir, tmp_path, fold0, tasks, truth
     actions = standard_actions(CANDIDATES)
     statuses = np.stack([pool.statuses([t] * CANDIDATES, actions) for t in train])
     scorer = MemorizeScorer.from_statuses(train, statuses, tasks)
-    results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    results = evaluate(scorer, _config(tasks), pool, tmp_path, progress=False)
     assert f"mem ranks the first {CANDIDATES} standard actions" in summary_table(results)
     for task_id in tasks:  # replay the learned order against the truth
         order = rank_candidates(scorer.score([task_id] * CANDIDATES, np.arange(CANDIDATES),
@@ -137,9 +137,9 @@ def test_mem_through_the_protocol(pool, cache_dir, tmp_path, fold0, tasks, truth
 
 
 def test_shards_merge_to_the_unsharded_result(pool, cache_dir, tmp_path, tasks):
-    whole = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path / "whole",
+    whole = evaluate(RandomScorer(), _config(tasks), pool, tmp_path / "whole",
                      progress=False)
-    shards = [evaluate(RandomScorer(), _config(tasks, shard=(i, 3)), pool, cache_dir,
+    shards = [evaluate(RandomScorer(), _config(tasks, shard=(i, 3)), pool,
                        tmp_path / f"shard{i}", progress=False) for i in range(3)]
     assert sorted(t for s in shards for t in s["tasks"]) == sorted(tasks)
     merged = merge_results([tmp_path / f"shard{i}" / "results.json" for i in range(3)])
@@ -162,20 +162,21 @@ class CountingRandom(RandomScorer):
 
 
 def test_an_interrupted_evaluation_resumes(pool, cache_dir, tmp_path, tasks):
-    whole = evaluate(RandomScorer(), _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    whole = evaluate(RandomScorer(), _config(tasks), pool, tmp_path, progress=False)
     progress = tmp_path / "progress.jsonl"
     lines = progress.read_text().splitlines()
     finished = [json.loads(line)["task"] for line in lines[1:3]]
     progress.write_text("\n".join(lines[:3]) + '\n{"task": "000')  # 2 tasks done, 1 line cut
+    (tmp_path / "results.json").unlink()  # what an interrupted one leaves: no results
     scorer = CountingRandom()
-    resumed = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    resumed = evaluate(scorer, _config(tasks), pool, tmp_path, progress=False)
     assert resumed["tasks"] == whole["tasks"]
     # The finished tasks were not evaluated again; the cut one and the rest were.
     assert scorer.scored == set(tasks) - set(finished) and len(scorer.scored) == len(tasks) - 2
     # The cut line is gone: every line of the file is whole JSON again.
     assert all(json.loads(line) for line in progress.read_text().splitlines())
     with pytest.raises(LfidError, match="another configuration"):
-        evaluate(ShuffledRandomScorer(seed=5), _config(tasks), pool, cache_dir, tmp_path,
+        evaluate(ShuffledRandomScorer(seed=5), _config(tasks), pool, tmp_path,
                  progress=False)
 
 
@@ -221,7 +222,7 @@ def test_invalid_candidates_cost_no_attempt_as_phyre_counts(pool, cache_dir, tmp
     agent walks them: to the first success or the 100th valid attempt;
     phyre.Evaluator itself skips the invalid ones)."""
     scorer = scorer_class()
-    results = evaluate(scorer, _config(tasks), pool, cache_dir, tmp_path, progress=False)
+    results = evaluate(scorer, _config(tasks), pool, tmp_path, progress=False)
     log = []
     for index, task_id in enumerate(tasks):
         order = rank_candidates(scorer.scores[task_id])
@@ -255,12 +256,12 @@ def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_pa
             return -super().score(*args)  # blank (invalid) frames first
 
     scorer = BallSize()
-    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path / "a", progress=False)
+    results = evaluate(scorer, _config(tasks[:2]), pool, tmp_path / "a", progress=False)
     assert scorer.seen == 2 * CANDIDATES
     assert results["scoring_inputs_per_task"] == CANDIDATES
     # The first frames revealed which candidates are invalid: none of those is
     # simulated, whatever their rank.
-    flipped = evaluate(InvalidFirst(), _config(tasks[:2]), pool, cache_dir, tmp_path / "b",
+    flipped = evaluate(InvalidFirst(), _config(tasks[:2]), pool, tmp_path / "b",
                        progress=False)
     for results_ in (results, flipped):
         for row in results_["tasks"].values():
@@ -286,8 +287,7 @@ def test_bad_configs_fail_clearly(kwargs, message):
 
 def test_tasks_outside_the_split_are_refused(pool, cache_dir, tmp_path, fold0):
     with pytest.raises(LfidError, match="is not in the test split"):
-        evaluate(RandomScorer(), EvalConfig(candidates=10, tasks=(fold0.train[0],)), pool,
-                 cache_dir, tmp_path, progress=False)
+        evaluate(RandomScorer(), EvalConfig(candidates=10, tasks=(fold0.train[0],)), pool, tmp_path, progress=False)
 
 
 def test_chunks_across_tasks_give_the_orders_of_one_chunk_per_task(pool, tasks):
@@ -339,7 +339,7 @@ def test_a_one_frame_timesformer_scores_from_first_frames(pool, cache_dir, tmp_p
     cache = StatusCache(tmp_path / "status", 100, create=True)
     build_status_cache(cache, tasks[:2], pool, progress=False)
     build_dataset(DataConfig(split="test", tasks=tasks[:2], num_actions=100, positives=4,
-                             negatives=4, frames=2), data, cache, pool, cache_dir, progress=False)
+                             negatives=4, frames=2), data, cache, pool, progress=False)
     torch.manual_seed(0)
     train(TrainConfig(train_data=str(data), model="timesformer", input="clip", num_frames=1,
                       model_config={"preset": "cpu", "num_frames": 1}, max_steps=1,
@@ -358,7 +358,7 @@ def test_a_one_frame_timesformer_scores_from_first_frames(pool, cache_dir, tmp_p
     valid = rollouts.statuses != 0
     np.testing.assert_array_equal(from_first[valid], from_rollouts[valid])
     scorer.needs = NEEDS_FIRST_FRAMES
-    results = evaluate(scorer, _config(tasks[:2]), pool, cache_dir, tmp_path / "eval",
+    results = evaluate(scorer, _config(tasks[:2]), pool, tmp_path / "eval",
                        progress=False)
     assert results["scorer_needs"] == NEEDS_FIRST_FRAMES
     assert all(r["simulations"] <= r["attempts"] + 4 for r in results["tasks"].values())

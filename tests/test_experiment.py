@@ -162,7 +162,7 @@ def test_tuning_trains_on_train_and_tests_on_dev_never_on_test(tmp_path, pool, c
     assert folder.name == "tiny-cpu-dev"
     record = json.loads((folder / RECORD).read_text())
     assert record["tested_on"] == "dev"
-    split = get_fold("ball_within_template", 0, cache_dir, pool)
+    split = get_fold("ball_within_template", 0)
     rows = {r["cell"]: r for r in record["records"]}
     for row in rows.values():
         results = json.loads((tmp_path / row["eval"]["folder"] / "results.json").read_text())
@@ -242,7 +242,7 @@ def test_cross_template_training_sees_every_training_template(pool, cache_dir):
     from lfid.experiment import TRAIN_SPLIT, spread_over_templates
     from lfid.tasks import get_fold, template_of
 
-    fold = get_fold("ball_cross_template", 0, cache_dir, pool)
+    fold = get_fold("ball_cross_template", 0)
     assert len({template_of(t) for t in fold.train}) == 16
     chosen = spread_over_templates(fold.split(TRAIN_SPLIT), SCALES["cpu"].train_tasks)
     assert len({template_of(t) for t in chosen}) == 20
@@ -284,8 +284,8 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
         {**TINY, "cells": [TINY["cells"][0], {**TINY["cells"][1], "heatmaps": False}]},
         "tiny.yaml")
     home, status = tmp_path / "home", tmp_path / "status"
-    monkeypatch.setattr(runner, "train", lambda config, out, progress: real_train(
-        config, out, progress=progress, stop_after_steps=2))
+    monkeypatch.setattr(runner, "train", lambda config, out, progress, log: real_train(
+        config, out, progress=progress, stop_after_steps=2, log=log))
     with pytest.raises(KeyboardInterrupt):
         run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=lambda _: None,
                        progress=False, status_root=status)

@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 
 from lfid.data.cache import StatusCache, build_status_cache
+from lfid.locks import LOCKS
 
 LFID = [sys.executable, "-m", "lfid.cli"]
 
@@ -31,8 +32,9 @@ def _wait_for(condition, seconds=120):
 
 
 def _tree(root: Path) -> dict:
+    """Every stored file under ``root`` (the builders' locks are not data)."""
     return {str(p.relative_to(root)): p.read_bytes() for p in sorted(root.rglob("*"))
-            if p.is_file()}
+            if p.is_file() and LOCKS not in p.parts}
 
 
 @pytest.fixture(scope="module")

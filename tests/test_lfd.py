@@ -73,7 +73,7 @@ def test_ad_scorer_needs_only_first_frames(tiny_data, pool, cache_dir, tmp_path,
     scorer = ModelScorer(tmp_path / "run")  # a serial run rebuilds from its checkpoint alone
     assert scorer.needs == "first_frames"
     tasks = tuple(t for t in fold0.test if t.startswith("00002"))[:1]
-    results = evaluate(scorer, EvalConfig(candidates=50, tasks=tasks), pool, cache_dir,
+    results = evaluate(scorer, EvalConfig(candidates=50, tasks=tasks), pool,
                        tmp_path / "eval", progress=False)
     assert results["scorer_needs"] == "first_frames"
     # Scored from first frames: invalid candidates are known without a

@@ -33,7 +33,7 @@ def local_ray(sim_venv):
 
 @pytest.fixture(scope="module")
 def ray_pool(local_ray, sim_venv, cache_dir):
-    with RaySimulatorPool(venv=sim_venv, cache_dir=cache_dir) as backend:
+    with RaySimulatorPool(venv=sim_venv) as backend:
         yield backend
 
 
@@ -73,7 +73,7 @@ def test_a_killed_actor_loses_nothing(ray_pool, pool, fold0, tmp_path):
 def test_a_node_without_the_simulator_is_named_with_the_fix(ray_pool, tmp_path, cache_dir):
     ray_pool.release()  # a CPU for the new pool's actor (the next call restarts these)
     with pytest.raises(SimulatorError, match=r"Ray node .* cannot simulate.*lfid setup"):
-        RaySimulatorPool(num_actors=1, venv=tmp_path / "no-venv", cache_dir=cache_dir)
+        RaySimulatorPool(num_actors=1, venv=tmp_path / "no-venv")
 
 
 def test_cache_build_on_ray_from_the_command_line(ray_pool, sim_venv, cache_dir, fold0, pool,

@@ -32,7 +32,7 @@ def test_two_nodes_give_the_local_answers_and_survive_losing_one(cluster, sim_ve
                                                                    pool, sample_pairs, fold0,
                                                                    tmp_path):
     made, worker = cluster
-    backend = RaySimulatorPool(venv=sim_venv, cache_dir=cache_dir)
+    backend = RaySimulatorPool(venv=sim_venv)
     nodes = {node for node, _ in ray.get([a.check.remote() for a in backend.actors()])}
     assert backend.num_workers == 2 and len(nodes) == 2, nodes
     task_ids, actions = sample_pairs  # tasks of six templates

@@ -94,7 +94,7 @@ def test_empty_request(pool):
 
 
 def test_one_and_many_workers_agree(sim_venv, cache_dir, sample_pairs, sample_truth):
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as single:
+    with SimulatorPool(num_workers=1, venv=sim_venv) as single:
         np.testing.assert_array_equal(single.statuses(*sample_pairs), sample_truth["statuses"])
 
 
@@ -115,7 +115,7 @@ def test_standard_actions_equal_phyre_sampler(pool):
     ((["00000:001"], [["a", "b", "c"]]), "array of floats"),
 ])
 def test_bad_input_is_rejected_before_anything_is_sent(sim_venv, cache_dir, fold0, bad, message):
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as fresh:
+    with SimulatorPool(num_workers=1, venv=sim_venv) as fresh:
         with pytest.raises(SimulatorError) as error:
             fresh.statuses(*bad)
         assert message in str(error.value)
@@ -155,7 +155,7 @@ def test_held_replies_stay_whole_when_the_bulk_area_runs_short(
     monkeypatch.setattr(pool_module, "BULK_AREA_BYTES", 24 << 20)
     monkeypatch.setattr(pool_module, "KEEP_FREE", 8 << 20)
     truth = _split(sample_truth)
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as small:
+    with SimulatorPool(num_workers=1, venv=sim_venv) as small:
         held = [small.rollouts(*sample_pairs) for _ in range(4)]
         for rollouts in held:
             np.testing.assert_array_equal(rollouts.statuses, sample_truth["statuses"])

@@ -51,7 +51,7 @@ def truth(pool, workload):
 
 @pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSEGV])
 def test_dead_worker_is_restarted_and_its_chunk_retried(sim_venv, cache_dir, workload, truth, sig):
-    with SimulatorPool(num_workers=2, venv=sim_venv, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=2, venv=sim_venv) as pool:
         pool.statuses(workload[0][:2], workload[1][:2])  # start the workers
         victim = pool.worker_pids()[0]
         timer = threading.Timer(0.5, os.kill, (victim, sig))
@@ -74,7 +74,7 @@ def test_second_failure_names_task_and_action(sim_venv, cache_dir, workload):
                     pass
             time.sleep(0.05)
 
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=1, venv=sim_venv) as pool:
         pool.statuses(workload[0][:1], workload[1][:1])
         killer = threading.Thread(target=keep_killing, args=(pool,), daemon=True)
         killer.start()
@@ -92,7 +92,7 @@ def test_second_failure_names_task_and_action(sim_venv, cache_dir, workload):
 
 def test_hung_worker_times_out_and_is_replaced(sim_venv, cache_dir, workload, truth):
     # The replacement must load phyre's task dump (~3 s) within the timeout too.
-    with SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir, timeout_s=8) as pool:
+    with SimulatorPool(num_workers=1, venv=sim_venv, timeout_s=8) as pool:
         pool.statuses(workload[0][:1], workload[1][:1])
         (hung,) = pool.worker_pids()
         os.kill(hung, signal.SIGSTOP)
@@ -105,7 +105,7 @@ def test_hung_worker_times_out_and_is_replaced(sim_venv, cache_dir, workload, tr
 
 
 def test_close_leaves_no_child_processes(sim_venv, cache_dir, workload):
-    with SimulatorPool(num_workers=2, venv=sim_venv, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=2, venv=sim_venv) as pool:
         pool.statuses(workload[0][:4], workload[1][:4])
         pids = pool.worker_pids()
         assert len(pids) == 2 and all(_alive(p) for p in pids)
@@ -118,7 +118,7 @@ _CHILD = textwrap.dedent("""
     import sys
     from pathlib import Path
     from lfid.sim.pool import SimulatorPool
-    pool = SimulatorPool(num_workers=2, venv=Path(sys.argv[1]), cache_dir=Path(sys.argv[2]))
+    pool = SimulatorPool(num_workers=2, venv=Path(sys.argv[1]))
     pool.versions()
     print(" ".join(map(str, pool.worker_pids())), flush=True)
     print(pool._workdir, flush=True)
@@ -143,5 +143,5 @@ def test_no_worker_outlives_its_pool_process(sim_venv, cache_dir, ending):
     child.wait(timeout=30)
     assert _wait_gone(pids) == []
     if ending == "kill":  # its shared-memory folder is swept by the next pool
-        SimulatorPool(num_workers=1, venv=sim_venv, cache_dir=cache_dir).close()
+        SimulatorPool(num_workers=1, venv=sim_venv).close()
     assert not workdir.exists()

@@ -157,7 +157,7 @@ def test_a_build_that_will_not_fit_stops_before_it_starts(pool, cache_dir, tmp_p
                                         r"\(.* bytes\) in .*data/samples/\S+ but only 0.00 GiB "
                                         r"\(100 bytes\) are free"):
         build_dataset(DataConfig(split="train+dev", tasks=tuple(cache_tasks[:2]), num_actions=200),
-                      tmp_path / "data", cache, pool, cache_dir, progress=False)
+                      tmp_path / "data", cache, pool, progress=False)
     assert not list((tmp_path / "data").glob("samples/*/*/meta.json"))  # nothing was built
     with pytest.raises(LfidError, match="The status cache of 1 tasks x 200 actions needs"):
         build_status_cache(cache, cache_tasks[2:3], pool, progress=False)

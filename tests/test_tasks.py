@@ -1,40 +1,55 @@
-"""Folds, their cache, task ids and templates."""
+"""Folds (shipped with the package), task ids and templates."""
 
 from __future__ import annotations
-
-import json
 
 import pytest
 
 from lfid.errors import LfidError
 from lfid.phyre_b import ball_task_ids
-from lfid.tasks import EVAL_SETUPS, all_task_ids, get_fold, group_by_template, template_of
+from lfid.tasks import EVAL_SETUPS, FOLDS, get_fold, group_by_template, template_of
 
 
-@pytest.mark.parametrize("eval_setup", EVAL_SETUPS)
-def test_fold_cache_equals_phyre(pool, phyre_direct, tmp_path, monkeypatch, eval_setup):
-    fold = get_fold(eval_setup, 0, tmp_path, pool)
-    truth = phyre_direct(folds=[[eval_setup, 0]])
-    for split in ("train", "dev", "test"):
-        assert getattr(fold, split) == tuple(truth[f"fold:{eval_setup}:0:{split}"].tolist())
-    assert (len(fold.train), len(fold.dev), len(fold.test)) == (1600, 400, 500)
-    # The packaged task ids (what the pool validates against) are phyre's.
-    assert ball_task_ids() == tuple(sorted(fold.train + fold.dev + fold.test))
-    cached = json.loads((tmp_path / "folds" / f"{eval_setup}-0.json").read_text())
-    assert cached["test"] == list(fold.test)
-    # A second read comes from the JSON file: no simulator is reachable now.
-    monkeypatch.setenv("LFID_SIM_VENV", str(tmp_path / "no-such-venv"))
-    assert get_fold(eval_setup, 0, tmp_path) == fold
+def _pinned_to_phyre(phyre_direct, pairs):
+    truth = phyre_direct(folds=[list(p) for p in pairs])
+    for eval_setup, fold_id in pairs:
+        fold = get_fold(eval_setup, fold_id)
+        for split in ("train", "dev", "test"):
+            assert getattr(fold, split) == tuple(
+                truth[f"fold:{eval_setup}:{fold_id}:{split}"].tolist()), (eval_setup, fold_id, split)
+        assert (len(fold.train), len(fold.dev), len(fold.test)) == (1600, 400, 500)
+        # The packaged task ids (what the pool validates against) are phyre's.
+        assert ball_task_ids() == tuple(sorted(fold.train + fold.dev + fold.test))
 
 
-def test_cross_template_fold0_tests_known_templates(pool, cache_dir):
-    fold = get_fold("ball_cross_template", 0, cache_dir, pool)
+def test_shipped_folds_equal_phyre(phyre_direct, monkeypatch):
+    """Folds 0 and 9 of both setups, read with no simulator reachable."""
+    monkeypatch.setenv("LFID_SIM_VENV", "/no-such-venv")
+    _pinned_to_phyre(phyre_direct, [(s, f) for s in EVAL_SETUPS for f in (0, 9)])
+
+
+@pytest.mark.slow
+def test_all_twenty_shipped_folds_equal_phyre(phyre_direct):
+    _pinned_to_phyre(phyre_direct, [(s, f) for s in EVAL_SETUPS for f in FOLDS])
+
+
+def test_folds_partition_the_tasks_and_differ():
+    tests = set()
+    for eval_setup in EVAL_SETUPS:
+        for fold_id in FOLDS:
+            fold = get_fold(eval_setup, fold_id)
+            assert not set(fold.train) & set(fold.dev) and not set(fold.dev) & set(fold.test)
+            tests.add(fold.test)
+    assert len(tests) == 20, "every fold has its own test split"
+
+
+def test_cross_template_fold0_tests_known_templates():
+    fold = get_fold("ball_cross_template", 0)
     assert sorted(group_by_template(fold.test)) == ["00003", "00004", "00014", "00015", "00019"]
     assert not set(map(template_of, fold.test)) & set(map(template_of, fold.train_and_dev))
 
 
-def test_all_task_ids(pool, cache_dir):
-    ids = all_task_ids(cache_dir, pool)
+def test_all_task_ids():
+    ids = ball_task_ids()
     groups = group_by_template(ids)
     assert len(ids) == 2500 and len(groups) == 25
     assert all(len(g) == 100 for g in groups.values())
@@ -46,6 +61,6 @@ def test_all_task_ids(pool, cache_dir):
     ("ball_within_template", 10, "Fold must be an integer"),
     ("ball_within_template", "0", "Fold must be an integer"),
 ])
-def test_bad_fold_arguments(tmp_path, setup, fold, message):
+def test_bad_fold_arguments(setup, fold, message):
     with pytest.raises(LfidError, match=message):
-        get_fold(setup, fold, tmp_path)
+        get_fold(setup, fold)

@@ -252,7 +252,7 @@ def test_train_then_evaluate_end_to_end(tiny_data, pool, cache_dir, tmp_path, fo
     scorer = ModelScorer(tmp_path / "run")
     assert scorer.needs == "first_frames"
     tasks = tuple(t for t in fold0.test if t.startswith(("00000", "00002")))[:2]
-    results = evaluate(scorer, EvalConfig(candidates=100, tasks=tasks), pool, cache_dir,
+    results = evaluate(scorer, EvalConfig(candidates=100, tasks=tasks), pool,
                        tmp_path / "eval", progress=False)
     assert set(results["tasks"]) == set(tasks)
     # The protocol replayed on the model's own ranking and the real statuses.
@@ -330,7 +330,7 @@ def test_gd_timesformer_trains_and_its_scorer_sees_the_dataset_frames(tiny_data,
     inputs = pool.rollouts(task_ids, data.actions[rows], max_frames=2, resolution=64)
     assert (scorer._colour_frames(inputs) == data.colour_frames(rows)).all()
     tasks = tuple(t for t in fold0.test if t.startswith("00000"))[:1]
-    results = evaluate(scorer, EvalConfig(candidates=60, tasks=tasks), pool, cache_dir,
+    results = evaluate(scorer, EvalConfig(candidates=60, tasks=tasks), pool,
                        tmp_path / "eval", progress=False)
     # Its rollouts are truncated to the 2 frames it reads (no run solves in
     # 61 steps): only validity is revealed, so exactly the valid attempts

@@ -61,15 +61,14 @@ def _open_pool(args: argparse.Namespace, cache_dir: Path):
         from lfid.sim.ray_pool import RaySimulatorPool
 
         address = None if args.ray == "auto" else args.ray
-        return RaySimulatorPool(address=address, num_actors=args.workers, venv=args.sim_venv,
-                                cache_dir=cache_dir)
+        return RaySimulatorPool(address=address, num_actors=args.workers, venv=args.sim_venv)
     from lfid.sim.pool import SimulatorPool
 
-    return SimulatorPool(num_workers=args.workers, venv=args.sim_venv, cache_dir=cache_dir)
+    return SimulatorPool(num_workers=args.workers, venv=args.sim_venv)
 
 
 def cmd_setup(args: argparse.Namespace) -> None:
-    from lfid.sim.environment import setup_sim_env
+    from lfid.sim.setup import setup_sim_env
 
     setup_sim_env(args.venv or default_sim_venv(), force=args.force)
 
@@ -81,7 +80,7 @@ def cmd_showcase(args: argparse.Namespace) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     with _open_pool(args, cache_dir) as pool:
-        fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
+        fold = get_fold(args.eval_setup, args.fold)
         by_template = group_by_template(fold.test)
         tasks = [t for ids in by_template.values() for t in ids[:args.tasks_per_template]]
         actions = standard_actions(args.actions)
@@ -128,15 +127,15 @@ def _add_task_args(parser: argparse.ArgumentParser, default_split: str) -> None:
 
 
 def _select_tasks(args: argparse.Namespace, cache_dir: Path, pool) -> list:
-    from lfid.tasks import all_task_ids, get_fold
+    from lfid.tasks import ball_task_ids, get_fold
 
     if args.task_ids:
         tasks = sorted(set(args.task_ids.split(",")))
         pool.templates(tasks)  # validates the ids
     elif args.split == "all":
-        tasks = list(all_task_ids(cache_dir, pool))
+        tasks = list(ball_task_ids())
     else:
-        tasks = list(get_fold(args.eval_setup, args.fold, cache_dir, pool).split(args.split))
+        tasks = list(get_fold(args.eval_setup, args.fold).split(args.split))
     if args.templates:
         keep = set(args.templates.split(","))
         tasks = [t for t in tasks if t.split(":")[0] in keep]
@@ -195,7 +194,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
         out = args.out or (cache_dir.parent / "datasets" /
                            f"{args.preset}-{config.eval_setup}-{config.fold}-{config.split}"
                            + (f"-{len(tasks)}tasks" if tasks else ""))
-        manifest = build_dataset(config, out, status_cache, pool, cache_dir,
+        manifest = build_dataset(config, out, status_cache, pool,
                                  shard=parse_shard(args.shard), progress=not args.quiet,
                                  samples_root=args.samples or cache_dir.parent / "samples")
     if manifest is None:
@@ -380,7 +379,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         if args.split not in ("train", "dev", "test"):
             raise LfidError(f"lfid evaluate scores one split of a fold: --split train, dev or "
                             f"test, not {args.split!r}.")
-        fold = get_fold(args.eval_setup, args.fold, cache_dir, pool)
+        fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
         # The same selectors as every command; a subset must lie in the split.
         narrowed = args.task_ids or args.templates or args.tasks_per_template
@@ -394,7 +393,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                            f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
                            + (f"-{len(config.tasks)}tasks" if config.tasks else "")
                            + (f"-shard{index}of{count}" if count > 1 else ""))
-        results = evaluate(scorer, config, pool, cache_dir, out, progress=not args.quiet)
+        results = evaluate(scorer, config, pool, out, progress=not args.quiet)
     print(summary_table(results))
     print(f"results: {Path(out) / 'results.json'}")
 

@@ -39,10 +39,10 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from lfid.data.build import pad_rollouts, rollout_clips
-from lfid.data.dataset import PALETTE_FLOAT
 from lfid.errors import LfidError
 from lfid.evaluate import UNKNOWN
+from lfid.sim.clips import pad_rollouts, rollout_clips
+from lfid.sim.frames import PALETTE_FLOAT
 
 KINDS = ("perturb", "blur", "displace")
 FAMILIES = {"perturb": "physical", "blur": "visual", "displace": "visual"}

@@ -30,7 +30,7 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     """Run (or finish) the demo; returns the report's path (None in a dry run)."""
     started = time.perf_counter()
     experiment, scale = load_experiment(DEMO_EXPERIMENT), SCALES[DEMO_SCALE]
-    with SimulatorPool(num_workers=num_workers, cache_dir=cache_dir) as pool:
+    with SimulatorPool(num_workers=num_workers) as pool:
         folder, stages = run_experiment(experiment, scale, Path(home), Path(cache_dir), pool,
                                         log=log, progress=progress, dry_run=dry_run)
     if dry_run:

@@ -25,17 +25,19 @@ import time
 import zlib
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
-from typing import Optional, Protocol, Sequence
+from typing import Callable, Optional, Protocol, Sequence
 
 import numpy as np
 from lfid.progress import progress_bar
 
 from lfid.errors import LfidError
-from lfid.files import write_json_atomic
+from lfid.files import read_json, write_json_atomic
+from lfid.locks import claim
+from lfid.stopping import StopRequest
 from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
 from lfid.overlap import prefetched
-from lfid.sim.pool import SimulatorPool
+from lfid.sim.simulator import Simulator
 from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import check_eval_setup, split_tasks, standard_actions, template_of
 
@@ -226,14 +228,14 @@ def parse_shard(text: Optional[str]) -> tuple:
     return index, count
 
 
-def select_tasks(config: EvalConfig, cache_dir: Path, pool: SimulatorPool) -> list:
+def select_tasks(config: EvalConfig) -> list:
     """The tasks this shard evaluates, sorted."""
-    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks, cache_dir, pool)
+    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks)
     index, count = config.shard
     return tasks[index::count]
 
 
-def fetch_inputs(pool: SimulatorPool, scorer: Scorer, task_ids, actions):
+def fetch_inputs(pool: Simulator, scorer: Scorer, task_ids, actions):
     """What the scorer needs, at its ``resolution`` where it has one (the
     workers downsample), for rollouts at most its ``max_frames`` frames."""
     needs, resolution = scorer.needs, getattr(scorer, "resolution", None)
@@ -275,7 +277,8 @@ def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:
 
 
 def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
-                pool: SimulatorPool, chunk: int = 2048, progress: bool = True) -> tuple:
+                pool: Simulator, chunk: int = 2048, progress: bool = True,
+                stop: Optional[StopRequest] = None) -> tuple:
     """({task: int (K,) candidate order}, {task: int8 (K,) statuses revealed
     by scoring, UNKNOWN elsewhere}).
 
@@ -283,7 +286,7 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
     pairs that run across task boundaries (whole pool calls and model
     batches however small K is), and the simulator pool renders or rolls out
     the next chunk in a background thread while the scorer scores the
-    current one."""
+    current one. stop: a Ctrl-C is honoured between chunks."""
     k = len(candidates)
     total = len(tasks) * k
     scores = np.empty(total)
@@ -304,6 +307,8 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
                       disable=not progress) as bar:
         for pairs, task_ids, indices, inputs in prefetched(
                 lambda s=s: load(s) for s in range(0, total, chunk)):
+            if stop is not None:
+                stop.check()
             chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
             if chunk_scores.shape != (len(pairs),):
                 raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
@@ -337,11 +342,13 @@ class _TaskState:
             self.done = True
 
 
-def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: SimulatorPool,
-                  lookahead: int, on_finished, progress: bool = True) -> None:
+def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: Simulator,
+                  lookahead: int, on_finished, progress: bool = True,
+                  stop: Optional[StopRequest] = None) -> None:
     """Walk each task's order, simulating (in rounds across tasks) only the
     candidates whose status scoring did not reveal, and call
-    ``on_finished(task_id, TaskRecord, simulations)`` as each task ends."""
+    ``on_finished(task_id, TaskRecord, simulations)`` as each task ends.
+    stop: a Ctrl-C is honoured between rounds."""
     states = {t: _TaskState(order, revealed[t]) for t, order in orders.items()}
     # One candidate per task per round while many tasks are open; more when
     # few are, so that a round still gives every worker a chunk.
@@ -361,6 +368,8 @@ def attempt_tasks(orders: dict, revealed: dict, candidates: np.ndarray, pool: Si
             active = [t for t, s in states.items() if not s.done]
             if not active:
                 return
+            if stop is not None:
+                stop.check()
             per_task = int(min(lookahead, max(1, -(-target // len(active)))))
             pair_tasks, pair_indices, owners = [], [], []
             for task_id in active:
@@ -419,11 +428,33 @@ def _read_progress(path: Path, fingerprint: str) -> dict:
     return done
 
 
-def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir: Path,
-             out_dir: Path, progress: bool = True) -> dict:
-    """Run the protocol for this shard's tasks; write and return results.json's content."""
-    started = time.perf_counter()
+def _finished(out_dir: Path, config: EvalConfig, scorer: Scorer) -> Optional[dict]:
+    """The results.json of this very evaluation in ``out_dir``, if it is there."""
+    results = read_json(out_dir / RESULTS_NAME)
+    if results is None or results.get("config") != json.loads(json.dumps(asdict(config))) \
+            or results.get("scorer") != json.loads(json.dumps(scorer.describe())):
+        return None
+    return results
+
+
+def evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path,
+             progress: bool = True, log: Callable[[str], None] = print) -> dict:
+    """Run the protocol for this shard's tasks; write and return results.json's content.
+
+    The output folder is claimed first (``lfid.locks``): a second evaluation
+    into it waits (saying so through ``log``) and then returns the results
+    the first wrote; one whose holder died resumes from its progress file."""
     out_dir = Path(out_dir)
+    with claim(out_dir, f"the evaluation {out_dir.name}",
+               lambda: _finished(out_dir, config, scorer) is not None, log) as mine:
+        if not mine:
+            return _finished(out_dir, config, scorer)
+        return _evaluate(scorer, config, pool, out_dir, progress)
+
+
+def _evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path,
+              progress: bool) -> dict:
+    started = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     fingerprint = config.fingerprint(scorer)
     progress_path = out_dir / PROGRESS_NAME
@@ -431,12 +462,13 @@ def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir:
     if not progress_path.exists():
         progress_path.write_text(json.dumps({"fingerprint": fingerprint}) + "\n")
 
-    tasks = select_tasks(config, cache_dir, pool)
+    tasks = select_tasks(config)
     candidates = standard_actions(config.candidates)
     todo = [t for t in tasks if t not in done]
-    orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress)
+    with StopRequest() as stop, open(progress_path, "a") as log:
+        orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress,
+                                       stop=stop)
 
-    with open(progress_path, "a") as log:
         def finished(task_id, record, simulations):
             row = {"task": task_id, **record.to_json(), "simulations": simulations}
             done[task_id] = row
@@ -444,7 +476,7 @@ def evaluate(scorer: Scorer, config: EvalConfig, pool: SimulatorPool, cache_dir:
             log.flush()
 
         attempt_tasks(orders, revealed, candidates, pool, config.lookahead, finished,
-                      progress=progress)
+                      progress=progress, stop=stop)
 
     results = build_results(config, scorer.describe(), {t: done[t] for t in tasks},
                             seconds=time.perf_counter() - started, needs=scorer.needs)

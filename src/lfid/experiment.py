@@ -23,14 +23,15 @@ from __future__ import annotations
 import hashlib
 import json
 import time
+from contextlib import contextmanager
 
 import numpy as np
 from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 from typing import Callable, Optional
 
-from lfid.data.build import (build_dataset, choose_actions, preset as data_preset, sampling_key,
-                             task_folder)
+from lfid.data.build import build_dataset, choose_actions, preset as data_preset, sampling_key
+from lfid.data.layout import task_folder
 from lfid.data.codec import PLANNING_RATIO
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.errors import LfidError
@@ -38,7 +39,9 @@ from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, RESULTS_NAME, Eva
                            RandomScorer, ShuffledRandomScorer, evaluate)
 from lfid.metrics import MAX_ATTEMPTS
 from lfid.files import read_json, write_json_atomic
+from lfid.locks import claim
 from lfid.report.published import PUBLISHED
+from lfid.sim.simulator import Simulator
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, group_by_template,
                         template_of)
 from lfid.train import TRAIN_PRESETS, TrainConfig, preset_config, train
@@ -442,7 +445,7 @@ class Context:
     home: Path          # store/ and experiments/ live here
     cache_dir: Path     # folds and task lists
     status_root: Path   # status caches (one per number of actions)
-    pool: object        # a started SimulatorPool
+    pool: Simulator     # a started simulator backend (local or Ray)
     log: Callable = print
     progress: bool = True
     dry_run: bool = False   # plan only: list the stages that would run
@@ -506,18 +509,22 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
     folder = ctx.store / "data" / f"{SHORT[eval_setup]}{fold}-{label}-{_digest(config.to_json())}"
     if (folder / "manifest.json").exists():
         return folder
-    selected = tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(split)
+    selected = tasks or get_fold(eval_setup, fold).split(split)
     exists = (ctx.status_root / f"actions-{config.num_actions}" / "manifest.json").exists()
     cache = (StatusCache(ctx.status_root, config.num_actions, create=True,
                          phyre_version=ctx.pool.versions()["phyre"])
              if exists or not ctx.dry_run else None)  # a dry run creates nothing
     missing = cache.missing(selected) if cache is not None else list(selected)
-    if missing and ctx.will("build the status cache", f"{len(missing)} {split} tasks x "
-                            f"{config.num_actions} actions ({len(missing) * config.num_actions:,} "
-                            f"simulations unless a larger cache or phyre's own holds them)",
-                            Cost(simulations=len(missing) * config.num_actions,
-                                 bytes=len(missing) * (config.num_actions + 128))):
-        build_status_cache(cache, selected, ctx.pool, progress=ctx.progress)
+    cache_folder = ctx.status_root / f"actions-{config.num_actions}"
+    with _stage(ctx, "build the status cache", cache_folder,
+                lambda: cache is not None and not cache.missing(selected),
+                Cost(simulations=len(missing) * config.num_actions,
+                     bytes=len(missing) * (config.num_actions + 128)),
+                name=f"{len(missing)} {split} tasks x {config.num_actions} actions "
+                     f"({len(missing) * config.num_actions:,} simulations unless a larger cache "
+                     f"or phyre's own holds them)") as mine:
+        if mine:
+            build_status_cache(cache, selected, ctx.pool, progress=ctx.progress, log=ctx.log)
     if ctx.dry_run:
         # Tasks that are in the sample store (or planned already) cost
         # nothing; the rest exactly where the statuses are cached, else at
@@ -537,9 +544,10 @@ def _data(ctx: Context, cell: Cell, eval_setup: str, fold: int, split: str,
                     bytes=samples * config.frames * config.resolution ** 2 // PLANNING_RATIO)
     else:
         cost = None
-    if ctx.will("build data", folder.name, cost):
-        build_dataset(config, folder, cache, ctx.pool, ctx.cache_dir, progress=ctx.progress,
-                      samples_root=ctx.store / "samples")
+    with _stage(ctx, "build data", folder, (folder / "manifest.json").exists, cost) as mine:
+        if mine:
+            build_dataset(config, folder, cache, ctx.pool, progress=ctx.progress,
+                          samples_root=ctx.store / "samples", log=ctx.log)
     return folder
 
 
@@ -574,12 +582,29 @@ def _trained(folder: Path) -> bool:
     return summary is not None and not summary["interrupted"]
 
 
+@contextmanager
+def _stage(ctx: Context, stage: str, output: Path, done: Callable[[], bool],
+           cost: Optional[Cost] = None, name: Optional[str] = None):
+    """Claim one stage's output (``lfid.locks``) for the ``with`` block:
+    yields True where this driver runs the stage now, False where it is
+    done (found so, or finished by another driver that this one waited
+    for) or where a dry run only lists it."""
+    name = name or output.name
+    if done():
+        yield False
+    elif ctx.dry_run:
+        ctx.will(stage, name, cost)
+        yield False
+    else:
+        with claim(output, f"{stage} {name}", done, ctx.log) as mine:
+            yield mine and ctx.will(stage, name, cost)
+
+
 def _run(ctx: Context, cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> Path:
     folder = _run_folder(ctx, cell, config, eval_setup, fold)
-    if _trained(folder) or not ctx.will("train", folder.name):
-        return folder
-    if train(config, folder, progress=ctx.progress)["interrupted"]:
-        raise KeyboardInterrupt  # the checkpoint is saved; a rerun resumes it
+    with _stage(ctx, "train", folder, lambda: _trained(folder)) as mine:
+        if mine and train(config, folder, progress=ctx.progress, log=ctx.log)["interrupted"]:
+            raise KeyboardInterrupt  # the checkpoint is saved; a rerun resumes it
     return folder
 
 
@@ -590,12 +615,15 @@ def _evaluate(ctx: Context, cell: Cell, scorer, eval_setup: str, fold: int,
     # Named by what is scored, not by the cell, so experiments share evaluations.
     kind = scorer.name.split(":")[0]
     folder = ctx.store / "eval" / f"{kind}-{SHORT[eval_setup]}{fold}-{config.fingerprint(scorer)}"
+    done = lambda: (folder / RESULTS_NAME).exists()  # noqa: E731
+    cost = _evaluation_cost(ctx, scorer.needs, eval_setup, fold, tasks) if ctx.dry_run else None
+    with _stage(ctx, "evaluate", folder, done, cost) as mine:
+        if mine:
+            evaluate(scorer, config, ctx.pool, folder, progress=ctx.progress,
+                     log=ctx.log)
     results = read_json(folder / RESULTS_NAME)
-    if results is None:
-        if not ctx.will("evaluate", folder.name, _evaluation_cost(ctx, scorer.needs, eval_setup,
-                                                                 fold, tasks)):
-            return {"folder": str(folder)}
-        results = evaluate(scorer, config, ctx.pool, ctx.cache_dir, folder, progress=ctx.progress)
+    if results is None:  # a dry run
+        return {"folder": str(folder)}
     return {"folder": str(folder), **{k: results[k] for k in (
         "auccess", "num_tasks", "solved", "candidates", "simulations_per_task", "seconds",
         "per_template")}}
@@ -605,7 +633,7 @@ def _evaluation_cost(ctx: Context, needs: str, eval_setup: str, fold: int,
                      tasks: Optional[tuple]) -> Cost:
     """At most 100 simulated attempts per task, plus what scoring needs: a
     first-frame render or a full rollout of every candidate."""
-    count = len(tasks or get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool).split(ctx.test_split))
+    count = len(tasks or get_fold(eval_setup, fold).split(ctx.test_split))
     scored = count * ctx.scale.candidates
     if needs == NEEDS_ROLLOUTS:
         # A rollout per candidate, counted as a full simulation (an upper
@@ -621,13 +649,13 @@ def _heatmaps(ctx: Context, scorer, test_tasks: tuple, eval_setup: str) -> Optio
     from lfid.report.heatmap import task_map, write_heatmaps
 
     out = scorer.run / "heatmaps.png"
-    if not out.exists():
-        if scorer.needs != NEEDS_FIRST_FRAMES:
-            return None
-        # One test task from each of four templates spread over the 25.
-        by_template = group_by_template(test_tasks)
-        picks = [ids[0] for ids in list(by_template.values())[::max(1, len(by_template) // 4)]][:4]
-        if ctx.will("draw heat maps", ", ".join(picks)):
+    if scorer.needs != NEEDS_FIRST_FRAMES and not out.exists():
+        return None
+    # One test task from each of four templates spread over the 25.
+    by_template = group_by_template(test_tasks)
+    picks = [ids[0] for ids in list(by_template.values())[::max(1, len(by_template) // 4)]][:4]
+    with _stage(ctx, "draw heat maps", out, out.exists, name=", ".join(picks)) as mine:
+        if mine:
             write_heatmaps([task_map(t, ctx.pool, scorer) for t in picks], out,
                            title=f"{SHORT[eval_setup]} test tasks: solving actions (left) beside "
                                  f"the model's P(success) (right)")
@@ -710,14 +738,14 @@ def run_cell(ctx: Context, cell: Cell, eval_setup: str, fold: int, train_tasks: 
         record["eval"] = _evaluate(ctx, cell, scorer, eval_setup, fold, test_tasks)
         if cell.heatmaps:
             record["heatmaps"] = _heatmaps(ctx, scorer, test_tasks or get_fold(
-                eval_setup, fold, ctx.cache_dir, ctx.pool).split(ctx.test_split), eval_setup)
+                eval_setup, fold).split(ctx.test_split), eval_setup)
     return record
 
 
 def fold_tasks(ctx: Context, eval_setup: str, fold: int) -> tuple:
     """(train + dev tasks, test tasks) of a setup and fold at the context's
     scale (each None where the scale takes the whole split)."""
-    split = get_fold(eval_setup, fold, ctx.cache_dir, ctx.pool)
+    split = get_fold(eval_setup, fold)
     scale = ctx.scale
     return (spread_over_templates(split.split(ctx.train_split), scale.train_tasks, scale.templates),
             spread_over_templates(split.split(ctx.test_split), scale.test_tasks, scale.templates))
@@ -764,7 +792,7 @@ def train_on_ray(ctx: Context, experiment: Experiment, setups: tuple, folds: tup
                     if not _trained(folder) and ctx.will("train on Ray", folder.name):
                         futures.append(job.remote(asdict(config), str(folder), max(1, gpus)))
                         trained.append(folder)
-        if futures and hasattr(ctx.pool, "release"):
+        if futures:
             ctx.pool.release()  # the simulator actors' CPUs go to the training tasks
         for summary in ray.get(futures):
             if summary["interrupted"]:
@@ -878,8 +906,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                 done[cell.id] = record
                 if not dry_run:
                     records[(cell.id, eval_setup, fold)] = record
-                    write_json_atomic(path, _record(experiment, scale, records, home, holdout),
-                                      indent=1)
+                    _write_record(path, experiment, scale, records, home, holdout, log)
     if dry_run and ctx.costs:
         for line in plan_lines(ctx.costs, measure_rates(pool)):
             log(line)
@@ -887,6 +914,19 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     log(f"{experiment.name}: {len(ctx.stages_run)} stages {verb}, the rest reused, "
         f"{time.perf_counter() - started:.0f} s")
     return folder, ctx.stages_run
+
+
+def _write_record(path: Path, experiment: Experiment, scale: Scale, records: dict, home: Path,
+                  holdout: str, log: Callable) -> None:
+    """Rewrite the experiment's record with ``records`` merged into what is
+    stored, under the record's lock: another driver of the same experiment
+    may have written cells since this one read it."""
+    with claim(path, f"the record {path.parent.name}", lambda: False, log):
+        stored = read_json(path) or {}
+        merged = {(r["cell"], r["eval_setup"], r["fold"]): r for r in stored.get("records", [])}
+        merged.update(records)
+        records.update(merged)
+        write_json_atomic(path, _record(experiment, scale, merged, home, holdout), indent=1)
 
 
 def _record(experiment: Experiment, scale: Scale, records: dict, home: Path,

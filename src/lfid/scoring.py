@@ -14,7 +14,7 @@ from pathlib import Path
 import numpy as np
 import torch
 
-from lfid.data.build import pad_rollouts
+from lfid.sim.clips import pad_rollouts
 from lfid.data.dataset import frames_to_tensor
 from lfid.sim.frames import downsample
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS

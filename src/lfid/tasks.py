@@ -1,29 +1,31 @@
 """PHYRE-B tasks, eval setups, folds and the standard action list.
 
-``phyre.get_fold`` reloads the whole task dump (8-19 s a call), so folds are
-computed once through the simulator pool and cached as JSON, one file per
-(setup, fold). The standard action list is computed here without phyre, from
-the same random stream phyre's 100k cache uses; a test pins it to phyre's own.
+The 20 folds of the ball tier (10 within-template, 10 cross-template) ship
+with the package (``ball_folds.json``: each fold's dev and test ids, train
+being every other ball task), because ``phyre.get_fold`` reloads the whole
+task dump (8-19 s a call) and needs the simulator. ``tests/test_tasks.py``
+pins them to phyre's own. The standard action list is computed here without
+phyre, from the same random stream phyre's 100k cache uses; a test pins it
+to phyre's own.
 """
 
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
+from functools import lru_cache
 from pathlib import Path
-from typing import TYPE_CHECKING, Iterable, Optional
+from typing import Iterable, Optional
 
 import numpy as np
 
 from lfid.errors import LfidError
-from lfid.files import read_json, write_json_atomic
 # The constants and functions that need no simulator live below this module
 # and the simulator pool (which validates task ids against them).
 from lfid.phyre_b import (MAX_RADIUS, MIN_RADIUS, SCENE_SIZE, STANDARD_ACTION_SEED,  # noqa: F401
                           ball_task_ids, standard_actions, template_of)
 
-if TYPE_CHECKING:
-    from lfid.sim.pool import SimulatorPool
-
+FOLDS_FILE = Path(__file__).with_name("ball_folds.json")
 EVAL_SETUPS = ("ball_within_template", "ball_cross_template")
 FOLDS = tuple(range(10))
 
@@ -76,35 +78,26 @@ def check_eval_setup(eval_setup: str, fold: int) -> None:
         raise LfidError(f"Fold must be an integer from {FOLDS[0]} to {FOLDS[-1]}, got {fold!r}.")
 
 
-def _with_pool(pool: Optional["SimulatorPool"], cache_dir: Path, work):
-    if pool is not None:
-        return work(pool)
-    from lfid.sim.pool import SimulatorPool
-
-    with SimulatorPool(num_workers=1, cache_dir=cache_dir) as own_pool:
-        return work(own_pool)
+@lru_cache(maxsize=1)
+def _shipped_folds() -> dict:
+    return json.loads(FOLDS_FILE.read_text())
 
 
-def get_fold(eval_setup: str, fold: int, cache_dir: Path,
-             pool: Optional["SimulatorPool"] = None) -> Fold:
+def get_fold(eval_setup: str, fold: int) -> Fold:
     """The (train, dev, test) task ids of ``phyre.get_fold(eval_setup, fold)``,
-    cached in ``cache_dir/folds``. ``pool`` computes a missing one (a
-    one-worker pool is started where none is given)."""
+    from the lists shipped with the package (no simulator needed)."""
     check_eval_setup(eval_setup, fold)
-    path = Path(cache_dir) / "folds" / f"{eval_setup}-{int(fold)}.json"
-    cached = read_json(path)
-    if cached is None:
-        splits = _with_pool(pool, cache_dir, lambda p: p.phyre_fold(eval_setup, int(fold)))
-        cached = {"eval_setup": eval_setup, "fold": int(fold), **splits}
-        write_json_atomic(path, cached)
-    return Fold(eval_setup, int(fold), tuple(cached["train"]), tuple(cached["dev"]),
-                tuple(cached["test"]))
+    row = _shipped_folds()[eval_setup][int(fold)]
+    dev, test = tuple(row["dev"].split()), tuple(row["test"].split())
+    held = set(dev) | set(test)
+    train = tuple(t for t in ball_task_ids() if t not in held)
+    return Fold(eval_setup, int(fold), train, dev, test)
 
 
-def split_tasks(eval_setup: str, fold: int, split: str, subset: Optional[Iterable[str]],
-                cache_dir: Path, pool: Optional["SimulatorPool"] = None) -> list:
+def split_tasks(eval_setup: str, fold: int, split: str,
+                subset: Optional[Iterable[str]] = None) -> list:
     """Sorted task ids of a fold's split, or of ``subset``, which must lie in it."""
-    ids = get_fold(eval_setup, fold, cache_dir, pool).split(split)
+    ids = get_fold(eval_setup, fold).split(split)
     if subset is None:
         return sorted(ids)
     outside = sorted(set(subset) - set(ids))
@@ -112,12 +105,3 @@ def split_tasks(eval_setup: str, fold: int, split: str, subset: Optional[Iterabl
         raise LfidError(f"Task {outside[0]!r} is not in the {split} split of {eval_setup} fold "
                         f"{fold}; pick tasks from that split.")
     return sorted(set(subset))
-
-
-def all_task_ids(cache_dir: Optional[Path] = None, pool: Optional["SimulatorPool"] = None) -> tuple:
-    """All 2500 PHYRE-B task ids (25 templates x 100), sorted: every fold
-    splits exactly these (``lfid.phyre_b.ball_task_ids``; a test pins them to
-    phyre's folds). The arguments are accepted for older callers and unused."""
-    return ball_task_ids()
-
-

@@ -33,12 +33,11 @@ import json
 import math
 import os
 import random
-import signal
 import time
 from contextlib import nullcontext
 from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
-from typing import Optional
+from typing import Callable, Optional
 
 import numpy as np
 import torch
@@ -52,6 +51,8 @@ from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.data.loader import device_batches
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
+from lfid.locks import claim
+from lfid.stopping import StopRequest
 from lfid.models import build_model, rebuild
 from lfid.version import code_version
 
@@ -363,32 +364,47 @@ def evaluate_split(objective: TrainingObjective, data: PhyreSamples, dist_info: 
     return {**{k: v / max(total, 1) for k, v in zip(keys, values)}, "samples": int(total)}
 
 
-class _StopRequest:
-    """Turns SIGINT/SIGTERM into a flag checked at step boundaries."""
+def finished_summary(out_dir: Path, config: TrainConfig) -> Optional[dict]:
+    """The summary of this very run, trained to its end, in ``out_dir``
+    (None where it is missing, interrupted, or of another config)."""
+    summary = read_json(Path(out_dir) / "summary.json")
+    stored = read_json(Path(out_dir) / "config.json")
+    if summary is None or summary["interrupted"] or \
+            stored != json.loads(json.dumps(asdict(config))):
+        return None
+    return summary
 
-    def __init__(self):
-        self.requested = False
-        self._previous = {}
 
-    def __enter__(self):
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            try:
-                self._previous[sig] = signal.signal(sig, self._handle)
-            except ValueError:  # not the main thread: no handlers
-                pass
-        return self
-
-    def _handle(self, signum, frame):
-        self.requested = True
-
-    def __exit__(self, *exc):
-        for sig, handler in self._previous.items():
-            signal.signal(sig, handler)
+def _drop_rows_after(path: Path, step: int) -> None:
+    """Keep the metric rows up to the checkpoint a run resumes from: a run
+    killed after its last checkpoint logged steps it now trains again, and
+    each step stays logged once."""
+    if not path.exists():
+        return
+    kept = []
+    for line in path.read_text().splitlines():
+        try:
+            row = json.loads(line)
+        except ValueError:
+            break  # a cut last line
+        if row.get("step", 0) > step:
+            break
+        kept.append(line)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(f"{line}\n" for line in kept))
+    os.replace(tmp, path)
 
 
 def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bool = True,
-          stop_after_steps: Optional[int] = None, loader_workers: int = 0) -> dict:
+          stop_after_steps: Optional[int] = None, loader_workers: int = 0,
+          log: Callable[[str], None] = print) -> dict:
     """Train; returns the summary (also written to summary.json).
+
+    One process (no torchrun) claims the run folder first (``lfid.locks``):
+    a second driver training the same run waits, saying so through ``log``,
+    and then returns the finished run's summary; one whose holder died
+    resumes from its checkpoint. Under torchrun the launcher holds the claim
+    (``lfid.train_job``).
 
     resume: "auto" (continue from the run's checkpoint if there is one) or
         "never" (refuse a folder that already holds a checkpoint).
@@ -399,6 +415,17 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
         the batches are the same however many there are.
     """
     out_dir = Path(out_dir)
+    if int(os.environ.get("WORLD_SIZE", "1")) > 1:
+        return _train(config, out_dir, resume, progress, stop_after_steps, loader_workers)
+    with claim(out_dir, f"the training of {out_dir.name}",
+               lambda: finished_summary(out_dir, config) is not None, log) as mine:
+        if not mine and resume != "never":  # "never" refuses the finished run below
+            return finished_summary(out_dir, config)
+        return _train(config, out_dir, resume, progress, stop_after_steps, loader_workers)
+
+
+def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
+           stop_after_steps: Optional[int], loader_workers: int) -> dict:
     device = pick_device()
     dist_info = _init_distributed(device)
     last = out_dir / "checkpoints" / CHECKPOINT
@@ -478,6 +505,8 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
                             "pip install 'lfid[tensorboard]' (or pip install tensorboard).") from None
 
         writer = SummaryWriter(str(out_dir / "tensorboard"))
+    if dist_info.main and step:
+        _drop_rows_after(out_dir / "metrics.jsonl", step)
     metrics = open(out_dir / "metrics.jsonl", "a") if dist_info.main else None
 
     def log(row: dict) -> None:
@@ -499,7 +528,7 @@ def train(config: TrainConfig, out_dir: Path, resume: str = "auto", progress: bo
     objective.train()
     bar = progress_bar(total=total_steps, initial=step, desc=f"train {config.model}", unit="step",
                disable=not (progress and dist_info.main))
-    with _StopRequest() as stop:
+    with StopRequest() as stop:
         while step < total_steps:
             epoch, skip = divmod(step, steps_per_epoch)
             train_data.set_epoch(epoch)

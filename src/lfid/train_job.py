@@ -9,30 +9,65 @@ from __future__ import annotations
 
 import json
 import os
+import signal
 import subprocess
 import sys
 from pathlib import Path
+from typing import Optional
 
 from lfid.errors import LfidError
 
 
 def train_job(config: dict, run_dir: str, processes: int = 1) -> dict:
     """Train ``config`` (TrainConfig fields) into ``run_dir``; returns the
-    summary. processes > 1: DDP over that many local processes (torchrun)."""
-    from lfid.train import TrainConfig, train
+    summary. processes > 1: DDP over that many local processes (torchrun),
+    which this job claims the run folder for (``lfid.locks``) and starts in
+    a session of its own, so that nothing of it outlives the job."""
+    from lfid.locks import claim
+    from lfid.train import TrainConfig, finished_summary, train
 
     if processes <= 1:
         return train(TrainConfig(**config), Path(run_dir), progress=False)
     run = Path(run_dir)
-    run.mkdir(parents=True, exist_ok=True)
-    request = run / "job-config.json"
-    request.write_text(json.dumps(config))
-    command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
-               "--nproc_per_node", str(processes), "-m", "lfid.train_job", str(request), str(run)]
-    done = subprocess.run(command, capture_output=True, text=True, env=dict(os.environ))
-    if done.returncode != 0:
-        raise LfidError(f"DDP training of {run} failed: {done.stderr.strip()[-500:]}")
-    return json.loads((run / "summary.json").read_text())
+    wanted = TrainConfig(**config)
+    with claim(run, f"the training of {run.name}",
+               lambda: finished_summary(run, wanted) is not None) as mine:
+        if not mine:
+            return finished_summary(run, wanted)
+        run.mkdir(parents=True, exist_ok=True)
+        request = run / "job-config.json"
+        request.write_text(json.dumps(config))
+        command = [sys.executable, "-m", "torch.distributed.run", "--standalone",
+                   "--nproc_per_node", str(processes), "-m", "lfid.train_job", str(request),
+                   str(run)]
+        done = run_process_group(command)
+        if done.returncode != 0:
+            raise LfidError(f"DDP training of {run} failed: {done.stderr.strip()[-500:]}")
+        return json.loads((run / "summary.json").read_text())
+
+
+def run_process_group(command: list, timeout: Optional[float] = None) -> subprocess.CompletedProcess:
+    """Run ``command`` in a new session and wait for it; whatever ends the
+    wait (a timeout, Ctrl-C, the job cancelled) ends its whole process group,
+    torchrun's ranks included, not torchrun alone."""
+    process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                               text=True, env=dict(os.environ), start_new_session=True)
+    try:
+        out, err = process.communicate(timeout=timeout)
+    except BaseException:
+        kill_process_group(process)
+        raise
+    return subprocess.CompletedProcess(command, process.returncode, out, err)
+
+
+def kill_process_group(process: subprocess.Popen) -> None:
+    """SIGKILL the process group ``process`` leads (started with
+    ``start_new_session``) and reap the leader."""
+    try:
+        os.killpg(process.pid, signal.SIGKILL)
+    except ProcessLookupError:
+        pass
+    process.wait()
 
 
 def main() -> None:

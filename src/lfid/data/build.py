@@ -13,27 +13,15 @@ degradation), not on the eval setup, fold or split that lists it. So each
 task is built once into the sample store, and a dataset is a list of tasks
 over it: a second setup, fold or experiment reuses every task already built.
 
-Layout::
-
-    <samples>/<sampling key>/       one per sampling config (``sampling_key``)
-        config.json                 the sampling config
-        00000-001/                  one folder per task, renamed into place when complete
-            reference.bin           the codec's reference frame, uint8 (R, R), compressed
-            frames.bin              each sample's frames, compressed on its own
-            offsets.npy             int64 (S + 1,): sample i is frames.bin[o[i]:o[i + 1]]
-            labels.npy              uint8 (S,), 1 = solved
-            actions.npy             float32 (S, 3)
-            action_index.npy        int32 (S,), index in the standard action list
-            meta.json               counts, bytes and the sha256 of every file above
-
-    <dataset>/                      what ``build_dataset`` is pointed at
-        config.json                 the DataConfig it was built with
-        manifest.json               written last: the store, tasks, counts, each task's meta hash
+The layout is in ``lfid.data.layout``.
 
 A build that is interrupted leaves only complete tasks; run again, it builds
-the missing ones. ``shard=(i, N)`` builds every N-th task from i, so N
-processes (or machines on one file system) build side by side; whichever
-finishes last (or a later plain run) writes the manifest.
+the missing ones. Builders claim each task with a lock (``<sampling key>/.locks``,
+``lfid.locks``), so several of them on one store, of one dataset or of
+datasets that share tasks, build each task once and never touch a temporary
+folder that a live builder owns. ``shard=(i, N)`` builds every N-th task from
+i, so N processes (or machines on one file system) build side by side;
+whichever finishes last (or a later plain run) writes the manifest.
 """
 
 from __future__ import annotations
@@ -46,7 +34,7 @@ import time
 import zlib
 from dataclasses import asdict, dataclass, replace
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional
 
 import numpy as np
 from lfid.progress import progress_bar
@@ -54,14 +42,14 @@ from lfid.progress import progress_bar
 from lfid.data.cache import StatusCache
 from lfid.errors import LfidError
 from lfid.files import check_free_space, read_json, sha256_file, write_json_atomic
-from lfid.sim.pool import SimulatorPool
+from lfid.locks import claim, claim_each
+from lfid.data.layout import FORMAT, TASK_FILES, task_folder
+from lfid.sim.clips import rollout_clips
+from lfid.sim.simulator import Simulator
 from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import check_eval_setup, group_by_template, split_tasks
 from lfid.version import code_version
 
-FORMAT = 2
-TASK_FILES = ("reference.bin", "frames.bin", "offsets.npy", "labels.npy", "actions.npy",
-              "action_index.npy")
 # What a task's samples depend on; eval setup, fold, split and the task
 # selection only choose which tasks a dataset lists.
 SAMPLING_FIELDS = ("num_actions", "positives", "negatives", "resolution", "frames", "seed",
@@ -176,38 +164,6 @@ def choose_actions(statuses: np.ndarray, config: DataConfig, task_id: str) -> np
     return np.sort(np.concatenate(chosen)).astype(np.int64)
 
 
-def pad_rollout(frames: np.ndarray, length: int) -> np.ndarray:
-    """(T, H, W) -> (length, H, W): the first ``length`` frames, the last one
-    repeated where the rollout is shorter (a solved run stops early)."""
-    if len(frames) == 0:
-        raise ValueError("a valid action has at least one frame")
-    if len(frames) >= length:
-        return frames[:length]
-    return np.concatenate([frames, np.repeat(frames[-1:], length - len(frames), axis=0)])
-
-
-def pad_rollouts(rollouts: list, length: int, size: int) -> np.ndarray:
-    """N rollouts (T_i, R, R) -> uint8 (N, length, R, R), each padded by
-    ``pad_rollout``; all zeros where a rollout is empty (an invalid action)."""
-    empty = np.zeros((length, size, size), np.uint8)
-    if not rollouts:
-        return np.zeros((0, length, size, size), np.uint8)
-    return np.stack([pad_rollout(f, length) if len(f) else empty for f in rollouts])
-
-
-def rollout_clips(pool: SimulatorPool, task_ids: Sequence[str], actions: np.ndarray,
-                  num_frames: int, resolution: int, truncate: bool = False) -> tuple:
-    """(uint8 (N, T, R, R) clips at 1 s intervals padded with their last
-    frame, int8 (N,) statuses) of (task, action) pairs: what the datasets
-    store and the GD scorers read. The workers downsample (in parallel, and
-    1/16 of the bytes travel at 64 px). truncate: simulate only the steps
-    the clip needs; statuses are then 2 (not known) where a run had not
-    solved by its last frame (``SimulatorPool.rollouts``)."""
-    rollouts = pool.rollouts(list(task_ids), actions, stride=60, max_frames=num_frames,
-                             resolution=resolution, truncate=truncate)
-    return pad_rollouts(rollouts.frames, num_frames, resolution), rollouts.statuses
-
-
 def sampling_config(config: DataConfig) -> dict:
     """The part of the config a task's samples depend on (JSON-able)."""
     data = config.to_json()
@@ -223,15 +179,16 @@ def sampling_key(config: DataConfig) -> str:
             f"-r{config.resolution}-f{config.frames}-s{config.seed}-{digest}")
 
 
-def task_folder(store: Path, task_id: str) -> Path:
-    return Path(store) / task_id.replace(":", "-")
-
-
 def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
-                  pool: SimulatorPool, cache_dir: Path, shard: tuple = (0, 1),
-                  progress: bool = True, samples_root: Optional[Path] = None) -> Optional[dict]:
+                  pool: Simulator, shard: tuple = (0, 1),
+                  progress: bool = True, samples_root: Optional[Path] = None,
+                  log: Callable[[str], None] = print) -> Optional[dict]:
     """Build this process's missing tasks into the sample store; returns the
     manifest once every task of the dataset is there.
+
+    Several builders may share one store at once (``lfid.locks``): each task
+    is built by one of them, the others wait for it or find it done.
+    log: where a line saying what this builder waits for goes.
 
     samples_root: the sample store (experiments share ``<store>/samples``);
         default ``out_dir/samples``, a dataset that holds its own samples.
@@ -239,7 +196,7 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
     if status_cache.num_actions != config.num_actions:
         raise LfidError(f"The status cache holds {status_cache.num_actions} actions per task but "
                         f"the data config wants {config.num_actions}; build a matching cache.")
-    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks, cache_dir, pool)
+    tasks = split_tasks(config.eval_setup, config.fold, config.split, config.tasks)
     missing = status_cache.missing(tasks)
     if missing:
         raise LfidError(f"{len(missing)} of the {len(tasks)} tasks (first: {missing[0]}) are not "
@@ -256,30 +213,44 @@ def build_dataset(config: DataConfig, out_dir: Path, status_cache: StatusCache,
            f"config", "delete it")
 
     index, count = shard
-    todo = [t for t in tasks[index::count] if not (task_folder(store, t) / "meta.json").exists()]
-    for task_id in todo:  # what a build killed while writing a task left behind
-        for stale in store.glob(f"{task_folder(store, task_id).name}.tmp-*"):
-            shutil.rmtree(stale, ignore_errors=True)
+    built = lambda t: (task_folder(store, t) / "meta.json").exists()  # noqa: E731
+    todo = [t for t in tasks[index::count] if not built(t)]
     chosen = {t: choose_actions(status_cache.statuses(t), config, t) for t in todo}
     per_sample = config.frames * config.resolution ** 2  # raw: a bound until a task is built
+    # Each task is claimed before it is built (lfid.locks): another builder
+    # of the same store, of this dataset or of another that lists the task,
+    # builds the tasks it holds while this one builds the rest.
+    claims = claim_each(todo, lambda t: task_folder(store, t), built,
+                        lambda t: f"the samples of {t} in {store.name}", log)
     with progress_bar(total=len(todo), unit="task", disable=not progress,
                       desc=f"dataset {out_dir.name}") as bar:
-        for position, task_id in enumerate(todo):
+        position = 0
+        for (task_id,) in claims:
             if position < 2:
                 # Check the disk first: before the first task for its raw
                 # bytes, then for the rest at 1.5x the bytes per sample the
                 # first one took (the codec's ratio depends on the scenes).
-                left = todo[:1] if position == 0 else todo[1:]
+                left = [task_id] if position == 0 else [t for t in todo if not built(t)]
                 check_free_space(store, int(sum(len(chosen[t]) for t in left) * per_sample),
                                  f"The dataset {out_dir.name} ({len(left)} missing "
                                  f"task{'s' if len(left) != 1 else ''} of its sample store)")
             meta = _build_task(config, store, task_id, chosen[task_id], status_cache, pool)
             if position == 0 and meta["samples"]:
                 per_sample = 1.5 * meta["stored_bytes"] / meta["samples"]
+            position += 1
             bar.update()
-    if all((task_folder(store, t) / "meta.json").exists() for t in tasks):
-        return _write_manifest(config, out_dir, store, tasks)
-    return None
+        bar.update(len(todo) - bar.n)  # the tasks another builder built
+    if not all(built(t) for t in tasks):
+        return None  # other shards' tasks are still to come
+    manifest = out_dir / "manifest.json"
+
+    def written() -> bool:
+        stored = read_json(manifest)
+        return stored is not None and stored["tasks"] == tasks and \
+            stored["config"] == config.to_json()
+
+    with claim(manifest, f"the manifest of {out_dir.name}", written, log) as mine:
+        return _write_manifest(config, out_dir, store, tasks) if mine else read_json(manifest)
 
 
 def _claim(path: Path, wanted: dict, conflict: str, fix: str) -> None:
@@ -293,7 +264,7 @@ def _claim(path: Path, wanted: dict, conflict: str, fix: str) -> None:
 
 
 def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarray,
-                status_cache: StatusCache, pool: SimulatorPool) -> dict:
+                status_cache: StatusCache, pool: Simulator) -> dict:
     """Simulate, encode and write one task's samples; returns its meta."""
     from lfid.data import codec
     from lfid.tasks import standard_actions
@@ -318,8 +289,11 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
               "actions.npy": actions.astype(np.float32),
               "action_index.npy": chosen.astype(np.int32)}  # -1: a near-solved draw
     folder = task_folder(store, task_id)
+    # This builder holds the task's lock, so any temporary folder of it is
+    # what a killed builder left: no live writer owns one.
+    for stale in store.glob(f"{folder.name}.tmp-*"):
+        shutil.rmtree(stale, ignore_errors=True)
     tmp = folder.with_name(f"{folder.name}.tmp-{os.getpid()}")
-    shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir()
     for name, array in arrays.items():
         np.save(tmp / name, array)
@@ -335,7 +309,7 @@ def _build_task(config: DataConfig, store: Path, task_id: str, chosen: np.ndarra
     return meta
 
 
-def _near_solved_samples(config: DataConfig, pool: SimulatorPool, task_id: str,
+def _near_solved_samples(config: DataConfig, pool: Simulator, task_id: str,
                          solved: np.ndarray) -> tuple:
     """(float32 (n, 3) actions, int8 (n,) statuses, uint8 (n, frames, R, R))
     of the task's valid near-solved draws (``DataConfig.near_solved``) around
@@ -362,7 +336,7 @@ def _near_solved_samples(config: DataConfig, pool: SimulatorPool, task_id: str,
     return draws, statuses, _frames_of(pool, task_id, draws, pseudo, statuses, config)
 
 
-def _frames_of(pool: SimulatorPool, task_id: str, actions: np.ndarray, chosen: np.ndarray,
+def _frames_of(pool: Simulator, task_id: str, actions: np.ndarray, chosen: np.ndarray,
                statuses: np.ndarray, config: DataConfig) -> np.ndarray:
     """uint8 (n, frames, R, R) for one task's chosen actions, checked against
     the cache's statuses (a mismatch means a corrupt cache)."""

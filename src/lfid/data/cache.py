@@ -2,7 +2,8 @@
 
 One int8 ``.npy`` file per task (-1 unsolved, 0 invalid, 1 solved), written to
 a temporary name and renamed into place, so a file that exists is complete.
-That makes a build resumable at any moment (a killed build leaves finished
+Several builders of one cache claim each task with a lock
+(``actions-<N>/tasks/.locks``), so a task is simulated once. That makes a build resumable at any moment (a killed build leaves finished
 tasks behind and redoes the one it was on), shardable without a merge step
 (``--shard i/N`` takes every N-th task; shards write disjoint files into the
 same folder), and reusable across eval setups and folds (a task's statuses do
@@ -25,14 +26,15 @@ import hashlib
 import os
 import time
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import Callable, Optional, Sequence
 
 import numpy as np
 from lfid.progress import progress_bar
 
 from lfid.errors import LfidError
 from lfid.files import check_free_space, read_json, write_json_atomic
-from lfid.sim.pool import SimulatorPool
+from lfid.locks import claim_each
+from lfid.sim.simulator import Simulator
 from lfid.tasks import group_by_template, standard_actions
 
 FORMAT = 1
@@ -138,11 +140,15 @@ class StatusCache:
         os.replace(tmp, path)
 
 
-def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: SimulatorPool,
+def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simulator,
                        shard: tuple = (0, 1), use_official: bool = True,
-                       verify_sample: int = 200, progress: bool = True) -> dict:
+                       verify_sample: int = 200, progress: bool = True,
+                       log: Callable[[str], None] = print) -> dict:
     """Fill ``cache`` for this shard's part of ``task_ids`` (every shard[1]-th
-    task from shard[0]); returns the build record (also written to builds/)."""
+    task from shard[0]); returns the build record (also written to builds/).
+
+    Several builders may fill one cache at once: each task is simulated by
+    the one that claims it (``lfid.locks``); log: where waits are said."""
     index, count = shard
     mine = sorted(task_ids)[index::count]
     todo = cache.missing(mine)
@@ -160,8 +166,7 @@ def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simula
         _copy_official(cache, remaining, pool, official, verify_sample)
         sources.append(f"phyre's cache at {official}, {verify_sample} statuses verified")
     elif remaining:
-        _simulate(cache, remaining, pool, progress)
-        simulated = remaining
+        simulated = _simulate(cache, remaining, pool, progress, log)
         sources.append("simulated")
     record["source"] = "; ".join(sources) if sources else "simulated"
     record["simulated"] = simulated
@@ -203,21 +208,31 @@ def _copy_prefixes(cache: StatusCache, todo: list) -> tuple:
     return remaining, reused
 
 
-def _simulate(cache: StatusCache, todo: list, pool: SimulatorPool, progress: bool) -> None:
+def _simulate(cache: StatusCache, todo: list, pool: Simulator, progress: bool,
+              log: Callable[[str], None] = print) -> list:
+    """Simulate the tasks of ``todo`` that no other builder holds or has
+    built (each claimed with a lock, ``lfid.locks``); returns those this
+    builder simulated."""
     actions = standard_actions(cache.num_actions)
     per_call = max(1, PAIRS_PER_CALL // cache.num_actions)
+    simulated = []
+    claims = claim_each(todo, cache._path, cache.has,
+                        lambda t: f"the statuses of {t} in {cache.folder.name}", log,
+                        batch=per_call)
     with progress_bar(total=len(todo), desc=f"status cache ({cache.num_actions} actions)", unit="task",
               disable=not progress) as bar:
-        for start in range(0, len(todo), per_call):
-            batch = todo[start:start + per_call]
+        for batch in claims:
             statuses = pool.statuses([t for t in batch for _ in range(len(actions))],
                                      np.tile(actions, (len(batch), 1)))
             for row, task_id in enumerate(batch):
                 cache.write(task_id, statuses[row * len(actions):(row + 1) * len(actions)])
+            simulated += batch
             bar.update(len(batch))
+        bar.update(len(todo) - bar.n)  # the tasks another builder simulated
+    return simulated
 
 
-def _copy_official(cache: StatusCache, todo: list, pool: SimulatorPool, folder: Path,
+def _copy_official(cache: StatusCache, todo: list, pool: Simulator, folder: Path,
                    verify_sample: int) -> None:
     official_actions, statuses = pool.phyre_official_cache(folder, todo, cache.num_actions)
     if not np.array_equal(official_actions, standard_actions(cache.num_actions)):

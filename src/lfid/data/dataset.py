@@ -27,13 +27,12 @@ import os
 import zlib
 
 from lfid.data import codec
-from lfid.data.build import FORMAT, TASK_FILES, task_folder
-from lfid.sim.frames import PALETTE
+from lfid.data.layout import FORMAT, TASK_FILES, task_folder
+from lfid.sim.frames import PALETTE_FLOAT
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file
 
 MODES = ("image", "clip")
-PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0  # (8, 3) RGB in [0, 1]
 
 
 def frames_to_tensor(frames: np.ndarray) -> torch.Tensor:

@@ -22,7 +22,7 @@ import torch.nn as nn
 
 from lfid.errors import LfidError
 from lfid.models.normalize import normalizer
-from lfid.models.registry import register_model
+from lfid.models.registry import register_model, register_prefix
 
 PAPER_TIMM_NAMES = {
     "vit": "vit_base_patch16_224.augreg_in21k_ft_in1k",
@@ -113,6 +113,7 @@ def _create(timm_name: str, pretrained: Optional[str], architecture: dict) -> nn
     return model
 
 
+@register_prefix("timm:")
 def build_timm_classifier(timm_name: str, preset: str = "cpu", image_size: Optional[int] = None,
                           pretrained: Optional[str] = "default", **architecture) -> nn.Module:
     """Any timm model as an LfI classifier: (B, 3, image_size, image_size) -> (B,).

@@ -3,7 +3,10 @@
 A model family registers a builder with ``@register_model(name)``; the
 builder takes keyword config and returns an ``nn.Module`` that maps its input
 to one logit per sample (B,), except ``predrnn``, a dynamics predictor that
-maps frames to frames (the AD pipeline wraps it). ``"timm:<name>"`` builds any timm image model.
+maps frames to frames (the AD pipeline wraps it). A family that builds a
+whole namespace registers a prefix instead (``register_prefix("timm:")``:
+``"timm:<name>"`` builds any timm image model). The registry knows no
+family: the families register themselves when ``lfid.models`` is imported.
 Every model also carries ``model.lfid_config``: the name and config it was
 built from, plus what the builder resolved from its weights (a model's
 ``resolved_config``, such as TimeSformer's sequence length and architecture),
@@ -21,7 +24,7 @@ import torch.nn as nn
 from lfid.errors import LfidError
 
 _BUILDERS: dict = {}
-TIMM_PREFIX = "timm:"
+_PREFIXES: dict = {}  # "timm:" -> builder(name after the prefix, **config)
 
 
 def register_model(name: str) -> Callable:
@@ -34,22 +37,37 @@ def register_model(name: str) -> Callable:
     return decorate
 
 
+def register_prefix(prefix: str) -> Callable:
+    """Register ``builder(suffix, **config)`` for every name ``prefix + suffix``."""
+    def decorate(builder: Callable) -> Callable:
+        if prefix in _PREFIXES:
+            raise ValueError(f"model prefix {prefix!r} is registered twice")
+        _PREFIXES[prefix] = builder
+        return builder
+
+    return decorate
+
+
 def list_models() -> list:
-    """Registered names (plus ``timm:<any timm model>``)."""
+    """Registered names (the prefixes are listed by ``list_prefixes``)."""
     return sorted(_BUILDERS)
 
 
-def build_model(name: str, **config) -> nn.Module:
-    """Build a registered model, or ``timm:<name>`` for any timm image model."""
-    from lfid.models import classifiers, lfd, timesformer  # noqa: F401  (they register)
+def list_prefixes() -> list:
+    return sorted(_PREFIXES)
 
-    if name.startswith(TIMM_PREFIX):
-        model = classifiers.build_timm_classifier(timm_name=name[len(TIMM_PREFIX):], **config)
+
+def build_model(name: str, **config) -> nn.Module:
+    """Build a registered model, or one named by a registered prefix."""
+    prefix = next((p for p in _PREFIXES if name.startswith(p)), None)
+    if prefix is not None:
+        model = _PREFIXES[prefix](name[len(prefix):], **config)
     elif name in _BUILDERS:
         model = _BUILDERS[name](**config)
     else:
-        raise LfidError(f"Unknown model {name!r}; choose one of {', '.join(list_models())} "
-                        f"or timm:<any timm model name>.")
+        others = "".join(f" or {p}<name>" for p in list_prefixes())
+        raise LfidError(f"Unknown model {name!r}; choose one of {', '.join(list_models())}"
+                        f"{others}.")
     model.lfid_config = {"name": name, **config, **getattr(model, "resolved_config", {})}
     return model
 

@@ -18,7 +18,7 @@ import numpy as np
 from lfid.evaluate import NEEDS_FIRST_FRAMES, fetch_inputs
 from lfid.report.figures import save_figure
 from lfid.sim.frames import to_rgb
-from lfid.sim.pool import SimulatorPool
+from lfid.sim.simulator import Simulator
 from lfid.tasks import standard_actions
 
 SCENE_PIXELS = 255  # phyre's BallScaler: x = a0 * (256 - 1), y = a1 * (256 - 1)
@@ -40,7 +40,7 @@ class TaskMap:
     likelihood: Optional[np.ndarray] = None  # float (N,) model P(solved), NaN where invalid
 
 
-def task_map(task_id: str, pool: SimulatorPool, scorer=None, num_actions: int = 10_000) -> TaskMap:
+def task_map(task_id: str, pool: Simulator, scorer=None, num_actions: int = 10_000) -> TaskMap:
     """Ground truth (simulated) and, with ``scorer`` (an image-input
     ModelScorer), its predicted likelihood for the first ``num_actions``."""
     actions = standard_actions(num_actions)

@@ -1,5 +1,7 @@
-"""The simulator service: PHYRE in its own Python 3.9 venv, behind SimulatorPool."""
+"""The simulator service: PHYRE in its own Python 3.9 venv, behind the
+``Simulator`` protocol (the local SimulatorPool, or the Ray pool)."""
 
-from lfid.sim.pool import FirstFrames, Rollouts, SimulatorPool
+from lfid.sim.pool import SimulatorPool
+from lfid.sim.simulator import FirstFrames, Rollouts, Simulator
 
-__all__ = ["FirstFrames", "Rollouts", "SimulatorPool"]
+__all__ = ["FirstFrames", "Rollouts", "Simulator", "SimulatorPool"]

@@ -1,10 +1,9 @@
 """The simulator environment: a Python 3.9 venv holding phyre 0.2.2.
 
 PHYRE 0.2.2 ships wheels for CPython <= 3.9 only, so it cannot live in the main
-(3.11) environment. ``setup_sim_env`` finds a 3.9 interpreter, makes the venv,
-installs phyre, verifies it by simulating one action through a real worker and
-records the versions in ``<venv>/lfid-sim.json``. It is idempotent: a venv whose
-record matches the wanted requirements is left alone.
+(3.11) environment. This module finds a 3.9 interpreter and knows the venv's
+layout and record (``<venv>/lfid-sim.json``); ``lfid.sim.setup`` makes the
+venv and verifies it through a real worker, above the pool that needs it.
 """
 
 from __future__ import annotations
@@ -12,13 +11,11 @@ from __future__ import annotations
 import os
 import shutil
 import subprocess
-import sys
-import time
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Optional
 
 from lfid.errors import LfidError
-from lfid.files import read_json, write_json_atomic
+from lfid.files import read_json
 
 SIM_PYTHON_VERSION = (3, 9)
 SIM_REQUIREMENTS = ("phyre==0.2.2", "numpy<1.24")
@@ -121,54 +118,7 @@ def require_sim_python(venv: Path) -> Path:
     return python
 
 
-def setup_sim_env(venv: Path, force: bool = False,
-                  log: Callable[[str], None] = print) -> dict:
-    """Create (or verify) the simulator venv and return its record.
-
-    Args:
-        venv: where the venv lives.
-        force: rebuild even where a matching record exists.
-        log: where progress lines go.
-    """
-    venv = Path(venv).absolute()
-    record = load_record(venv)
-    if (not force and record is not None and venv_python(venv).exists()
-            and record.get("requirements") == list(SIM_REQUIREMENTS)):
-        log(f"simulator environment ok: {venv} (phyre {record['phyre']}, "
-            f"Python {record['python']})")
-        return record
-
-    python39 = find_python39()
-    log(f"creating the simulator environment at {venv} with {python39}")
-    (venv / RECORD_NAME).unlink(missing_ok=True)
-    _run([python39, "-m", "venv", "--clear", str(venv)], "create the venv")
-    _run([str(venv_python(venv)), "-m", "pip", "install", "--quiet",
-          "--disable-pip-version-check", *SIM_REQUIREMENTS], "install phyre")
-
-    from lfid.sim.pool import SimulatorPool  # here: the pool needs the venv made above
-
-    started = time.perf_counter()
-    with SimulatorPool(num_workers=1, venv=venv, require_record=False) as pool:
-        versions = pool.versions()
-        status = pool.verify_one_action()
-    record = {
-        "python": versions["python"],
-        "phyre": versions["phyre"],
-        "numpy": versions["numpy"],
-        "requirements": list(SIM_REQUIREMENTS),
-        "interpreter": python39,
-        "verified_status": status,
-        "verify_seconds": round(time.perf_counter() - started, 2),
-        "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "main_python": "%d.%d.%d" % sys.version_info[:3],
-    }
-    write_json_atomic(venv / RECORD_NAME, record, indent=2)
-    log(f"simulator environment ready: phyre {record['phyre']}, numpy {record['numpy']}, "
-        f"Python {record['python']}; one action simulated (status {status})")
-    return record
-
-
-def _run(command: list[str], what: str) -> None:
+def run_step(command: list[str], what: str) -> None:
     result = subprocess.run(command, capture_output=True, text=True)
     if result.returncode != 0:
         tail = (result.stderr or result.stdout).strip().splitlines()[-5:]

@@ -23,6 +23,8 @@ PALETTE = np.array([
     [255, 255, 255], [243, 79, 70], [107, 206, 187], [24, 119, 242],
     [75, 74, 164], [185, 202, 210], [0, 0, 0], [252, 223, 227],
 ], dtype=np.uint8)
+# The palette as float RGB in [0, 1], (8, 3): what models see.
+PALETTE_FLOAT = PALETTE.astype(np.float32) / 255.0
 COLOUR_NAMES = ("white", "red", "green", "blue", "purple", "gray", "black", "light red")
 # Which colour wins a block, highest first: red ball, green goal, blue and gray
 # dynamic bodies, black static bodies, purple static goal, light red, white.

@@ -41,11 +41,12 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import SimulatorError
-from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.paths import default_sim_venv
 from lfid.phyre_b import SCENE_SIZE, ball_task_ids, standard_actions, template_of
 from lfid.sim import protocol
 from lfid.sim.environment import require_sim_python, venv_python
 from lfid.sim.recycle import ReplyBuffers, SharedReplies
+from lfid.sim.simulator import FirstFrames, Rollouts  # noqa: F401  (the pool's results)
 
 WORKER_SCRIPT = Path(__file__).with_name("worker.py")
 # Chunk sizes per op: small enough to spread work over workers and to bound
@@ -71,33 +72,6 @@ MAX_STEPS = 1000
 STATUS_NAMES = {-1: "unsolved", 0: "invalid", 1: "solved"}
 
 
-@dataclass(frozen=True)
-class FirstFrames:
-    """First frames of (task, action) pairs, with the red ball drawn in.
-
-    frames: uint8 (N, 256, 256) colour indices, row 0 at the bottom of the
-        scene; all zeros where the action is invalid.
-    valid: bool (N,), False where PHYRE calls the action INVALID_INPUT.
-    """
-
-    frames: np.ndarray
-    valid: np.ndarray
-
-
-@dataclass(frozen=True)
-class Rollouts:
-    """Simulated rollouts of (task, action) pairs.
-
-    statuses: int8 (N,), -1 unsolved, 0 invalid, 1 solved, 2 not known (a
-        truncated rollout that had not solved by its last frame).
-    frames: N uint8 arrays (T_i, 256, 256), one frame every ``stride`` steps
-        (stride 60 = one per simulated second) from the first; T_i = 0 for an
-        invalid action. Unsolved runs give 17 frames at stride 60, solved 6-17
-        (median 11 over 204 solved actions of 111 tasks).
-    """
-
-    statuses: np.ndarray
-    frames: list
 
 
 @dataclass
@@ -307,14 +281,13 @@ class SimulatorPool(PairChecks):
     Args:
         num_workers: worker processes; default: the cores this process may use.
         venv: the simulator venv (default ``$LFID_SIM_VENV`` or the lfid home's).
-        cache_dir: where task lists and folds are cached (default lfid home's).
         timeout_s: seconds a worker may take for one chunk before it counts as
             hung (killed, restarted, chunk retried once).
         require_record: False only while ``lfid setup`` verifies a fresh venv.
     """
 
     def __init__(self, num_workers: Optional[int] = None, venv: Optional[Path] = None,
-                 cache_dir: Optional[Path] = None, timeout_s: float = 300.0,
+                 timeout_s: float = 300.0,
                  require_record: bool = True):
         if num_workers is None:
             num_workers = _default_num_workers()
@@ -324,7 +297,6 @@ class SimulatorPool(PairChecks):
             raise ValueError(f"timeout_s must be positive, got {timeout_s!r}")
         self.num_workers = num_workers
         self.venv = (Path(venv) if venv is not None else default_sim_venv()).absolute()
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self.timeout_s = float(timeout_s)
         self._python = require_sim_python(self.venv) if require_record else venv_python(self.venv)
         if not self._python.exists():
@@ -353,6 +325,10 @@ class SimulatorPool(PairChecks):
         self._closed = True
         self._finalizer()
         self._buffers.clear()
+
+    def release(self) -> None:
+        """Nothing to give back: the local workers hold no scheduler's
+        resources (the Ray pool's actors do; see ``Simulator.release``)."""
 
     def worker_pids(self) -> list[int]:
         """Process ids of the running workers (started lazily)."""

@@ -26,8 +26,8 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import LfidError, SimulatorError
-from lfid.paths import default_cache_dir
-from lfid.sim.pool import (MAX_CHUNK, FirstFrames, PairChecks, Rollouts, _check_resolution,
+from lfid.sim.simulator import FirstFrames, Rollouts
+from lfid.sim.pool import (MAX_CHUNK, PairChecks, _check_resolution,
                            _concat)
 from lfid.phyre_b import SCENE_SIZE
 
@@ -114,20 +114,17 @@ class RaySimulatorPool(PairChecks):
         num_actors: simulator actors; default: every CPU of the cluster.
         venv: the simulator venv's path on every node (default: each node's
             $LFID_SIM_VENV or its lfid home's).
-        cache_dir: folds and task lists, on the driver.
         timeout_s: the local pools' per-chunk timeout inside the actors.
     """
 
     def __init__(self, address: Optional[str] = None, num_actors: Optional[int] = None,
-                 venv: Optional[Path] = None, cache_dir: Optional[Path] = None,
-                 timeout_s: float = 300.0):
+                 venv: Optional[Path] = None, timeout_s: float = 300.0):
         self._ray = connect(address)
         ray = self._ray
         cpus = int(ray.cluster_resources().get("CPU", 1))
         self.num_workers = int(num_actors or max(1, cpus))
         if self.num_workers < 1:
             raise ValueError(f"num_actors must be a positive integer, got {num_actors!r}")
-        self.cache_dir = Path(cache_dir) if cache_dir is not None else default_cache_dir()
         self._venv = str(Path(venv).absolute()) if venv is not None else None
         self._timeout_s = float(timeout_s)
         self._actor_class = ray.remote(num_cpus=1, max_restarts=0)(_SimulatorActor)
