@@ -4,7 +4,10 @@ runs plain phyre calls in the simulator venv."""
 from __future__ import annotations
 
 import json
+import os
+import signal
 import subprocess
+import time
 from pathlib import Path
 
 import numpy as np
@@ -16,8 +19,57 @@ from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, standard_actions
 
 ORACLE = Path(__file__).with_name("phyre_direct.py")
+# Every process a test starts inherits this variable, set to the test's own
+# mark, so that one left behind is found even once its parent is gone (an
+# orphan is re-parented away from the test, but keeps its environment).
+MARK = "LFID_TEST_PROCESS_MARK"
+# How long a test's processes may take to exit after it ends.
+LEFTOVER_GRACE_S = 15.0
 # One test task from each of several templates, easy to hard.
 SAMPLE_TEMPLATES = ("00000", "00004", "00009", "00013", "00017", "00022")
+
+
+def marked_processes(mark: str) -> dict:
+    """pid -> command line of every live process whose environment holds ``mark``."""
+    found, needle = {}, f"{MARK}={mark}".encode()
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            if needle not in (entry / "environ").read_bytes().split(b"\0"):
+                continue
+            status = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+            if status == "Z":  # a zombie has ended; only its parent's wait is missing
+                continue
+            found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+        except OSError:  # it ended while we looked
+            continue
+    return found
+
+
+@pytest.fixture(autouse=True)
+def no_process_outlives_its_test(request):
+    """Fail a test that leaves a process behind (and kill what it left), so
+    that a test which catches a hang never leaves the hang running."""
+    mark = f"{os.getpid()}-{request.node.nodeid}"
+    os.environ[MARK] = mark
+    try:
+        yield
+    finally:
+        del os.environ[MARK]
+    deadline = time.monotonic() + LEFTOVER_GRACE_S
+    left = marked_processes(mark)
+    while left and time.monotonic() < deadline:
+        time.sleep(0.2)
+        left = marked_processes(mark)
+    for pid in left:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
+    if left:
+        pytest.fail(f"{len(left)} process(es) started by this test outlived it (killed now): "
+                    + "; ".join(f"{pid}: {cmd[:160]}" for pid, cmd in left.items()))
 
 
 @pytest.fixture(scope="session")
@@ -36,6 +88,10 @@ def cache_dir() -> Path:
 @pytest.fixture(scope="session")
 def pool(sim_venv, cache_dir):
     with SimulatorPool(num_workers=2, venv=sim_venv) as shared:
+        # Start both workers now, outside any test: they live as long as the
+        # session (no_process_outlives_its_test would count them as one test's).
+        shared.statuses(["00000:000"] * 512, standard_actions(512))
+        assert len(shared.worker_pids()) == 2
         yield shared
 
 

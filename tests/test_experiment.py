@@ -258,17 +258,17 @@ def test_paper_scale_runs_ten_folds_unless_told():
 
 
 def test_pretrained_and_compile_reach_every_cell(tmp_path):
-    from lfid.experiment import Context, train_config
+    from lfid.experiment import train_config
 
-    ctx = Context(scale=SCALES["paper"], home=tmp_path, cache_dir=tmp_path, status_root=tmp_path,
-                  pool=None, pretrained={"vit": "/w/vit.pth", "timesformer": "/w/k600"},
-                  compile=True)
+    paper = SCALES["paper"]
+    pretrained = {"vit": "/w/vit.pth", "timesformer": "/w/k600"}
     cells = {c.id: c for c in load_experiment("exp3").cells + load_experiment("exp1").cells}
-    vit = train_config(ctx, cells["vit"], tmp_path, tmp_path, None)
+    vit = train_config(paper, cells["vit"], tmp_path, tmp_path, None, pretrained, compile=True)
     assert vit.model_config["pretrained"] == "/w/vit.pth" and vit.compile
-    gd = train_config(ctx, cells["gd-nf4"], tmp_path, tmp_path, None)
+    gd = train_config(paper, cells["gd-nf4"], tmp_path, tmp_path, None, pretrained, compile=True)
     assert gd.model_config["pretrained"] == "/w/k600" and gd.micro_batch == 32
-    serial = train_config(ctx, cells["ad-serial"], tmp_path, tmp_path, tmp_path / "predrnn")
+    serial = train_config(paper, cells["ad-serial"], tmp_path, tmp_path, tmp_path / "predrnn",
+                          pretrained, compile=True)
     assert serial.model_config["classifier_pretrained"] == "/w/k600"
     assert serial.model_config["pretrained"] == str(tmp_path / "predrnn")
     assert vit.grad_clip is None  # the paper's recipe has no clipping
@@ -277,7 +277,7 @@ def test_pretrained_and_compile_reach_every_cell(tmp_path):
 def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, monkeypatch):
     """An experiment stopped in training (Ctrl-C saves a checkpoint) finishes
     on the next run from that checkpoint, keeping the cells already done."""
-    import lfid.experiment as runner
+    import lfid.train as runner
     from lfid.train import train as real_train
 
     experiment = experiment_from_dict(

@@ -183,7 +183,7 @@ def test_bad_arguments_are_one_sentence(sim_venv, eval_home, argv, message):
     assert done.stderr.strip().count("\n") == 0
 
 
-def test_ctrl_c_exits_130(sim_venv, tmp_path, eval_home):
+def test_one_ctrl_c_stops_an_evaluation_with_exit_130(sim_venv, tmp_path, eval_home):
     out = tmp_path / "interrupted"
     # SIGINT's default action in the child, even where the suite itself runs
     # as a background job (which a shell starts with SIGINT ignored).
@@ -191,16 +191,15 @@ def test_ctrl_c_exits_130(sim_venv, tmp_path, eval_home):
                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
     assert _wait_for(lambda: (out / "progress.jsonl").exists())
-    # Ctrl-C, pressed again if it has not stopped within 3 s: a KeyboardInterrupt
-    # that lands inside a finaliser (__del__) is reported and dropped by Python.
-    for _ in range(5):
-        victim.send_signal(signal.SIGINT)
-        try:
-            _, err = victim.communicate(timeout=3)
-            break
-        except subprocess.TimeoutExpired:
-            continue
-    else:
-        _, err = victim.communicate(timeout=120)
+    # One Ctrl-C: the evaluation checks it between chunks and rounds, so it
+    # cannot land in a finaliser and be dropped.
+    victim.send_signal(signal.SIGINT)
+    try:
+        _, err = victim.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        victim.kill()
+        victim.communicate()
+        pytest.fail("one Ctrl-C did not stop the evaluation within 60 s")
     assert victim.returncode == 130 and "lfid: interrupted" in err, err[-1000:]
+    assert "Traceback" not in err
     assert not (out / "results.json").exists()

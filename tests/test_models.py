@@ -11,6 +11,7 @@ import torch
 
 from lfid.errors import LfidError
 from lfid.models import build_model, list_models, rebuild
+from lfid.models.registry import scoring_input
 
 
 def _check_forward_backward(model, x):
@@ -38,7 +39,7 @@ def test_every_registered_classifier_at_cpu_size(name):
     assert {k: v.shape for k, v in twin.state_dict().items()} == \
         {k: v.shape for k, v in model.state_dict().items()}
     size = model.image_size
-    reads = getattr(model, "scoring_input", model.input_kind)  # ad: first frames -> own clip
+    reads = scoring_input(name, model.input_kind)  # ad: first frames -> own clip
     shape = (2, 3, size, size) if reads == "image" else (2, 4, 3, size, size)
     _check_forward_backward(model, torch.rand(*shape))
 

@@ -14,8 +14,23 @@ from typing import Optional, Sequence
 
 import numpy as np
 
+from lfid.cli_flags import config_flags, config_values, field_docs, renamed
+from lfid.data.build import PRESETS as DATA_PRESETS, DataConfig
 from lfid.errors import LfidError
+from lfid.evaluate import EvalConfig
+from lfid.experiment.spec import SCALES
 from lfid.paths import default_cache_dir, default_sim_venv
+from lfid.tasks import EVAL_SETUPS
+from lfid.train_config import INPUTS, MODEL_SIZES, PRECISIONS, TRAIN_PRESETS, TrainConfig
+
+SCALE_NAMES = tuple(SCALES)
+# The config fields each command takes as flags (lfid.cli_flags).
+TRAIN_FLAGS = ("dev_data", "test_data", "input", "num_frames", "epochs", "max_steps",
+               "batch_size", "lr", "lr_min", "warmup", "weight_decay", "grad_clip",
+               "micro_batch", "grad_checkpointing", "balanced", "augment", "precision",
+               "compile", "seed", "log_every", "checkpoint_every", "tensorboard")
+DATA_FLAGS = ("num_actions", "positives", "negatives", "near_solved", "near_sigma",
+              "resolution", "frames", "seed")
 
 
 def _positive_int(text: str) -> int:
@@ -50,7 +65,8 @@ def _add_pool_args(parser: argparse.ArgumentParser, ray: bool = False) -> None:
                             help="simulate on a Ray cluster: ADDRESS, or $RAY_ADDRESS, or a Ray "
                                  "of this machine (needs pip install 'lfid[ray]')")
     parser.add_argument("--cache-dir", type=Path, default=None,
-                        help="cached folds and task lists (default: $LFID_HOME/cache)")
+                        help="where status caches live (status/ in it) unless a command names "
+                             "its own; the lfid home is its parent (default: $LFID_HOME/cache)")
     parser.add_argument("--sim-venv", type=Path, default=None,
                         help="the simulator venv (default: $LFID_SIM_VENV or $LFID_HOME/sim-venv)")
 
@@ -111,13 +127,19 @@ def _subset(fold_split, per_template: Optional[int]) -> Optional[tuple]:
     return None if per_template is None else first_per_template(fold_split, per_template)
 
 
-def _add_task_args(parser: argparse.ArgumentParser, default_split: str) -> None:
-    parser.add_argument("--eval-setup", default="ball_within_template",
-                        choices=("ball_within_template", "ball_cross_template"))
-    parser.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
-    parser.add_argument("--split", default=default_split,
-                        choices=("train", "dev", "test", "train+dev", "all"),
-                        help=f"which tasks of the fold (default {default_split}; all: 2500 tasks)")
+def _add_task_args(parser: argparse.ArgumentParser, default_split: str,
+                   every_task: bool = False,
+                   splits: tuple = ("train", "dev", "test", "train+dev")) -> None:
+    """The task selectors every command shares. every_task: offer ``--split
+    all`` (all 2500 tasks), for commands that are not tied to one fold's split."""
+    splits = splits + (("all",) if every_task else ())
+    parser.add_argument("--eval-setup", default="ball_within_template", choices=EVAL_SETUPS,
+                        help="the eval setup whose fold is used (default ball_within_template)")
+    parser.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9",
+                        help="the fold of the eval setup (default 0)")
+    parser.add_argument("--split", default=default_split, choices=splits,
+                        help=f"which tasks of the fold (default {default_split}"
+                             + ("; all: every one of the 2500 tasks)" if every_task else ")"))
     parser.add_argument("--templates", default=None,
                         help="comma-separated templates to keep, e.g. 00000,00013")
     parser.add_argument("--task-ids", default=None,
@@ -126,7 +148,7 @@ def _add_task_args(parser: argparse.ArgumentParser, default_split: str) -> None:
                         help="keep only the first N tasks of each template (CPU scale)")
 
 
-def _select_tasks(args: argparse.Namespace, cache_dir: Path, pool) -> list:
+def _select_tasks(args: argparse.Namespace, pool) -> list:
     from lfid.tasks import ball_task_ids, get_fold
 
     if args.task_ids:
@@ -154,7 +176,7 @@ def cmd_cache_build(args: argparse.Namespace) -> None:
     root = args.out or cache_dir / "status"
     shard = parse_shard(args.shard)
     with _open_pool(args, cache_dir) as pool:
-        tasks = _select_tasks(args, cache_dir, pool)
+        tasks = _select_tasks(args, pool)
         cache = StatusCache(root, args.actions, create=True,
                             phyre_version=pool.versions()["phyre"])
         record = build_status_cache(cache, tasks, pool, shard=shard,
@@ -179,20 +201,15 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     from lfid.evaluate import parse_shard
 
     cache_dir = args.cache_dir or default_cache_dir()
-    overrides = {k: v for k, v in (("positives", args.positives), ("negatives", args.negatives),
-                                   ("resolution", args.resolution), ("frames", args.frames),
-                                   ("num_actions", args.actions), ("seed", args.seed),
-                                   ("near_solved", args.near_solved),
-                                   ("near_sigma", args.near_sigma))
-                 if v is not None}
+    overrides = config_values(args, DATA_FLAGS)
     with _open_pool(args, cache_dir) as pool:
-        tasks = tuple(_select_tasks(args, cache_dir, pool)) if (
+        tasks = tuple(_select_tasks(args, pool)) if (
             args.tasks_per_template or args.templates or args.task_ids) else None
-        config = preset(args.preset, eval_setup=args.eval_setup, fold=args.fold,
+        config = preset(args.data_preset, eval_setup=args.eval_setup, fold=args.fold,
                         split=args.split, tasks=tasks, **overrides)
         status_cache = StatusCache(args.status_cache or cache_dir / "status", config.num_actions)
         out = args.out or (cache_dir.parent / "datasets" /
-                           f"{args.preset}-{config.eval_setup}-{config.fold}-{config.split}"
+                           f"{args.data_preset}-{config.eval_setup}-{config.fold}-{config.split}"
                            + (f"-{len(tasks)}tasks" if tasks else ""))
         manifest = build_dataset(config, out, status_cache, pool,
                                  shard=parse_shard(args.shard), progress=not args.quiet,
@@ -233,7 +250,7 @@ def _family_sources(items: Optional[Sequence[str]]) -> dict:
 
 
 def cmd_experiment(args: argparse.Namespace) -> None:
-    from lfid.experiment import SCALES, load_experiment, run_experiment
+    from lfid.experiment import load_experiment, run_experiment
     from lfid.report.experiments import write_report
 
     experiment = load_experiment(args.experiment)
@@ -246,7 +263,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
     with _open_pool(args, cache_dir) as pool:
-        folder, _ = run_experiment(experiment, SCALES[args.preset], home, cache_dir, pool,
+        folder, _ = run_experiment(experiment, SCALES[args.scale], home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
                                    pretrained=pretrained, compile=args.compile,
@@ -279,7 +296,7 @@ def cmd_heatmap(args: argparse.Namespace) -> None:
 
         scorer = ModelScorer(args.run)
     with _open_pool(args, cache_dir) as pool:
-        tasks = _select_tasks(args, cache_dir, pool)
+        tasks = _select_tasks(args, pool)
         maps = [task_map(t, pool, scorer, args.actions) for t in tasks]
     out = args.out or (Path(args.run) / "heatmaps.png" if args.run else Path("heatmaps.png"))
     print(f"heat maps: {write_heatmaps(maps, out, threshold=args.threshold)}")
@@ -306,7 +323,7 @@ def _model_options(args: argparse.Namespace) -> dict:
     """Model options the CLI passes through: frames for TimeSformer, the AD schedule."""
     options = {}
     if args.model == "timesformer":
-        options["num_frames"] = args.num_frames
+        options["num_frames"] = args.num_frames or 1
     if args.model == "ad":
         options.update(freeze_predictor=args.freeze_predictor, alpha=args.alpha, beta=args.beta)
     elif args.freeze_predictor:
@@ -317,28 +334,19 @@ def _model_options(args: argparse.Namespace) -> dict:
 def cmd_train(args: argparse.Namespace) -> None:
     from lfid.train import preset_config, train
 
-    model_config = {"preset": args.preset, **_model_options(args)}
+    model_config = {"preset": args.model_size or args.recipe, **_model_options(args)}
     if args.pretrained is not None:
         model_config["pretrained"] = None if args.pretrained == "none" else args.pretrained
-    fields = {k: v for k, v in (("epochs", args.epochs), ("max_steps", args.max_steps),
-                                ("batch_size", args.batch_size), ("lr", args.lr),
-                                ("lr_min", args.lr_min), ("warmup", args.warmup),
-                                ("seed", args.seed),
-                                ("precision", args.precision), ("micro_batch", args.micro_batch),
-                                ("grad_checkpointing", args.grad_checkpointing),
-                                ("log_every", args.log_every),
-                                ("checkpoint_every", args.checkpoint_every),
-                                ("augment", args.augment)) if v is not None}
-    if args.grad_clip is not None:  # a number, or "none": no clipping
-        fields["grad_clip"] = None if args.grad_clip == "none" else args.grad_clip
-    config = preset_config(
-        args.preset, train_data=str(args.train_data),
-        dev_data=str(args.dev_data) if args.dev_data else None,
-        test_data=str(args.test_data) if args.test_data else None, model=args.model,
-        model_config=model_config, input=args.input, num_frames=args.num_frames,
-        balanced=not args.no_balanced, compile=args.compile,
-        tensorboard=args.tensorboard, **fields)
-    out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.preset}"
+    fields = config_values(args, TRAIN_FLAGS)
+    if fields.get("grad_clip") == "none":  # a number, or "none": no clipping
+        fields["grad_clip"] = None
+    for name in ("dev_data", "test_data"):
+        if name in fields:
+            fields[name] = str(fields[name])
+    fields.setdefault("num_frames", 1)
+    config = preset_config(args.recipe, train_data=str(args.train_data), model=args.model,
+                           model_config=model_config, **fields)
+    out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.recipe}"
     summary = train(config, out, resume=args.resume, progress=not args.quiet,
                     loader_workers=args.loader_workers)
     state = "interrupted; run the same command to resume" if summary["interrupted"] else "done"
@@ -346,7 +354,7 @@ def cmd_train(args: argparse.Namespace) -> None:
           f"on {summary['device']}; run: {out}")
 
 
-def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
+def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
     from lfid.evaluate import (MemorizeScorer, RandomScorer, ShuffledRandomScorer,
                                memorize_training_split)
 
@@ -361,7 +369,7 @@ def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks):
     if args.scorer == "mem":
         from lfid.data.cache import StatusCache
 
-        cache = StatusCache(args.status_cache or cache_dir / "status", args.candidates)
+        cache = StatusCache(args.status_cache or cache_dir / "status", candidates)
         learned_from = memorize_training_split(args.split)
         train = fold.split(learned_from)
         return MemorizeScorer.from_statuses(train, cache.matrix(train), test_tasks,
@@ -376,18 +384,15 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     with _open_pool(args, cache_dir) as pool:
-        if args.split not in ("train", "dev", "test"):
-            raise LfidError(f"lfid evaluate scores one split of a fold: --split train, dev or "
-                            f"test, not {args.split!r}.")
         fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
         # The same selectors as every command; a subset must lie in the split.
         narrowed = args.task_ids or args.templates or args.tasks_per_template
         config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
-                            candidates=args.candidates,
-                            tasks=tuple(_select_tasks(args, cache_dir, pool)) if narrowed else None,
+                            **config_values(args, ("candidates", "lookahead")),
+                            tasks=tuple(_select_tasks(args, pool)) if narrowed else None,
                             shard=parse_shard(args.shard))
-        scorer = _make_scorer(args, cache_dir, fold, config.tasks or split)
+        scorer = _make_scorer(args, cache_dir, fold, config.tasks or split, config.candidates)
         index, count = config.shard
         out = args.out or (default_cache_dir().parent / "evaluations" /
                            f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
@@ -438,9 +443,9 @@ def build_parser() -> argparse.ArgumentParser:
                           help="score with a trained model: a run folder from `lfid train`")
     evaluate.add_argument("--status-cache", type=Path, default=None,
                           help="status cache root for mem (default: $LFID_HOME/cache/status)")
-    _add_task_args(evaluate, default_split="test")
-    evaluate.add_argument("--candidates", type=_positive_int, default=10_000,
-                          help="first K standard actions scored per task (default 10000)")
+    _add_task_args(evaluate, default_split="test", splits=("train", "dev", "test"))
+    config_flags(evaluate, EvalConfig, ("candidates", "lookahead"),
+                 default_is="PHYRE's protocol")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of random-shuffled")
     evaluate.add_argument("--mirror", action="store_true",
                           help="with --run: score each candidate by the mean logit of its input "
@@ -458,7 +463,7 @@ def build_parser() -> argparse.ArgumentParser:
     cache = commands.add_parser("cache", help="the status cache").add_subparsers(
         dest="cache_command", required=True, metavar="ACTION")
     cache_build = cache.add_parser("build", help="statuses of the first N standard actions per task")
-    _add_task_args(cache_build, default_split="train+dev")
+    _add_task_args(cache_build, default_split="train+dev", every_task=True)
     cache_build.add_argument("--actions", type=_positive_int, default=1000,
                              help="N, the first standard actions per task (up to 100000)")
     cache_build.add_argument("--shard", default=None, help="i/N: build every N-th task from i")
@@ -478,22 +483,15 @@ def build_parser() -> argparse.ArgumentParser:
     data = commands.add_parser("data", help="sample datasets").add_subparsers(
         dest="data_command", required=True, metavar="ACTION")
     data_build = data.add_parser("build", help="frames of chosen solved/unsolved actions per task")
-    data_build.add_argument("--preset", default="cpu",
-                            choices=("cpu", "cpu-lfi", "cpu-lfd", "paper-lfi", "paper-lfd", "rpin"))
+    data_build.add_argument("--data-preset", default="cpu", choices=tuple(DATA_PRESETS),
+                            help="the data preset whose settings the flags below override "
+                                 "(paper-lfi, paper-lfd: the paper's; rpin: RPIN's; cpu-lfi, "
+                                 "cpu-lfd: the CPU miniature's; default cpu)")
+    renamed(data_build, "--preset", "--data-preset", dest="data_preset",
+            choices=tuple(DATA_PRESETS))
     _add_task_args(data_build, default_split="train")
-    data_build.add_argument("--positives", type=int, default=None, help="solved actions per task")
-    data_build.add_argument("--negatives", type=int, default=None, help="unsolved actions per task")
-    data_build.add_argument("--near-solved", type=int, default=None, metavar="N",
-                            help="extra samples per task drawn near its solved actions, labelled "
-                                 "by simulation (default 0)")
-    data_build.add_argument("--near-sigma", type=float, default=None, metavar="S",
-                            help="std of the near-solved draws in action units (default 0.05)")
-    data_build.add_argument("--resolution", type=int, default=None, help="pixels per side")
-    data_build.add_argument("--frames", type=int, default=None,
-                            help="frames per sample at 1 s intervals (1 = first frame only)")
-    data_build.add_argument("--actions", type=int, default=None,
-                            help="choose among the first N standard actions (the status cache's N)")
-    data_build.add_argument("--seed", type=int, default=None)
+    config_flags(data_build, DataConfig, DATA_FLAGS, default_is="the data preset's",
+                 flag_names={"num_actions": "actions"})
     data_build.add_argument("--status-cache", type=Path, default=None, help="status cache root")
     data_build.add_argument("--shard", default=None, help="i/N: build every N-th task from i")
     data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
@@ -514,16 +512,20 @@ def build_parser() -> argparse.ArgumentParser:
     train_cmd.add_argument("--model", default="vit",
                            help="vit, swin, beit, timm:<any timm model name> (LfI); timesformer "
                                 "(GD, with --input clip); predrnn, ad (AD)")
-    train_cmd.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
-                           help="model size and training recipe (paper: Adam 1e-4 -> 1e-6, "
-                                "10 epochs, batch 128, 224 px, ImageNet weights)")
-    train_cmd.add_argument("--train-data", type=Path, required=True, help="dataset folder")
-    train_cmd.add_argument("--dev-data", type=Path, default=None,
-                           help="dataset folder for validation loss and accuracy")
-    train_cmd.add_argument("--test-data", type=Path, default=None,
-                           help="dataset folder whose losses are reported at the end (Table 3)")
-    train_cmd.add_argument("--input", default="image", choices=("image", "clip"))
-    train_cmd.add_argument("--num-frames", type=_positive_int, default=1)
+    train_cmd.add_argument("--recipe", default="cpu", choices=tuple(TRAIN_PRESETS),
+                           help="the training recipe whose settings the flags below override "
+                                "(paper: Adam 1e-4 -> 1e-6, 10 epochs, batch 128; cpu: the CPU "
+                                "miniature's)")
+    train_cmd.add_argument("--model-size", default=None, choices=MODEL_SIZES,
+                           help="the model's size: paper (the base models at 224 px) or cpu "
+                                "(tiny, 64 px); default: the recipe's name")
+    renamed(train_cmd, "--preset", "--recipe and --model-size", dest="recipe",
+            also=("model_size",), choices=tuple(TRAIN_PRESETS))
+    train_cmd.add_argument("--train-data", dest="train_data", type=Path, required=True,
+                           help=field_docs(TrainConfig)["train_data"])
+    config_flags(train_cmd, TrainConfig, TRAIN_FLAGS, default_is="the recipe's",
+                 choices={"input": INPUTS, "precision": PRECISIONS},
+                 types={"grad_clip": _grad_clip, "dev_data": Path, "test_data": Path})
     train_cmd.add_argument("--pretrained", default=None,
                            help="hub, none, or a local weights file or folder; for --model ad: "
                                 "a predrnn run to start the predictor from")
@@ -533,38 +535,14 @@ def build_parser() -> argparse.ArgumentParser:
                            help="--model ad: weight of the dynamics loss (parallel schedule)")
     train_cmd.add_argument("--beta", type=float, default=1.0,
                            help="--model ad: weight of the BCE loss (parallel schedule)")
-    train_cmd.add_argument("--epochs", type=_positive_int, default=None)
-    train_cmd.add_argument("--max-steps", type=_positive_int, default=None)
-    train_cmd.add_argument("--batch-size", type=_positive_int, default=None)
-    train_cmd.add_argument("--lr", type=float, default=None)
-    train_cmd.add_argument("--lr-min", type=float, default=None)
-    train_cmd.add_argument("--warmup", type=float, default=None, metavar="FRACTION",
-                           help="linear warm-up over this fraction of the steps (default: the "
-                                "preset's; 0 = none)")
-    train_cmd.add_argument("--grad-clip", type=_grad_clip, default=None,
-                           help="clip the gradient norm to this, or none (default: the preset's: "
-                                "none for paper, 1.0 for cpu)")
-    train_cmd.add_argument("--micro-batch", type=_positive_int, default=None,
-                           help="samples per forward/backward on each process; gradients are "
-                                "accumulated to the batch (default: the preset's for the model)")
-    train_cmd.add_argument("--grad-checkpointing", action=argparse.BooleanOptionalAction,
-                           default=None, help="recompute activations in the backward pass "
-                                              "(default: the preset's for the model)")
-    train_cmd.add_argument("--precision", default=None, choices=("auto", "bf16", "fp32"))
-    train_cmd.add_argument("--compile", action="store_true", help="torch.compile the model")
-    train_cmd.add_argument("--no-balanced", action="store_true",
-                           help="plain shuffled batches instead of half solved, half unsolved")
-    train_cmd.add_argument("--augment", action=argparse.BooleanOptionalAction, default=None,
-                           help="random left-right mirroring (default: the preset's; cpu mirrors)")
-    train_cmd.add_argument("--seed", type=int, default=None)
-    train_cmd.add_argument("--log-every", type=_positive_int, default=None)
-    train_cmd.add_argument("--checkpoint-every", type=_positive_int, default=None)
-    train_cmd.add_argument("--tensorboard", action="store_true")
     train_cmd.add_argument("--loader-workers", type=int, default=0, metavar="N",
                            help="DataLoader processes that read the batches (default 0: one "
                                 "background thread); the batches do not depend on it")
-    train_cmd.add_argument("--resume", default="auto", choices=("auto", "never"))
-    train_cmd.add_argument("--out", type=Path, default=None, help="run folder")
+    train_cmd.add_argument("--resume", default="auto", choices=("auto", "never"),
+                           help="auto: continue from the run's checkpoint if it has one; never: "
+                                "refuse a folder that holds one")
+    train_cmd.add_argument("--out", type=Path, default=None,
+                           help="run folder (default: $LFID_HOME/runs/MODEL-RECIPE)")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
     train_cmd.set_defaults(handler=cmd_train)
 
@@ -582,8 +560,10 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("experiment",
                             help="a YAML file, or a name in configs/experiments (exp1 .. "
                                  "exp5, demo, tune-cpu, check-fold1)")
-    experiment.add_argument("--preset", default="cpu", choices=("cpu", "paper"),
-                            help="the scale: cpu (tiny models, task subset) or paper")
+    experiment.add_argument("--scale", default="cpu", choices=SCALE_NAMES,
+                            help="the scale: cpu (the CPU miniature: tiny models, a task subset) "
+                                 "or paper (the paper's models, data and folds); default cpu")
+    renamed(experiment, "--preset", "--scale", dest="scale", choices=SCALE_NAMES)
     experiment.add_argument("--setups", default=None,
                             help="comma-separated: within, cross (default: the file's)")
     experiment.add_argument("--folds", default=None,
@@ -620,7 +600,7 @@ def build_parser() -> argparse.ArgumentParser:
     report.set_defaults(handler=cmd_report)
 
     heatmap = commands.add_parser("heatmap", help="P(success | action) maps: truth beside a model")
-    _add_task_args(heatmap, default_split="test")
+    _add_task_args(heatmap, default_split="test", every_task=True)
     heatmap.add_argument("--run", type=Path, default=None,
                          help="a run whose predicted map to show (an LfI or AD model)")
     heatmap.add_argument("--actions", type=_positive_int, default=10_000,

@@ -45,6 +45,13 @@ NEEDS_NOTHING, NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS = "nothing", "first_frames", "
 RESULTS_NAME, PROGRESS_NAME = "results.json", "progress.jsonl"
 
 
+def model_needs(scoring_input: str, num_frames: int) -> str:
+    """What a model scorer needs to see: first frames where it reads the
+    first frame alone (an image model, or a 1-frame clip: rendered in one
+    simulator step where a rollout would simulate the whole run), else rollouts."""
+    return NEEDS_FIRST_FRAMES if scoring_input == "image" or num_frames == 1 else NEEDS_ROLLOUTS
+
+
 class Scorer(Protocol):
     """Scores candidate actions of tasks; higher means 'try earlier'.
 
@@ -183,6 +190,8 @@ def memorize_training_split(split: str) -> str:
 class EvalConfig:
     """What an evaluation runs on. Validated on creation.
 
+    eval_setup, fold, split: the fold's split whose tasks are evaluated.
+    candidates: the first K standard actions scored per task (PHYRE: 10000).
     tasks: a subset of the split's tasks (CPU-scale runs); None means all.
     shard: (index, count): evaluate every count-th task from index.
     lookahead: most candidates of one task simulated per round once few

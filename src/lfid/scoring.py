@@ -17,7 +17,8 @@ import torch
 from lfid.sim.clips import pad_rollouts
 from lfid.data.dataset import frames_to_tensor
 from lfid.sim.frames import downsample
-from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS
+from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, model_needs
+from lfid.models.registry import scoring_input
 from lfid.train import autocast_for, load_model, pick_device
 
 
@@ -46,11 +47,8 @@ class ModelScorer:
         self.name = f"{self.config.model}:{self.run.name}"
         # What the model reads when it scores: AD models predict their own
         # frames from the first one; GD models read simulated rollouts.
-        self.scoring_input = getattr(self.model, "scoring_input", self.config.input)
-        # A 1-frame clip is the first frame: rendered in one simulator step,
-        # where a rollout would simulate the whole run to reveal it.
-        first_only = self.scoring_input == "image" or self.config.num_frames == 1
-        self.needs = NEEDS_FIRST_FRAMES if first_only else NEEDS_ROLLOUTS
+        self.scoring_input = scoring_input(self.config.model, self.config.input)
+        self.needs = model_needs(self.scoring_input, self.config.num_frames)
         self.batch_size, self.precision = batch_size, precision
         self.resolution = int(self.model.image_size)  # the pool's workers downsample to it
         self.max_frames = self.config.num_frames

@@ -35,7 +35,7 @@ import os
 import random
 import time
 from contextlib import nullcontext
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from typing import Callable, Optional
 
@@ -55,111 +55,9 @@ from lfid.locks import claim
 from lfid.stopping import StopRequest
 from lfid.models import build_model, rebuild
 from lfid.version import code_version
-
-INPUTS = ("image", "clip")
-PRECISIONS = ("auto", "bf16", "fp32")
-
-
-@dataclass(frozen=True)
-class TrainConfig:
-    """A training run. Validated on creation.
-
-    model, model_config: what ``build_model(model, **model_config)`` builds.
-    input: "image" (first frame) or "clip" (the first ``num_frames`` frames).
-    batch_size: the global batch; each DDP process takes batch_size / world.
-    max_steps: stop after this many optimizer steps (the schedule still spans
-        them); None = epochs x steps per epoch.
-    warmup: the fraction of the steps over which the rate rises linearly
-        from 0 to ``lr`` before the cosine decay (0 = none, the paper's).
-    grad_clip: clip the gradient norm to this; None = no clipping.
-    micro_batch: samples per forward/backward pass on each process; the
-        gradients of batch_size / world / micro_batch passes are accumulated
-        into one optimizer step. None = the whole per-process batch at once.
-    grad_checkpointing: recompute activations in the backward pass (timm's
-        and transformers' own switches) to fit large batches in memory.
-    """
-
-    train_data: str
-    dev_data: Optional[str] = None
-    test_data: Optional[str] = None
-    model: str = "vit"
-    model_config: dict = field(default_factory=lambda: {"preset": "cpu"})
-    input: str = "image"
-    num_frames: int = 1
-    epochs: int = 10
-    max_steps: Optional[int] = None
-    batch_size: int = 128
-    lr: float = 1e-4
-    lr_min: float = 1e-6
-    warmup: float = 0.0
-    weight_decay: float = 0.0
-    grad_clip: Optional[float] = None
-    micro_batch: Optional[int] = None
-    grad_checkpointing: bool = False
-    balanced: bool = True
-    augment: bool = False
-    precision: str = "auto"
-    compile: bool = False
-    seed: int = 0
-    log_every: int = 10
-    checkpoint_every: int = 100
-    tensorboard: bool = False
-
-    def __post_init__(self):
-        if self.input not in INPUTS:
-            raise LfidError(f"input must be image or clip, got {self.input!r}.")
-        if self.precision not in PRECISIONS:
-            raise LfidError(f"precision must be one of {', '.join(PRECISIONS)}, got {self.precision!r}.")
-        for name in ("num_frames", "epochs", "batch_size", "log_every", "checkpoint_every"):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-                raise LfidError(f"{name} must be a positive integer, got {value!r}.")
-        if self.input == "image" and self.num_frames != 1:
-            raise LfidError("image input uses one frame; pass --input clip for several frames.")
-        if self.max_steps is not None and (not isinstance(self.max_steps, int) or self.max_steps < 1):
-            raise LfidError(f"max_steps must be a positive integer, got {self.max_steps!r}.")
-        if not (isinstance(self.warmup, (int, float)) and 0 <= self.warmup < 1):
-            raise LfidError(f"warmup is a fraction of the steps in [0, 1), got {self.warmup!r}.")
-        if not (self.lr > 0 and 0 <= self.lr_min <= self.lr):
-            raise LfidError(f"Need lr > 0 and 0 <= lr_min <= lr, got lr={self.lr}, "
-                            f"lr_min={self.lr_min}.")
-        if (self.model_config.get("freeze_predictor")
-                and self.model_config.get("pretrained") in (None, "default")):
-            raise LfidError("freeze_predictor needs a trained predictor: pass --pretrained "
-                            "<predrnn run> (the serial schedule's first part).")
-        if self.grad_clip is not None and not self.grad_clip > 0:
-            raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
-        if self.micro_batch is not None and (
-                isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
-                or not 1 <= self.micro_batch <= self.batch_size):
-            raise LfidError(f"micro_batch must be an integer from 1 to batch_size "
-                            f"({self.batch_size}), got {self.micro_batch!r}.")
-
-
-# The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
-# batches, no gradient clipping) and the CPU miniature's for tiny models,
-# tuned on fold 0's train split against its dev split (docs/cpu-miniature.md).
-# It mirrors scenes (physics and PHYRE's goals are left-right symmetric), warms
-# up over 10 % of the steps (without it the tiny ViT sat on the ln 2 plateau
-# and collapsed on harder data), and trains a fixed number of steps, since its
-# datasets (cpu-lfi: ~200k first frames) are far larger than 2 cores can pass
-# over 10 times.
-TRAIN_PRESETS = {
-    "paper": dict(epochs=10, batch_size=128, lr=1e-4, lr_min=1e-6, grad_clip=None),
-    "cpu": dict(epochs=10, max_steps=3000, batch_size=32, lr=3e-4, lr_min=1e-5, warmup=0.1,
-                augment=True, grad_clip=1.0),
-}
-# Per-model memory settings of a recipe (the mathematics stay one batch of
-# batch_size). TimeSformer-base on 8 x 224 px clips takes about 1 GB of
-# activations per clip in eager attention, so a batch of 128 is checkpointed
-# and accumulated from micro-batches of 32 to fit one 80 GB GPU; ViT, Swin
-# and BEiT at batch 128 fit as they are.
-MODEL_TRAIN_DEFAULTS = {
-    "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
-              "ad": dict(grad_checkpointing=True, micro_batch=32)},
-    "cpu": {},
-}
-
+# The run's configuration and the recipes live apart from the loop (no torch there):
+from lfid.train_config import (INPUTS, MODEL_TRAIN_DEFAULTS, PRECISIONS,  # noqa: F401
+                               TRAIN_PRESETS, TrainConfig, preset_config)
 
 def cosine_lr(step: int, total_steps: int, lr: float, lr_min: float, warmup: float = 0.0) -> float:
     """The learning rate after ``step`` optimizer steps of ``total_steps``:
@@ -605,16 +503,3 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
         torch.distributed.barrier()
         torch.distributed.destroy_process_group()
     return summary
-
-
-def preset_config(preset: str, **fields) -> TrainConfig:
-    """A TrainConfig from a recipe preset ('paper' or 'cpu'), the preset's
-    memory settings for the model (MODEL_TRAIN_DEFAULTS), and explicit fields."""
-    if preset not in TRAIN_PRESETS:
-        raise LfidError(f"Unknown training preset {preset!r}; choose paper or cpu.")
-    model_defaults = dict(MODEL_TRAIN_DEFAULTS[preset].get(fields.get("model", TrainConfig.model), {}))
-    merged = {**TRAIN_PRESETS[preset], **model_defaults, **fields}
-    if "micro_batch" not in fields and merged.get("micro_batch"):
-        # A memory default never exceeds a smaller batch that a run asks for.
-        merged["micro_batch"] = min(merged["micro_batch"], merged.get("batch_size", 128))
-    return replace(TrainConfig(train_data=fields.pop("train_data")), **merged)

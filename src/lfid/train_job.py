@@ -46,6 +46,12 @@ def train_job(config: dict, run_dir: str, processes: int = 1) -> dict:
         return json.loads((run / "summary.json").read_text())
 
 
+def train_after(config: dict, run_dir: str, processes: int = 1, *after) -> dict:
+    """``train_job``, as a Ray task that starts once the tasks whose results
+    are ``after`` have finished (serial AD trains after its predictor)."""
+    return train_job(config, run_dir, processes)
+
+
 def run_process_group(command: list, timeout: Optional[float] = None) -> subprocess.CompletedProcess:
     """Run ``command`` in a new session and wait for it; whatever ends the
     wait (a timeout, Ctrl-C, the job cancelled) ends its whole process group,

@@ -64,10 +64,15 @@ SPLITS = ("train", "dev", "test", "train+dev")
 class DataConfig:
     """What a sample dataset holds. Validated on creation.
 
+    eval_setup, fold, split: the fold's split whose tasks the dataset lists.
+    tasks: a subset of the split (CPU scale); None = the whole split.
+    num_actions: choose among the first N standard actions (the status cache's N).
     positives, negatives: at most this many solved / unsolved valid actions
         per task, chosen among the first ``num_actions`` standard actions.
+    resolution: pixels per side of the stored frames.
     frames: frames per sample at 1 s intervals (1 = first frame only).
-    tasks: a subset of the split (CPU scale); None = the whole split.
+    seed: seeds the choice of actions and the near-solved draws.
+    degradation: exp5's controlled error of the clips (``lfid.degrade``).
     near_solved: extra samples per task drawn near its solved actions (a
         solved standard action plus Gaussian noise of std ``near_sigma`` on
         x, y and radius, clipped to [0, 1]), each simulated for its true
@@ -76,6 +81,7 @@ class DataConfig:
         at the region's edge, for a few simulations each where the status
         cache paid ~100 per solved action (PHYRE-B's random solve rate is
         about 1 %). Tasks without a solved action get none.
+    near_sigma: the std of the near-solved draws, in action units.
     """
 
     eval_setup: str = "ball_within_template"

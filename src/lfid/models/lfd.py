@@ -86,11 +86,11 @@ class ApproxDynamicsClassifier(nn.Module):
     """First frame -> PredRNN's frames -> TimeSformer -> one logit.
 
     Trained on clips (B, T, 3, H, W) (the true future frames are the
-    dynamics targets); scored from first frames alone (``scoring_input``).
+    dynamics targets); scored from first frames alone (registered with
+    ``scores_from="image"``).
     """
 
     input_kind = "clip"
-    scoring_input = "image"
 
     def __init__(self, predictor: PredRNN, classifier: nn.Module, alpha: float = 1.0,
                  beta: float = 1.0, freeze_predictor: bool = False,
@@ -161,7 +161,7 @@ def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: fl
     return PredictorRun(predictor, SamplingSchedule(start=schedule_start, stop=schedule_stop))
 
 
-@register_model("ad")
+@register_model("ad", scores_from="image")
 def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
              freeze_predictor: bool = False, alpha: float = 1.0, beta: float = 1.0,
              classifier_pretrained: Optional[str] = "default", predict_frames: int = 3,

@@ -17,7 +17,7 @@ weights, since the checkpoint's state dict replaces them.
 
 from __future__ import annotations
 
-from typing import Callable
+from typing import Callable, Optional
 
 import torch.nn as nn
 
@@ -25,16 +25,29 @@ from lfid.errors import LfidError
 
 _BUILDERS: dict = {}
 _PREFIXES: dict = {}  # "timm:" -> builder(name after the prefix, **config)
+# What a family's models read when they score candidates, where it is not
+# what they train on: AD trains on clips and scores from first frames.
+_SCORES_FROM: dict = {}
 
 
-def register_model(name: str) -> Callable:
+def register_model(name: str, scores_from: Optional[str] = None) -> Callable:
+    """Register a family's builder. scores_from: the input ("image") its
+    models score candidates from where it differs from their training input."""
     def decorate(builder: Callable) -> Callable:
         if name in _BUILDERS:
             raise ValueError(f"model {name!r} is registered twice")
         _BUILDERS[name] = builder
+        if scores_from is not None:
+            _SCORES_FROM[name] = scores_from
         return builder
 
     return decorate
+
+
+def scoring_input(name: str, trained_on: str) -> str:
+    """What a model of family ``name`` trained on ``trained_on`` input
+    ("image" or "clip") reads when it scores candidates."""
+    return _SCORES_FROM.get(name, trained_on)
 
 
 def register_prefix(prefix: str) -> Callable:

@@ -1,0 +1,26 @@
+"""Experiments: the paper's, one YAML file each, as a plan of stages run by
+an executor.
+
+- ``spec``: scales, cells and experiment files (validated, seeds and exp5's
+  ladder expanded);
+- ``plan``: an experiment at a scale, setups and folds -> a graph of
+  hash-named stages (a pure function);
+- ``stages``: what each kind of stage does, and when it is done;
+- ``costs``: what stages cost, for the dry run;
+- ``executors``: local, dry run and Ray, and ``run_experiment``;
+- ``records``: the typed cell records that ``lfid report`` reads.
+"""
+
+from lfid.experiment.executors import (DryRunExecutor, LocalExecutor, RayExecutor,
+                                       run_experiment)
+from lfid.experiment.plan import Plan, Stage, plan_experiment, train_config
+from lfid.experiment.records import RECORD, CellRecord, experiment_folder
+from lfid.experiment.spec import (HOLDOUTS, SCALES, SHORT, TRAIN_SPLIT, Cell, Experiment, Scale,
+                                  experiment_from_dict, experiments_folder, fold_tasks,
+                                  folds_to_run, load_experiment, spread_over_templates)
+
+__all__ = ["CellRecord", "Cell", "DryRunExecutor", "Experiment", "HOLDOUTS", "LocalExecutor",
+           "Plan", "RECORD", "RayExecutor", "SCALES", "SHORT", "Scale", "Stage", "TRAIN_SPLIT",
+           "experiment_folder", "experiment_from_dict", "experiments_folder", "fold_tasks",
+           "folds_to_run", "load_experiment", "plan_experiment", "run_experiment",
+           "spread_over_templates", "train_config"]

@@ -1,0 +1,302 @@
+"""An experiment as a graph of stages: a pure function of its inputs.
+
+``plan_experiment(experiment, scale, setups, folds, ...)`` reads nothing
+but the shipped fold lists and writes nothing. For every eval setup, fold
+and cell it names the stages that make the cell's record:
+
+    status cache -> data (train; test) -> train -> evaluate [-> heat maps]
+                                            ^ serial AD: the predictor's run
+    exp5's degraded cells: data of degraded clips, and their dynamics error
+
+Each stage's output is named by a hash of the config that makes it (store
+folders ``<home>/store/{data,runs,eval}/NAME-HASH``), so a stage that two
+cells or two experiments share is one stage, and a changed config gets a new
+folder. An evaluation's folder is named by its scorer's fingerprint, which
+for a trained model depends on what building it resolves (TimeSformer's
+sequence length, for one); the stage names its run and config, and the
+folder is resolved when the run exists (``lfid.experiment.stages``).
+
+Executors (``lfid.experiment.executors``) run the same plan: locally, as a
+dry run that prints the plan and its costs, or on Ray.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from dataclasses import asdict, dataclass, field, replace
+from pathlib import Path
+from typing import Optional
+
+from lfid.data.build import DataConfig, preset as data_preset
+from lfid.evaluate import EvalConfig
+from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, fold_tasks,
+                                  folds_to_run, setup_names)
+from lfid.tasks import get_fold
+from lfid.train_config import TrainConfig, preset_config
+
+# Stage kinds, in the order a cell needs them.
+STATUS_CACHE, DATA, TRAIN, EVALUATE, HEATMAPS, DYNAMICS_ERROR = (
+    "build the status cache", "build data", "train", "evaluate", "draw heat maps",
+    "measure the dynamics error")
+
+
+@dataclass(frozen=True)
+class Stage:
+    """One unit of work with its output.
+
+    kind: one of the stage kinds above.
+    name: unique in a plan: the output's folder name where the plan knows it.
+    output: what the stage writes (a status cache's folder, a dataset or run
+        folder, a heat-map file); for an evaluation, the run (or None for a
+        baseline) whose scorer names the folder once it exists.
+    needs: names of the stages that must be done before this one.
+    config: the DataConfig, TrainConfig or EvalConfig the stage runs with
+        (a status cache: its dataset's DataConfig).
+    tasks: the task ids the stage works on.
+    options: what else the kind needs: an evaluation's scorer ({"scorer":
+        random | random-shuffled | model | degraded, "seed", "degrade"}), a
+        dynamics error's true test data and frames ({"truth", "num_frames"}).
+    """
+
+    kind: str
+    name: str
+    output: Optional[Path]
+    needs: tuple = ()
+    config: object = None
+    tasks: tuple = ()
+    options: dict = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class CellPlan:
+    """The stages whose outputs make one cell's record on one setup and fold."""
+
+    cell: Cell
+    eval_setup: str
+    fold: int
+    train_data: Optional[str] = None
+    test_data: Optional[str] = None
+    train: Optional[str] = None
+    evaluate: Optional[str] = None
+    heatmaps: Optional[str] = None
+    dynamics_error: Optional[str] = None
+
+
+@dataclass(frozen=True)
+class Plan:
+    """stages: name -> Stage, each after the stages it needs; cells: the
+    table's rows in order (setup, fold, cell)."""
+
+    experiment: Experiment
+    scale: Scale
+    holdout: str
+    stages: dict
+    cells: tuple
+
+    def needed_by(self, name: str) -> list:
+        """The stages ``name`` needs, transitively, then itself, in order."""
+        order, seen = [], set()
+
+        def visit(key):
+            if key in seen:
+                return
+            seen.add(key)
+            for need in self.stages[key].needs:
+                visit(need)
+            order.append(self.stages[key])
+
+        visit(name)
+        return order
+
+    def of_cell(self, cell: CellPlan) -> list:
+        """Every stage a cell's record needs, in order, each once."""
+        names = [n for n in (cell.train_data, cell.test_data, cell.train, cell.evaluate,
+                             cell.heatmaps, cell.dynamics_error) if n]
+        out, seen = [], set()
+        for name in names:
+            for stage in self.needed_by(name):
+                if stage.name not in seen:
+                    seen.add(stage.name)
+                    out.append(stage)
+        return out
+
+
+def digest(payload) -> str:
+    text = json.dumps(payload, sort_keys=True, default=list)
+    return hashlib.sha256(text.encode()).hexdigest()[:10]
+
+
+def data_config(scale: Scale, cell: Cell, eval_setup: str, fold: int, split: str,
+                tasks: Optional[tuple], testing: bool, degradation=None) -> DataConfig:
+    """The dataset a cell trains on (``testing`` False) or is tested on, its
+    clips degraded where ``degradation`` (exp5) is given."""
+    name = scale.image_data if cell.input == "image" else scale.clip_data
+    overrides = {k: v for k, v in cell.data.get(scale.name, {}).items()
+                 if not (testing and k == "num_actions")}  # test actions are the candidates
+    config = data_preset(name, eval_setup=eval_setup, fold=fold, split=split, tasks=tasks,
+                         **overrides)
+    if degradation is not None:  # only this cell reads it: its own frames, no more
+        config = replace(config, degradation=degradation.to_json(), frames=cell.num_frames)
+    if scale.num_actions is not None:
+        config = replace(config, num_actions=scale.num_actions)
+    if testing:  # a few samples per task, from the candidates the evaluation ranks
+        config = replace(config, positives=scale.test_samples, negatives=scale.test_samples,
+                         num_actions=min(config.num_actions, scale.candidates), near_solved=0)
+    return config
+
+
+def data_folder_name(config: DataConfig, degradation=None) -> str:
+    label = config.split.replace("+", "") + ("" if degradation is None else
+                                             f"-{degradation.kind}{degradation.level:g}")
+    return f"{SHORT[config.eval_setup]}{config.fold}-{label}-{digest(config.to_json())}"
+
+
+def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
+                 predictor: Optional[Path], pretrained: Optional[dict] = None,
+                 compile: bool = False) -> TrainConfig:
+    """The cell's TrainConfig at this scale: the scale's recipe, then the cell's overrides.
+
+    pretrained: model family -> weights source for every cell of that family;
+    an AD cell's classifier takes timesformer's. predictor: serial AD's run.
+    """
+    pretrained = pretrained or {}
+    model_config = {"preset": scale.model_preset, **cell.model_config}
+    if cell.model == "timesformer":
+        model_config.setdefault("num_frames", cell.num_frames)
+    if cell.model == "ad" and "timesformer" in pretrained:
+        model_config["classifier_pretrained"] = pretrained["timesformer"]
+    elif cell.model in pretrained:
+        model_config["pretrained"] = pretrained[cell.model]
+    if predictor is not None:
+        model_config["pretrained"] = str(predictor)
+    extra = {"compile": True} if compile else {}
+    return preset_config(scale.train_preset, train_data=str(train_data),
+                         test_data=str(test_data), model=cell.model, model_config=model_config,
+                         input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
+                         **{**extra, **cell.train.get(scale.name, {})})
+
+
+def run_folder_name(cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> str:
+    frames = f"-nf{cell.num_frames}" if cell.input == "clip" else ""
+    return (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}{fold}-"
+            f"{digest(asdict(config))}")
+
+
+class _Builder:
+    """Collects stages, one per name."""
+
+    def __init__(self, store: Path, status_root: Path):
+        self.store, self.status_root = store, status_root
+        self.stages: dict = {}
+
+    def add(self, stage: Stage) -> str:
+        self.stages.setdefault(stage.name, stage)
+        return stage.name
+
+    def data(self, config: DataConfig, selected: tuple, degradation=None) -> str:
+        """The status cache and dataset stages of one dataset; its name."""
+        cache = self.status_root / f"actions-{config.num_actions}"
+        cache_stage = self.add(Stage(STATUS_CACHE, f"{cache.name} of {config.split} "
+                                                   f"{digest(list(selected))}", cache,
+                                     config=config, tasks=selected))
+        folder = self.store / "data" / data_folder_name(config, degradation)
+        return self.add(Stage(DATA, folder.name, folder, (cache_stage,), config, selected,
+                              {"status_root": self.status_root}))
+
+
+def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_root: Path,
+                    setups: Optional[tuple] = None, folds: Optional[tuple] = None,
+                    holdout: str = "test", pretrained: Optional[dict] = None,
+                    compile: bool = False) -> Plan:
+    """The experiment's stages at this scale on these setups and folds
+    (default: the file's setups; the scale's folds, else the file's)."""
+    setups = setup_names(setups) if setups else experiment.setups
+    folds = folds_to_run(experiment, scale, folds)
+    experiment = replace(experiment, setups=setups, folds=folds)  # validates them
+    train_split, test_split = HOLDOUTS[holdout]
+    build = _Builder(Path(home) / "store", Path(status_root))
+    cells = []
+    for eval_setup in setups:
+        for fold in folds:
+            train_tasks, test_tasks = fold_tasks(scale, eval_setup, fold, holdout)
+            split = get_fold(eval_setup, fold)
+            chosen_train = train_tasks or split.split(train_split)
+            chosen_test = test_tasks or split.split(test_split)
+            evaluation = EvalConfig(eval_setup=eval_setup, fold=fold, split=test_split,
+                                    candidates=scale.candidates, tasks=test_tasks)
+            runs: dict = {}
+            for cell in experiment.cells:
+                if cell.scorer is not None:
+                    name = build.add(Stage(EVALUATE, f"{cell.scorer} seed {cell.seed} on "
+                                           f"{SHORT[eval_setup]}{fold} {test_split}", None, (),
+                                           evaluation, chosen_test,
+                                           {"scorer": cell.scorer, "seed": cell.seed}))
+                    cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
+                    continue
+                # exp5: regime "train" trains and tests on degraded clips; regime
+                # "test" has the undegraded cell's data (so the same run).
+                degradation = cell.degradation
+                trained_on = degradation if cell.degrade and cell.degrade["regime"] == "train" \
+                    else None
+                train_config_ = data_config(scale, cell, eval_setup, fold, train_split,
+                                            train_tasks, False, trained_on)
+                test_config = data_config(scale, cell, eval_setup, fold, test_split,
+                                          test_tasks, True, trained_on)
+                train_data = build.data(train_config_, chosen_train, trained_on)
+                test_data = build.data(test_config, chosen_test, trained_on)
+                needs = [train_data, test_data]
+                predictor = None
+                if cell.predictor_from:
+                    predictor_stage = runs[cell.predictor_from]
+                    predictor = build.stages[predictor_stage].output
+                    needs.append(predictor_stage)
+                config = train_config(scale, cell, build.stages[train_data].output,
+                                      build.stages[test_data].output, predictor, pretrained,
+                                      compile)
+                run = build.store / "runs" / run_folder_name(cell, config, eval_setup, fold)
+                train = build.add(Stage(TRAIN, run.name, run, tuple(needs), config))
+                runs[cell.id] = train
+                error = None
+                if cell.degrade is not None:  # the error axis: degraded test clips vs true
+                    truth = build.data(data_config(scale, cell, eval_setup, fold, test_split,
+                                                   test_tasks, True), chosen_test)
+                    degraded = build.data(data_config(scale, cell, eval_setup, fold, test_split,
+                                                      test_tasks, True, degradation),
+                                          chosen_test, degradation)
+                    error = build.add(Stage(
+                        DYNAMICS_ERROR, f"dynamics error of {degraded}",
+                        build.stages[degraded].output / "dynamics_error.json",
+                        (truth, degraded), options={"truth": build.stages[truth].output,
+                                                    "num_frames": cell.num_frames}))
+                evaluate = heatmaps = None
+                if cell.evaluate:
+                    scorer = ({"scorer": "model"} if cell.degrade is None else
+                              {"scorer": "degraded", "degrade": cell.degrade})
+                    scorer["train_config"] = config  # what it will need, before it is trained
+                    evaluate = build.add(Stage(
+                        EVALUATE, f"{run.name}{_degraded_label(cell)} on "
+                                  f"{SHORT[eval_setup]}{fold} {test_split}",
+                        run, (train,), evaluation, chosen_test, scorer))
+                    if cell.heatmaps:
+                        heatmaps = build.add(Stage(HEATMAPS, f"heat maps of {run.name}",
+                                                   run / "heatmaps.png", (train,),
+                                                   tasks=_heatmap_tasks(chosen_test),
+                                                   options={"eval_setup": eval_setup}))
+                cells.append(CellPlan(cell, eval_setup, fold, train_data, test_data, train,
+                                      evaluate, heatmaps, error))
+    return Plan(experiment, scale, holdout, build.stages, tuple(cells))
+
+
+def _degraded_label(cell: Cell) -> str:
+    if cell.degrade is None:
+        return ""
+    return f" {cell.degrade['kind']} {cell.degrade['level']:g} seed {cell.degrade.get('seed', 0)}"
+
+
+def _heatmap_tasks(test_tasks: tuple) -> tuple:
+    """One test task from each of four templates spread over the 25."""
+    from lfid.tasks import group_by_template
+
+    by_template = group_by_template(test_tasks)
+    return tuple(ids[0] for ids in list(by_template.values())[::max(1, len(by_template) // 4)])[:4]

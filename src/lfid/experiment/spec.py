@@ -1,0 +1,408 @@
+"""What an experiment is: scales, cells and experiment files, validated on creation.
+
+An experiment file (``configs/experiments/*.yaml``) lists *cells*: a baseline
+(``scorer: random``) or a model that is trained and evaluated (``model:``).
+A *scale* (``cpu`` or ``paper``) fixes what every cell shares: the task
+subset, the data presets, the model and training recipes and the number of
+candidates. ``experiment_from_dict`` expands a cell's seeds and exp5's
+ladder into cells of their own. Nothing here touches the store, the
+simulator or torch: ``lfid.experiment.plan`` turns an experiment into stages.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field, fields, replace
+from pathlib import Path
+from typing import Optional
+
+from lfid.errors import LfidError
+from lfid.report.published import PUBLISHED
+from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, template_of)
+from lfid.train_config import TRAIN_PRESETS, TrainConfig
+
+SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template"}
+BASELINES = ("random", "random-shuffled")
+# The papers train on 80% of the tasks: the fold's train and dev splits. In
+# the cross-template setup, phyre's dev split is 4 whole templates, so
+# training on train alone would see 16 of the 20 training templates. No run
+# here needs a dev loss (the test losses of Table 3 come from the test split).
+TRAIN_SPLIT = "train+dev"
+# Tuning a recipe (``holdout="dev"``): train on the train split alone and
+# test on the dev split, so the fold's test tasks are never looked at.
+HOLDOUTS = {"test": (TRAIN_SPLIT, "test"), "dev": ("train", "dev")}
+# What a cell may change of its scale's data preset (frames follow the cell).
+DATA_OVERRIDES = ("num_actions", "positives", "negatives", "resolution", "seed", "near_solved",
+                  "near_sigma")
+SHORT = {"ball_within_template": "within", "ball_cross_template": "cross"}
+FIGURES = ("frames_curve", "losses", "dynamics_ladder")
+REGIMES = ("test", "train")  # exp5: degraded at test only, or in training and test
+
+
+@dataclass(frozen=True)
+class Scale:
+    """What a preset fixes for every cell of an experiment.
+
+    train_tasks, test_tasks: about this many tasks of the fold's train / test
+        split, spread evenly over its templates (the first N of each, N =
+        tasks // templates: within-template splits hold 25 templates, a
+        cross-template test split 5); None = the whole split.
+    image_data, clip_data: data presets (``lfid.data.build.PRESETS``) for cells
+        that read first frames / clips; equal presets share one dataset.
+    test_samples: solved and unsolved actions per test task (each) in the test
+        dataset that the test losses (paper Table 3) are measured on, drawn
+        from the first ``candidates`` actions.
+    templates: keep only these templates (None = all 25).
+    num_actions: standard actions per task in the status cache and datasets
+        (None = the data preset's).
+    folds: the folds run when the command line names none (None = the
+        experiment file's, the CPU default); the paper averages folds 0-9.
+    """
+
+    name: str
+    train_tasks: Optional[int]
+    test_tasks: Optional[int]
+    candidates: int
+    image_data: str
+    clip_data: str
+    test_samples: int
+    model_preset: str
+    train_preset: str
+    templates: Optional[tuple] = None
+    num_actions: Optional[int] = None
+    folds: Optional[tuple] = None
+
+    def __post_init__(self):
+        for name in ("train_tasks", "test_tasks", "num_actions"):
+            value = getattr(self, name)
+            if value is not None and (not isinstance(value, int) or value < 1):
+                raise LfidError(f"Scale {self.name}: {name} must be a positive integer or None, "
+                                f"got {value!r}.")
+        if not isinstance(self.candidates, int) or not 1 <= self.candidates <= 100_000:
+            raise LfidError(f"Scale {self.name}: candidates must be from 1 to 100000, "
+                            f"got {self.candidates!r}.")
+
+
+SCALES = {
+    # Laptop scale (the CPU miniature): tiny models at 64 px on about 250
+    # train and 50 test tasks (within: 10 and 2 of each template); LfI cells
+    # read every simulated action's first frame (cpu-lfi), LfD cells clips
+    # of every solved action and a sample of the rest (cpu-lfd).
+    "cpu": Scale("cpu", train_tasks=250, test_tasks=50, candidates=1000,
+                 image_data="cpu-lfi", clip_data="cpu-lfd", test_samples=20, model_preset="cpu",
+                 train_preset="cpu"),
+    # The paper's scale: every task of the fold, 224 px, pretrained models,
+    # 10,000 candidates, the authors' data presets (100k-action cache), all
+    # ten folds.
+    "paper": Scale("paper", train_tasks=None, test_tasks=None, candidates=10_000,
+                   image_data="paper-lfi", clip_data="paper-lfd", test_samples=10,
+                   model_preset="paper", train_preset="paper", folds=FOLDS),
+}
+
+
+@dataclass(frozen=True)
+class Cell:
+    """One row of an experiment's table.
+
+    scorer: a baseline (nothing trained): "random" (PHYRE's RandomAgent, the
+        standard order) or "random-shuffled" (a seeded order per task);
+        otherwise ``model``.
+    published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
+    train: per scale name, TrainConfig fields that override the scale's recipe.
+    data: per scale name, sampling fields of DataConfig (``DATA_OVERRIDES``)
+        that override the scale's data preset for this cell's datasets
+        (test datasets never take near-solved samples).
+    predictor_from: the id of an earlier cell whose trained run is this
+        cell's ``pretrained`` predictor (the serial AD schedule).
+    evaluate: False for a cell that has no logit to rank by (PredRNN alone).
+    heatmaps: draw P(success | action) maps for the report (image scorers).
+    degrade: exp5's rung of a GD clip cell, {kind, level, regime, seed}
+        (``lfid.degrade.Degradation`` plus regime "test": trained on true
+        clips, the same run as the undegraded cell, tested on degraded ones;
+        "train": trained and tested on degraded clips).
+    seeds: train (or shuffle) the cell once per seed: the file's cell is
+        expanded into copies (``expand_seeds``) whose ``group`` is its id,
+        and the report gives their mean and spread.
+    """
+
+    id: str
+    label: str
+    published: Optional[str] = None
+    scorer: Optional[str] = None
+    seed: int = 0
+    model: Optional[str] = None
+    input: str = "image"
+    num_frames: int = 1
+    model_config: dict = field(default_factory=dict)
+    train: dict = field(default_factory=dict)
+    data: dict = field(default_factory=dict)
+    predictor_from: Optional[str] = None
+    evaluate: bool = True
+    heatmaps: bool = False
+    degrade: Optional[dict] = None
+    seeds: tuple = ()
+    group: Optional[str] = None
+
+    def __post_init__(self):
+        if (self.scorer is None) == (self.model is None):
+            raise LfidError(f"Cell {self.id!r} needs exactly one of scorer (a baseline) or model.")
+        if self.scorer not in (None, *BASELINES):
+            raise LfidError(f"Cell {self.id!r}: the baseline scorers are "
+                            f"{', '.join(BASELINES)}, got {self.scorer!r}.")
+        if self.published is not None and self.published not in PUBLISHED:
+            raise LfidError(f"Cell {self.id!r}: no published row {self.published!r}; choose one "
+                            f"of: {', '.join(PUBLISHED)}.")
+        unknown = sorted(set(self.train) - set(TRAIN_PRESETS))
+        if unknown:
+            raise LfidError(f"Cell {self.id!r}: train overrides for unknown scale {unknown[0]!r}; "
+                            f"use {' or '.join(TRAIN_PRESETS)}.")
+        names = {f.name for f in fields(TrainConfig)}
+        for scale, overrides in self.train.items():
+            bad = sorted(set(overrides) - names)
+            if bad:
+                raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a training option.")
+        for scale, overrides in self.data.items():
+            if scale not in TRAIN_PRESETS:
+                raise LfidError(f"Cell {self.id!r}: data overrides for unknown scale {scale!r}; "
+                                f"use {' or '.join(TRAIN_PRESETS)}.")
+            bad = sorted(set(overrides) - set(DATA_OVERRIDES))
+            if bad:
+                raise LfidError(f"Cell {self.id!r}: {bad[0]!r} is not a data option; choose from "
+                                f"{', '.join(DATA_OVERRIDES)}.")
+        if (not isinstance(self.seeds, (list, tuple))
+                or not all(isinstance(v, int) and not isinstance(v, bool) and v >= 0
+                           for v in self.seeds)
+                or len(set(self.seeds)) != len(self.seeds)):
+            raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
+                            f"non-negative integers, got {self.seeds!r}.")
+        if self.seeds and self.scorer == "random":
+            raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
+                            f"random-shuffled for seeded random orders.")
+        if self.degrade is not None:
+            self.degradation  # validates kind, level and seed
+            if self.degrade.get("regime") not in REGIMES:
+                raise LfidError(f"Cell {self.id!r}: degrade needs a regime, test or train.")
+            if self.input != "clip" or self.model != "timesformer" or self.num_frames < 2:
+                raise LfidError(f"Cell {self.id!r}: only a TimeSformer on 2 or more simulator "
+                                f"frames can be degraded.")
+
+    @property
+    def degradation(self):
+        """The cell's ``lfid.degrade.Degradation`` (None if it has none)."""
+        from lfid.degrade import Degradation
+
+        if self.degrade is None:
+            return None
+        extra = sorted(set(self.degrade) - {"kind", "level", "seed", "regime"})
+        if extra:
+            raise LfidError(f"Cell {self.id!r}: degrade has unknown key {extra[0]!r}; the keys "
+                            f"are kind, level, regime and seed.")
+        return Degradation(self.degrade.get("kind"), self.degrade.get("level"),
+                           self.degrade.get("seed", 0))
+
+
+@dataclass(frozen=True)
+class Experiment:
+    """An experiment file, validated on creation.
+
+    published_rows: rows of published values only (exp1's LfD baselines).
+    figures: extra report parts: frames_curve (AUCCESS against frames),
+        losses (paper Table 3), dynamics_ladder (exp5: AUCCESS against
+        dynamics error); heat maps come from cells with ``heatmaps``.
+    ladder: exp5's ladder (``expand_ladder``) as the file gave it; its cells
+        are in ``cells``.
+    """
+
+    name: str
+    title: str
+    question: str
+    setups: tuple
+    folds: tuple
+    cells: tuple
+    published_rows: tuple = ()
+    figures: tuple = ()
+    ladder: Optional[dict] = None
+
+    def __post_init__(self):
+        for setup in self.setups:
+            if setup not in EVAL_SETUPS:
+                raise LfidError(f"Experiment {self.name}: unknown setup {setup!r}; use within or "
+                                f"cross.")
+        bad = [f for f in self.folds if f not in FOLDS]
+        if bad:
+            raise LfidError(f"Experiment {self.name}: fold {bad[0]!r} is not 0..9.")
+        seen = set()
+        for cell in self.cells:
+            if cell.id in seen:
+                raise LfidError(f"Experiment {self.name}: two cells are called {cell.id!r}.")
+            if cell.predictor_from is not None and cell.predictor_from not in seen:
+                raise LfidError(f"Cell {cell.id!r} takes its predictor from {cell.predictor_from!r}, "
+                                f"which must be an earlier cell.")
+            seen.add(cell.id)
+        for row in self.published_rows:
+            if row not in PUBLISHED:
+                raise LfidError(f"Experiment {self.name}: no published row {row!r}.")
+        for figure in self.figures:
+            if figure not in FIGURES:
+                raise LfidError(f"Experiment {self.name}: unknown figure {figure!r}; choose from "
+                                f"{', '.join(FIGURES)}.")
+
+
+def setup_names(values) -> tuple:
+    return tuple(SETUP_ALIASES.get(v, v) for v in values)
+
+
+LADDER_KEYS = ("of", "lfi", "kinds", "regimes", "seeds", "ad_from")
+
+
+def expand_ladder(ladder: dict, cells: list, source: str) -> list:
+    """exp5's cells from its ladder: for every seed, kind, level and regime a
+    copy of the GD cell ``of`` with that ``degrade``; for seeds other than
+    the cells' own, copies of ``of`` and of the LfI cell ``lfi`` trained with
+    that seed (ids suffixed ``-s<seed>``), so each seed has its own 0-error
+    point and LfI line.
+
+    ladder: {of, lfi, kinds: {kind: [levels]}, regimes: [test, train],
+        seeds: [0, ...], ad_from: the experiment whose AD cells are placed
+        on the error axis (default exp3)}.
+    """
+    if not isinstance(ladder, dict):
+        raise LfidError(f"{source}: ladder must be a mapping with of, lfi and kinds.")
+    bad = sorted(set(ladder) - set(LADDER_KEYS))
+    if bad:
+        raise LfidError(f"{source}: ladder has unknown key {bad[0]!r}; the keys are "
+                        f"{', '.join(LADDER_KEYS)}.")
+    by_id = {c.id: c for c in cells}
+    for key in ("of", "lfi"):
+        if ladder.get(key) not in by_id:
+            raise LfidError(f"{source}: ladder {key} must name a cell of the file, got "
+                            f"{ladder.get(key)!r}.")
+    base, lfi = by_id[ladder["of"]], by_id[ladder["lfi"]]
+    kinds = ladder.get("kinds")
+    if not isinstance(kinds, dict) or not kinds:
+        raise LfidError(f"{source}: ladder kinds must map a kind to its levels, e.g. "
+                        f"perturb: [0.01, 0.05].")
+    out = []
+    for seed in ladder.get("seeds", [base.seed]):
+        suffix = "" if seed == base.seed else f"-s{seed}"
+        if suffix:
+            out += [replace(cell, id=cell.id + suffix, label=f"{cell.label}, seed {seed}",
+                            seed=seed, heatmaps=False) for cell in (lfi, base)]
+        # Regime first: the test regime (scoring only) gives the whole curve
+        # before the first rung is trained.
+        for regime in ladder.get("regimes", list(REGIMES)):
+            for kind, levels in kinds.items():
+                for level in levels:
+                    where = "tested" if regime == "test" else "trained and tested"
+                    out.append(replace(
+                        base, id=f"{base.id}-{kind}-{level:g}-{regime}{suffix}",
+                        label=f"{base.label}, {kind} {level:g}, {where} degraded"
+                              + (f", seed {seed}" if suffix else ""),
+                        published=None, seed=seed, heatmaps=False,
+                        degrade={"kind": kind, "level": level, "regime": regime, "seed": seed}))
+    return out
+
+
+def expand_seeds(cells: list) -> list:
+    """Every cell with ``seeds`` as one copy per seed, all in the group of
+    the file's id: the first keeps the id (and the heat maps), the others
+    are ``<id>-s<seed>``. A copy takes its predictor (``predictor_from``)
+    from the same seed's copy where that cell has seeds too."""
+    copies = {}  # (file id, seed) -> copy id
+    out = []
+    for cell in cells:
+        if not cell.seeds:
+            out.append(cell)
+            continue
+        for index, seed in enumerate(cell.seeds):
+            copy_id = cell.id if index == 0 else f"{cell.id}-s{seed}"
+            copies[(cell.id, seed)] = copy_id
+            predictor = copies.get((cell.predictor_from, seed), cell.predictor_from)
+            out.append(replace(cell, id=copy_id, seed=int(seed), seeds=(), group=cell.id,
+                               heatmaps=cell.heatmaps and index == 0, predictor_from=predictor))
+    return out
+
+
+def experiment_from_dict(data: dict, source: str) -> Experiment:
+    """An Experiment from a parsed YAML mapping; errors name ``source``."""
+    if not isinstance(data, dict):
+        raise LfidError(f"{source} must hold a mapping with name, title and cells.")
+    known = {f.name for f in fields(Experiment)}
+    unknown = sorted(set(data) - known)
+    if unknown:
+        raise LfidError(f"{source}: unknown key {unknown[0]!r}; the keys are {', '.join(sorted(known))}.")
+    missing = [k for k in ("name", "title", "cells") if k not in data]
+    if missing:
+        raise LfidError(f"{source} lacks the key {missing[0]!r}.")
+    cell_keys = {f.name for f in fields(Cell)}
+    cells = []
+    for item in data["cells"]:
+        if not isinstance(item, dict) or "id" not in item or "label" not in item:
+            raise LfidError(f"{source}: every cell needs an id and a label.")
+        bad = sorted(set(item) - cell_keys)
+        if bad:
+            raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
+        cells.append(Cell(**item))
+    cells = expand_seeds(cells)
+    if data.get("ladder") is not None:
+        cells += expand_ladder(data["ladder"], cells, source)
+    return Experiment(name=str(data["name"]), title=str(data["title"]),
+                      question=str(data.get("question", "")),
+                      setups=setup_names(data.get("setups", ["within"])),
+                      folds=tuple(data.get("folds", [0])), cells=tuple(cells),
+                      published_rows=tuple(data.get("published_rows", ())),
+                      figures=tuple(data.get("figures", ())), ladder=data.get("ladder"))
+
+
+def experiments_folder() -> Path:
+    """configs/experiments of this checkout (lfid is installed editable)."""
+    return Path(__file__).resolve().parents[3] / "configs" / "experiments"
+
+
+def load_experiment(path_or_name: str) -> Experiment:
+    """An experiment from a YAML path, or a name in configs/experiments (exp1 ... exp4, demo)."""
+    import yaml
+
+    path = Path(path_or_name)
+    if not path.exists():
+        candidates = sorted(experiments_folder().glob(f"{path_or_name}*.yaml"))
+        if len(candidates) != 1:
+            names = ", ".join(p.stem for p in sorted(experiments_folder().glob("*.yaml")))
+            raise LfidError(f"No experiment file {path_or_name!r}; pass a YAML path or one of: "
+                            f"{names}.")
+        path = candidates[0]
+    try:
+        data = yaml.safe_load(path.read_text())
+    except yaml.YAMLError as error:
+        raise LfidError(f"{path} is not valid YAML ({str(error).splitlines()[0]}).") from None
+    return experiment_from_dict(data, str(path))
+
+
+def spread_over_templates(task_ids, total: Optional[int],
+                          templates: Optional[tuple] = None) -> Optional[tuple]:
+    """About ``total`` of ``task_ids``: the first total // T of each of their
+    T templates (of ``templates`` where given); None where both are None
+    (the whole split)."""
+    if total is None and templates is None:
+        return None
+    present = {template_of(t) for t in task_ids}
+    chosen = present if templates is None else present & set(templates)
+    if not chosen:
+        raise LfidError(f"None of the templates {', '.join(templates)} is in this split.")
+    count = None if total is None else max(1, total // len(chosen))
+    return first_per_template(task_ids, count, chosen)
+
+
+def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = None) -> tuple:
+    """The folds named on the command line, else the scale's (paper: 0-9),
+    else the experiment file's (the CPU default)."""
+    return tuple(folds) if folds else (scale.folds or experiment.folds)
+
+
+def fold_tasks(scale: Scale, eval_setup: str, fold: int, holdout: str = "test") -> tuple:
+    """(training tasks, test tasks) of a setup and fold at this scale, each
+    None where the scale takes the whole split; read once per fold from the
+    shipped fold lists."""
+    train_split, test_split = HOLDOUTS[holdout]
+    split = get_fold(eval_setup, fold)
+    return (spread_over_templates(split.split(train_split), scale.train_tasks, scale.templates),
+            spread_over_templates(split.split(test_split), scale.test_tasks, scale.templates))

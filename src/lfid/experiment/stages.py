@@ -1,0 +1,176 @@
+"""What each kind of stage does, and when it is done: one function each.
+
+The executors (``lfid.experiment.executors``) decide when a stage runs and
+who runs it (claiming its output with a lock, ``lfid.locks``); the functions
+here only do the work, through the stage's own module (status cache,
+datasets, training, evaluation, heat maps, exp5's dynamics error).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Callable, Optional
+
+from lfid.errors import LfidError
+from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, RandomScorer, ShuffledRandomScorer
+from lfid.experiment.plan import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS, STATUS_CACHE,
+                                  TRAIN, Stage)
+from lfid.experiment.spec import SHORT
+from lfid.files import read_json, write_json_atomic
+from lfid.sim.simulator import Simulator
+
+# What a record keeps of an evaluation's results.json.
+EVAL_FIELDS = ("auccess", "num_tasks", "solved", "candidates", "simulations_per_task", "seconds",
+               "per_template")
+
+
+@dataclass
+class Workspace:
+    """What stages run with: the simulator, the store, where lines go."""
+
+    pool: Simulator
+    store: Path
+    log: Callable[[str], None] = print
+    progress: bool = True
+
+
+def trained(run: Path) -> bool:
+    summary = read_json(Path(run) / "summary.json")
+    return summary is not None and not summary["interrupted"]
+
+
+def status_cache(stage: Stage, create: bool = False, pool: Optional[Simulator] = None):
+    """The stage's StatusCache (None where it does not exist and ``create`` is False)."""
+    from lfid.data.cache import StatusCache
+
+    root, actions = stage.output.parent, stage.config.num_actions
+    if not create and not (stage.output / "manifest.json").exists():
+        return None
+    version = pool.versions()["phyre"] if create and pool is not None else None
+    return StatusCache(root, actions, create=create, phyre_version=version)
+
+
+def make_scorer(stage: Stage):
+    """The scorer an evaluation (or heat-map) stage ranks candidates with."""
+    kind = stage.options.get("scorer", "model")
+    if kind == "random":
+        return RandomScorer()
+    if kind == "random-shuffled":
+        return ShuffledRandomScorer(seed=stage.options["seed"])
+    from lfid.scoring import DegradedClipScorer, ModelScorer
+
+    run = stage.output
+    if kind == "degraded":
+        from lfid.degrade import Degradation
+
+        degrade = stage.options["degrade"]
+        return DegradedClipScorer(run, Degradation(degrade["kind"], degrade["level"],
+                                                   degrade.get("seed", 0)))
+    return ModelScorer(run)
+
+
+def eval_folder(stage: Stage, store: Path, scorer=None) -> Optional[Path]:
+    """An evaluation's folder, named by what is scored (so experiments
+    share evaluations): None while a model's run is not trained."""
+    if stage.output is not None and not trained(stage.output):
+        return None
+    scorer = scorer or make_scorer(stage)
+    config = stage.config
+    kind = scorer.name.split(":")[0]
+    return store / "eval" / f"{kind}-{SHORT[config.eval_setup]}{config.fold}-" \
+                            f"{config.fingerprint(scorer)}"
+
+
+def is_done(stage: Stage, store: Path) -> bool:
+    """Whether the stage's output is complete in the store."""
+    if stage.kind == STATUS_CACHE:
+        cache = status_cache(stage)
+        return cache is not None and not cache.missing(stage.tasks)
+    if stage.kind == DATA:
+        return (stage.output / "manifest.json").exists()
+    if stage.kind == TRAIN:
+        return trained(stage.output)
+    if stage.kind == EVALUATE:
+        folder = eval_folder(stage, store)
+        return folder is not None and (folder / RESULTS_NAME).exists()
+    if stage.kind in (HEATMAPS, DYNAMICS_ERROR):
+        return stage.output.exists()
+    raise ValueError(f"unknown stage kind {stage.kind!r}")
+
+
+def lock_target(stage: Stage, store: Path) -> Path:
+    """The output a stage claims before it works."""
+    return eval_folder(stage, store) if stage.kind == EVALUATE else stage.output
+
+
+def run_stage(stage: Stage, ws: Workspace) -> None:
+    """Do the stage's work (its output is claimed by the caller)."""
+    if stage.kind == STATUS_CACHE:
+        from lfid.data.cache import build_status_cache
+
+        build_status_cache(status_cache(stage, create=True, pool=ws.pool), stage.tasks, ws.pool,
+                           progress=ws.progress, log=ws.log)
+    elif stage.kind == DATA:
+        from lfid.data.build import build_dataset
+        from lfid.data.cache import StatusCache
+
+        cache = StatusCache(Path(stage.options["status_root"]), stage.config.num_actions)
+        build_dataset(stage.config, stage.output, cache, ws.pool,
+                      progress=ws.progress, samples_root=ws.store / "samples", log=ws.log)
+    elif stage.kind == TRAIN:
+        from lfid.train import train
+
+        if train(stage.config, stage.output, progress=ws.progress, log=ws.log)["interrupted"]:
+            raise KeyboardInterrupt  # the checkpoint is saved; a rerun resumes it
+    elif stage.kind == EVALUATE:
+        from lfid.evaluate import evaluate
+
+        scorer = make_scorer(stage)
+        evaluate(scorer, stage.config, ws.pool, eval_folder(stage, ws.store, scorer),
+                 progress=ws.progress, log=ws.log)
+    elif stage.kind == HEATMAPS:
+        _draw_heatmaps(stage, ws)
+    elif stage.kind == DYNAMICS_ERROR:
+        _measure_dynamics_error(stage)
+    else:
+        raise ValueError(f"unknown stage kind {stage.kind!r}")
+
+
+def draws_heatmaps(stage: Stage) -> bool:
+    """Heat maps are drawn for scorers of first frames (image models) only."""
+    from lfid.scoring import ModelScorer
+
+    return stage.output.exists() or ModelScorer(stage.output.parent).needs == NEEDS_FIRST_FRAMES
+
+
+def _draw_heatmaps(stage: Stage, ws: Workspace) -> None:
+    from lfid.report.heatmap import task_map, write_heatmaps
+    from lfid.scoring import ModelScorer
+
+    scorer = ModelScorer(stage.output.parent)
+    if scorer.needs != NEEDS_FIRST_FRAMES:
+        return
+    setup = SHORT[stage.options["eval_setup"]]
+    write_heatmaps([task_map(t, ws.pool, scorer) for t in stage.tasks], stage.output,
+                   title=f"{setup} test tasks: solving actions (left) beside the model's "
+                         f"P(success) (right)")
+
+
+def _measure_dynamics_error(stage: Stage) -> None:
+    """exp5's error axis: the degraded test clips against the true ones, the
+    same samples (``lfid.degrade.dynamics_error``)."""
+    import numpy as np
+
+    from lfid.data.dataset import PhyreSamples
+    from lfid.degrade import dynamics_error
+
+    frames = stage.options["num_frames"]
+    truth, degraded = stage.options["truth"], stage.output.parent
+    a, b = (PhyreSamples(folder, mode="clip", num_frames=frames) for folder in (truth, degraded))
+    if a.manifest["counts"] != b.manifest["counts"]:
+        raise LfidError(f"{degraded} does not hold the samples of {truth}; delete it and "
+                        f"run again.")
+    every = np.arange(len(a))
+    write_json_atomic(stage.output, dynamics_error(a.colour_frames(every), b.colour_frames(every),
+                                                   frames), indent=1)
