@@ -169,7 +169,7 @@ def test_evaluate_in_shards_and_merge_from_the_command_line(sim_venv, tmp_path, 
 @pytest.mark.parametrize("argv, message", [
     (["evaluate", "--shard", "2/2"], "shard must be i/N with 0 <= i < N"),
     (["evaluate", "--shard", "half"], "--shard must look like i/N"),
-    (["evaluate", "--split", "all"], "scores one split of a fold"),
+    (["evaluate", "--candidates", "0"], "candidates must be an integer from 1 to 100000"),
     (["cache", "build", "--shard", "1-of-2"], "--shard must look like i/N"),
     (["experiment", "demo", "--folds", "0,x"], "--folds takes comma-separated fold numbers"),
     (["experiment", "demo", "--folds", "12", "--dry-run"], "fold 12 is not 0..9"),
@@ -200,6 +200,6 @@ def test_one_ctrl_c_stops_an_evaluation_with_exit_130(sim_venv, tmp_path, eval_h
         victim.kill()
         victim.communicate()
         pytest.fail("one Ctrl-C did not stop the evaluation within 60 s")
-    assert victim.returncode == 130 and "lfid: interrupted" in err, err[-1000:]
+    assert victim.returncode == 130 and "lfid: interrupted" in err, (victim.returncode, err[-1500:])
     assert "Traceback" not in err
     assert not (out / "results.json").exists()

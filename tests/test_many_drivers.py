@@ -113,7 +113,8 @@ def test_two_experiment_drivers_on_one_home_run_every_stage_once(sim_venv, tmp_p
     outs = [out for _, out, _ in results]
     stages = [stage for out in outs for stage in _stages(out)]
     assert stages.count("train") == 1 and stages.count("evaluate") == 2
-    assert stages.count("build data") == 2 and stages.count("build the status cache") == 1
+    # Two datasets (train + dev, test), each with its status cache stage.
+    assert stages.count("build data") == 2 and stages.count("build the status cache") == 2
     assert any("waiting for" in out for out in outs), "neither driver waited for the other"
     (run,) = (home / "store" / "runs").glob("vit-*")
     assert _train_steps(run) == list(range(1, 61)), "every step trained and logged once"
@@ -138,7 +139,7 @@ def test_two_experiment_drivers_on_one_home_run_every_stage_once(sim_venv, tmp_p
 def test_a_killed_lock_holder_is_taken_over_and_its_run_resumed(sim_venv, tmp_path):
     home, status = tmp_path / "home", tmp_path / "status"
     env = _env(sim_venv, home)
-    steps = 3000
+    steps = 1500
     command = DRIVER + [str(home), str(status), str(steps), "10"]
     holder = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)

@@ -126,3 +126,38 @@ def test_an_experiment_through_ray_gives_the_local_record(ray_pool, pool, cache_
                             r.get("train_tasks")) for r in rows}
 
     assert essentials(remote) == essentials(local)
+
+
+def test_a_training_task_whose_worker_dies_is_retried_and_resumes(local_ray, ray_pool, tiny_data,
+                                                                  tmp_path):
+    """SIGKILL of the Ray worker that trains a run (what a dying node does to
+    it): Ray retries the task, whose training resumes from the run's last
+    checkpoint, and every step is logged once."""
+    import time
+
+    from lfid.experiment.executors import ray_train_task
+    from lfid.locks import lock_path
+    from lfid.train import TrainConfig
+
+    ray_pool.release()  # the task takes a CPU
+    run = tmp_path / "run"
+    steps = 1500
+    config = TrainConfig(train_data=str(tiny_data["train"]), model="vit", max_steps=steps,
+                         batch_size=8, log_every=1, checkpoint_every=20)
+    ref = ray_train_task(ray, 0).remote(json.loads(json.dumps(config.__dict__)), str(run), 1)
+    metrics = run / "metrics.jsonl"
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not (metrics.exists()
+                                               and metrics.read_text().count("\n") >= 60):
+        time.sleep(0.1)
+    owner = json.loads(lock_path(run).with_suffix(".owner").read_text())
+    os.kill(owner["pid"], 9)  # the training worker: its claim on the run is dropped with it
+    before = metrics.read_text().splitlines()
+    assert len(before) < steps, "the task ended before it could be killed"
+    summary = ray.get(ref, timeout=600)
+    assert not summary["interrupted"] and summary["steps"] == steps
+    rows = [json.loads(line) for line in metrics.read_text().splitlines()]
+    assert [r["step"] for r in rows if r["split"] == "train"] == list(range(1, steps + 1))
+    # Rows up to a checkpoint surely written before the kill are the first attempt's own.
+    kept = [line for line in before if json.loads(line)["step"] <= 20 * (len(before) // 20) - 20]
+    assert metrics.read_text().splitlines()[:len(kept)] == kept, "the retry trained from zero"

@@ -424,11 +424,15 @@ def build_parser() -> argparse.ArgumentParser:
     setup.set_defaults(handler=cmd_setup)
 
     showcase = commands.add_parser("showcase", help="simulate standard actions on a few tasks")
-    showcase.add_argument("--eval-setup", default="ball_within_template",
-                          choices=("ball_within_template", "ball_cross_template"))
-    showcase.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9")
-    showcase.add_argument("--tasks-per-template", type=_positive_int, default=2)
-    showcase.add_argument("--actions", type=_positive_int, default=200)
+    showcase.add_argument("--eval-setup", default="ball_within_template", choices=EVAL_SETUPS,
+                          help="the eval setup whose test tasks are shown (default "
+                               "ball_within_template)")
+    showcase.add_argument("--fold", type=int, default=0, choices=range(10), metavar="0..9",
+                          help="the fold (default 0)")
+    showcase.add_argument("--tasks-per-template", type=_positive_int, default=2,
+                          help="test tasks of each template (default 2)")
+    showcase.add_argument("--actions", type=_positive_int, default=200,
+                          help="the first N standard actions simulated per task (default 200)")
     _add_pool_args(showcase)
     showcase.set_defaults(handler=cmd_showcase)
 
@@ -475,9 +479,13 @@ def build_parser() -> argparse.ArgumentParser:
     _add_pool_args(cache_build, ray=True)
     cache_build.set_defaults(handler=cmd_cache_build)
     cache_info = cache.add_parser("info", help="what a status cache holds, per template")
-    cache_info.add_argument("--actions", type=_positive_int, default=1000)
-    cache_info.add_argument("--out", type=Path, default=None, help="cache root")
-    cache_info.add_argument("--cache-dir", type=Path, default=None)
+    cache_info.add_argument("--actions", type=_positive_int, default=1000,
+                            help="the cache of the first N standard actions (default 1000)")
+    cache_info.add_argument("--out", type=Path, default=None,
+                            help="cache root (default: $LFID_HOME/cache/status)")
+    cache_info.add_argument("--cache-dir", type=Path, default=None,
+                            help="the cache folder whose status/ is the root (default: "
+                                 "$LFID_HOME/cache)")
     cache_info.set_defaults(handler=cmd_cache_info)
 
     data = commands.add_parser("data", help="sample datasets").add_subparsers(
@@ -502,10 +510,12 @@ def build_parser() -> argparse.ArgumentParser:
     _add_pool_args(data_build, ray=True)
     data_build.set_defaults(handler=cmd_data_build)
     data_show = data.add_parser("show", help="a PNG grid of samples")
-    data_show.add_argument("dataset", type=Path)
-    data_show.add_argument("--out", type=Path, default=None, help="PNG path")
-    data_show.add_argument("--rows", type=_positive_int, default=8)
-    data_show.add_argument("--seed", type=int, default=0)
+    data_show.add_argument("dataset", type=Path, help="a dataset folder (lfid data build)")
+    data_show.add_argument("--out", type=Path, default=None,
+                           help="PNG path (default DATASET/samples.png)")
+    data_show.add_argument("--rows", type=_positive_int, default=8,
+                           help="rows of samples, half solved, half not (default 8)")
+    data_show.add_argument("--seed", type=int, default=0, help="which samples are drawn")
     data_show.set_defaults(handler=cmd_data_show)
 
     train_cmd = commands.add_parser("train", help="train a model (one loop for every model)")
@@ -551,8 +561,10 @@ def build_parser() -> argparse.ArgumentParser:
                       help="where the store and experiments live (default $LFID_HOME)")
     demo.add_argument("--dry-run", action="store_true",
                       help="check the demo's configuration and list what would run")
-    demo.add_argument("--workers", type=_positive_int, default=None)
-    demo.add_argument("--cache-dir", type=Path, default=None)
+    demo.add_argument("--workers", type=_positive_int, default=None,
+                      help="simulator worker processes (default: all cores)")
+    demo.add_argument("--cache-dir", type=Path, default=None,
+                      help="where status caches live (default: $LFID_HOME/cache)")
     demo.set_defaults(handler=cmd_demo)
 
     experiment = commands.add_parser(
@@ -594,7 +606,8 @@ def build_parser() -> argparse.ArgumentParser:
     report = commands.add_parser("report", help="Markdown + PNG report from stored experiment records")
     report.add_argument("records", type=Path, nargs="*",
                         help="record.json files (default: every experiment under $LFID_HOME)")
-    report.add_argument("--home", type=Path, default=None)
+    report.add_argument("--home", type=Path, default=None,
+                        help="whose experiments/ to report (default $LFID_HOME)")
     report.add_argument("--out", type=Path, default=None,
                         help="Markdown path (default $LFID_HOME/experiments/report.md)")
     report.set_defaults(handler=cmd_report)
@@ -615,8 +628,9 @@ def build_parser() -> argparse.ArgumentParser:
     strip.add_argument("run", type=Path, help="a predrnn or ad run folder")
     strip.add_argument("dataset", type=Path, help="a dataset with at least 4 frames")
     strip.add_argument("--out", type=Path, default=None, help="PNG path (default RUN/predictions.png)")
-    strip.add_argument("--rows", type=_positive_int, default=4)
-    strip.add_argument("--seed", type=int, default=0)
+    strip.add_argument("--rows", type=_positive_int, default=4,
+                       help="samples shown, one a row (default 4)")
+    strip.add_argument("--seed", type=int, default=0, help="which samples are drawn")
     strip.set_defaults(handler=cmd_strip)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")

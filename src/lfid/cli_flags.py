@@ -76,7 +76,7 @@ def config_flags(parser: argparse.ArgumentParser, cls, names: Iterable[str], *,
         default = None if field.default is MISSING else field.default
         help_text = f"{docs[name].rstrip('.')} (default: {default_is}"
         help_text += f"; {default!r} where that sets none)" if default is not None else ")"
-        kwargs = {"dest": name, "default": None, "help": help_text}
+        kwargs = {"dest": name, "default": None, "help": help_text.replace("%", "%%")}
         kind = _value_type(field.type)
         if kind is bool:
             kwargs["action"] = argparse.BooleanOptionalAction

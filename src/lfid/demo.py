@@ -1,8 +1,8 @@
 """The CPU demo: the whole pipeline on a fixed subset of PHYRE-B.
 
 It is the experiment ``configs/experiments/demo.yaml`` at the ``cpu`` scale:
-on ``ball_within_template`` fold 0, the first 10 train tasks and the first 2
-test tasks of each of the 25 templates (250 and 50). It builds the status cache and the
+on ``ball_within_template`` fold 0, the first 10 train + dev tasks and the
+first 2 test tasks of each of the 25 templates (250 and 50). It builds the status cache and the
 datasets, trains the CPU LfI ViT and the CPU GD TimeSformer (4 frames),
 evaluates them and the random baseline with the official protocol, and
 writes a report with the AUCCESS table, heat maps and sample frames. Its

@@ -454,15 +454,18 @@ def evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path,
     into it waits (saying so through ``log``) and then returns the results
     the first wrote; one whose holder died resumes from its progress file."""
     out_dir = Path(out_dir)
-    with claim(out_dir, f"the evaluation {out_dir.name}",
-               lambda: _finished(out_dir, config, scorer) is not None, log) as mine:
+    # Ctrl-C from here on is a flag, checked between chunks and rounds, so
+    # it never lands in a finaliser (where Python would drop it).
+    with StopRequest() as stop, claim(out_dir, f"the evaluation {out_dir.name}",
+                                      lambda: _finished(out_dir, config, scorer) is not None,
+                                      log) as mine:
         if not mine:
             return _finished(out_dir, config, scorer)
-        return _evaluate(scorer, config, pool, out_dir, progress)
+        return _evaluate(scorer, config, pool, out_dir, progress, stop)
 
 
 def _evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path,
-              progress: bool) -> dict:
+              progress: bool, stop: StopRequest) -> dict:
     started = time.perf_counter()
     out_dir.mkdir(parents=True, exist_ok=True)
     fingerprint = config.fingerprint(scorer)
@@ -474,7 +477,8 @@ def _evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path
     tasks = select_tasks(config)
     candidates = standard_actions(config.candidates)
     todo = [t for t in tasks if t not in done]
-    with StopRequest() as stop, open(progress_path, "a") as log:
+    stop.check()
+    with open(progress_path, "a") as log:
         orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress,
                                        stop=stop)
 

@@ -119,8 +119,9 @@ class DryRunExecutor:
             return (f"{count} {stage.config.split} tasks x {stage.config.num_actions} actions "
                     f"({cost.simulations:,} simulations unless a larger cache or phyre's own "
                     f"holds them)")
-        if stage.kind == EVALUATE and stage.output is not None:
-            return f"{stage.output.name} once trained"
+        if stage.kind == EVALUATE:
+            folder = eval_folder(stage, self.store)
+            return folder.name if folder is not None else f"{stage.output.name} once trained"
         return stage.name
 
     def run(self, plan: Plan, on_record: Optional[Callable] = None) -> None:

@@ -1,5 +1,9 @@
 """Published AUCCESS values (ball tier, PHYRE-B) that the report sets beside
-ours: ``../shared/REFERENCE.md`` section 3, with their sources.
+ours, each row naming its source: the PHYRE paper (Bakhtin et al., NeurIPS
+2019, its results table: RAND, DQN), Girdhar et al.'s forward-prediction
+paper and code (phyre-fwd: Dec [Joint]), RPIN's model zoo (Qin et al., ICLR
+2021) and the reproduced paper ("On the Learning Mechanisms in Physical
+Reasoning", NeurIPS 2022: its Tables 1-4 and text).
 
 Values are means over folds 0-9 unless ``folds`` says otherwise; ``std`` is
 None where the source gives none, and a setup is missing where it gives no
