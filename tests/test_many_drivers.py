@@ -86,10 +86,12 @@ def _stages(out: str) -> list:
 
 
 def _comparable(rows: list, home: Path) -> list:
-    """Rows without timings, with the home's path taken out."""
+    """Rows without timings and the home's path (run and evaluation folder
+    names hash their datasets' paths, so they are left out too)."""
     def clean(value):
         if isinstance(value, dict):
-            return {k: clean(v) for k, v in value.items() if "seconds" not in k}
+            return {k: clean(v) for k, v in value.items()
+                    if "seconds" not in k and k not in ("folder", "run")}
         if isinstance(value, list):
             return [clean(v) for v in value]
         return value.replace(str(home), "HOME") if isinstance(value, str) else value

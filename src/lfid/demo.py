@@ -40,9 +40,9 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     if not samples.exists():
         # A clip cell's data shows the rollouts too; an image cell's only first frames.
         clips = {c["id"] for c in record.experiment["cells"] if c.get("input") == "clip"}
-        trained = [r for r in record.records if "train_data" in r]
-        train_data = next((r["train_data"] for r in trained if r["cell"] in clips),
-                          trained[0]["train_data"])
+        trained = [r for r in record.records if r.train_data is not None]
+        train_data = next((r.train_data for r in trained if r.cell in clips),
+                          trained[0].train_data)
         write_sample_grid(Path(train_data), samples, rows=6)
     lines = ["# lfid CPU demo", "", "The ordering (AUCCESS, best first):", ""]
     lines += ordering_lines(record)
@@ -56,6 +56,6 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     report.write_text("\n".join(lines))
     write_json_atomic(folder / "demo.json", {
         "seconds": round(time.perf_counter() - started, 1), "stages_run": len(stages),
-        "auccess": {r["cell"]: r["eval"]["auccess"] for r in record.records if "eval" in r}},
+        "auccess": {r.cell: r.eval["auccess"] for r in record.records if r.eval is not None}},
         indent=1)
     return report

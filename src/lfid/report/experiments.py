@@ -17,6 +17,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import LfidError
+from lfid.experiment.records import CellRecord
 from lfid.files import read_json
 from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
@@ -47,14 +48,15 @@ def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1, folds: in
 
 
 class ExperimentRecord:
-    """One experiment's stored record, indexed by (cell, setup)."""
+    """One experiment's stored record: its CellRecords, indexed by (cell, setup)."""
 
     def __init__(self, path: Path):
         data = read_json(Path(path))
         if data is None or "records" not in data:
             raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first.")
         self.path = Path(path)
-        self.experiment, self.scale, self.records = data["experiment"], data["scale"], data["records"]
+        self.experiment, self.scale = data["experiment"], data["scale"]
+        self.records = [CellRecord.from_json(r) for r in data["records"]]
         self.placed = data.get("placed", [])  # exp5: AD models on the dynamics-error axis
         self.tested_on = data.get("tested_on", "test")  # "dev": a tuning run (--tune)
         self.name = self.experiment["name"]
@@ -64,19 +66,19 @@ class ExperimentRecord:
             self.members.setdefault(cell.get("group") or cell["id"], []).append(cell["id"])
         self.cells = [c for c in self.experiment["cells"] if (c.get("group") or c["id"]) == c["id"]]
         self.setups = [s for s in ("ball_within_template", "ball_cross_template")
-                       if any(r["eval_setup"] == s for r in self.records)]
+                       if any(r.eval_setup == s for r in self.records)]
 
     def rows(self, cell: str, setup: str) -> list:
         """The records of a cell (every seed of its group) on one setup."""
         ids = set(self.members.get(cell, [cell]))
-        return sorted((r for r in self.records if r["cell"] in ids and r["eval_setup"] == setup),
-                      key=lambda r: r["fold"])
+        return sorted((r for r in self.records if r.cell in ids and r.eval_setup == setup),
+                      key=lambda r: r.fold)
 
     def seeds(self, cell: str) -> int:
         return len(self.members.get(cell, [cell]))
 
     def auccess(self, cell: str, setup: str) -> list:
-        return [r["eval"]["auccess"] for r in self.rows(cell, setup) if "eval" in r]
+        return [r.eval["auccess"] for r in self.rows(cell, setup) if r.eval is not None]
 
 
 def _published(row: Optional[str], setup: str) -> str:
@@ -88,16 +90,16 @@ def _scale_lines(record: ExperimentRecord) -> list:
     scale = record.scale
     lines = []
     for setup in record.setups:
-        rows = [r for r in record.records if r["eval_setup"] == setup]
-        trained = next((r for r in rows if "train_tasks" in r), None)
-        evaluated = next((r for r in rows if "eval" in r), None)
-        folds = sorted({r["fold"] for r in rows})
+        rows = [r for r in record.records if r.eval_setup == setup]
+        trained = next((r for r in rows if r.train_tasks is not None), None)
+        evaluated = next((r for r in rows if r.eval is not None), None)
+        folds = sorted({r.fold for r in rows})
         parts = [f"preset `{scale['name']}`", f"{scale['model_preset']} models"]
         if trained:
-            parts.append(f"{trained['resolution']} px, {trained['train_tasks']} train tasks")
+            parts.append(f"{trained.resolution} px, {trained.train_tasks} train tasks")
         if evaluated:
-            parts.append(f"{evaluated['eval']['num_tasks']} {record.tested_on} tasks x "
-                         f"{evaluated['eval']['candidates']} candidates")
+            parts.append(f"{evaluated.eval['num_tasks']} {record.tested_on} tasks x "
+                         f"{evaluated.eval['candidates']} candidates")
         parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))} "
                      f"({len(folds)} of {ALL_FOLDS})")
         lines.append(f"- {SETUP_NAMES[setup]}: " + ", ".join(parts))
@@ -114,17 +116,17 @@ def _main_table(record: ExperimentRecord) -> list:
     for cell in record.cells:
         values = [cell["label"]]
         for setup in record.setups:
-            evaluated = {r["fold"] for r in record.rows(cell["id"], setup) if "eval" in r}
+            evaluated = {r.fold for r in record.rows(cell["id"], setup) if r.eval is not None}
             ours = (mean_std(record.auccess(cell["id"], setup), seeds=record.seeds(cell["id"]),
                              folds=len(evaluated))
                     if cell.get("evaluate", True)
                     else "no classifier")  # PredRNN alone: trained, not ranked
             values += [ours, _published(cell.get("published"), setup)]
         rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
-        values += [f"{sum(r.get('train_seconds', 0) for r in rows):.0f}" if any(
-                       "train_seconds" in r for r in rows) else "–",
-                   f"{sum(r['eval']['seconds'] for r in rows if 'eval' in r):.0f}" if any(
-                       "eval" in r for r in rows) else "–"]
+        values += [f"{sum((r.train_seconds or 0) for r in rows):.0f}" if any(
+                       r.train_seconds is not None for r in rows) else "–",
+                   f"{sum(r.eval['seconds'] for r in rows if r.eval is not None):.0f}" if any(
+                       r.eval is not None for r in rows) else "–"]
         lines.append("| " + " | ".join(values) + " |")
     for name in record.experiment.get("published_rows", []):
         row = PUBLISHED[name]
@@ -178,7 +180,7 @@ def _losses_table(record: ExperimentRecord) -> list:
         for index, setup in enumerate(("ball_within_template", "ball_cross_template")):
             if setup not in record.setups:
                 continue
-            tests = [r["test"] for r in record.rows(cell["id"], setup) if r.get("test")]
+            tests = [r.test for r in record.rows(cell["id"], setup) if r.test]
             ours = {k: mean_std([t[k] for t in tests if k in t], digits=4)
                     for k in ("bce", "dynamics")}
             lines.append(f"| {cell['label']} | {SETUP_NAMES[setup]} | {ours['bce']} | "
@@ -194,7 +196,7 @@ def _per_template(record: ExperimentRecord) -> list:
     for setup in record.setups:
         per_cell = {}
         for cell in cells:
-            rows = [r["eval"]["per_template"] for r in record.rows(cell["id"], setup) if "eval" in r]
+            rows = [r.eval["per_template"] for r in record.rows(cell["id"], setup) if r.eval is not None]
             per_cell[cell["id"]] = {t: np.mean([row[t] for row in rows if t in row])
                                     for t in sorted({t for row in rows for t in row})}
         templates = sorted({t for v in per_cell.values() for t in v})
@@ -213,13 +215,13 @@ def _per_template(record: ExperimentRecord) -> list:
 def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
     lines = []
     for r in record.records:
-        source = r.get("heatmaps")
+        source = r.heatmaps
         if source and Path(source).exists():
-            name = f"{record.name}-{r['cell']}-{SETUP_NAMES[r['eval_setup']]}{r['fold']}-heatmaps.png"
+            name = f"{record.name}-{r.cell}-{SETUP_NAMES[r.eval_setup]}{r.fold}-heatmaps.png"
             if Path(source).resolve() != (out_dir / name).resolve():
                 shutil.copyfile(source, out_dir / name)
-            lines += ["", f"Heat maps, {r['label']}, {SETUP_NAMES[r['eval_setup']]} fold "
-                      f"{r['fold']}: left, the actions that solve the task (red) among the valid "
+            lines += ["", f"Heat maps, {r.label}, {SETUP_NAMES[r.eval_setup]} fold "
+                      f"{r.fold}: left, the actions that solve the task (red) among the valid "
                       f"ones (grey); right, the model's P(success) for each valid action (blue, "
                       f"darker = higher, shades spread over the task's range), red where above 0.8. Each dot is an action's ball position (x, y in "
                       f"scene pixels, origin bottom left).", "",
@@ -268,8 +270,8 @@ def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     lines += _scale_lines(record) + [""] + _main_table(record)
     if any(c.get("scorer") == "random" for c in record.cells):
         lines += ["", RAND_NOTE]
-    train_s = sum(r.get("train_seconds", 0) for r in record.records)
-    eval_s = sum(r["eval"]["seconds"] for r in record.records if "eval" in r)
+    train_s = sum((r.train_seconds or 0) for r in record.records)
+    eval_s = sum(r.eval["seconds"] for r in record.records if r.eval is not None)
     lines += ["", f"Recorded compute, every cell, setup and fold above (shared cells counted in "
               f"each experiment): training {train_s:.0f} s, evaluation {eval_s:.0f} s."]
     figures = record.experiment.get("figures", [])

@@ -25,9 +25,9 @@ KIND_COLOURS = {"perturb": "#1f77b4", "blur": "#ff7f0e", "displace": "#2ca02c"}
 REGIME_STYLES = {"test": "--", "train": "-"}
 
 
-def _task_credits(row: dict) -> Optional[dict]:
-    """{task: credit in percent} of a record's evaluation, from its results.json."""
-    results = read_json(Path(row["eval"]["folder"]) / "results.json") if "eval" in row else None
+def _task_credits(row) -> Optional[dict]:
+    """{task: credit in percent} of a CellRecord's evaluation, from its results.json."""
+    results = read_json(Path(row.eval["folder"]) / "results.json") if row.eval else None
     if results is None:
         return None
     return {t: 100.0 * task_credit(r["attempts"] if r["solved"] else None)
@@ -69,17 +69,17 @@ class Ladder:
                 (degrade["level"], cell["id"]))
 
     def _rows(self, cell_id: str) -> list:
-        return [r for r in self.record.rows(cell_id, self.setup) if "eval" in r]
+        return [r for r in self.record.rows(cell_id, self.setup) if r.eval is not None]
 
     def value(self, cell_id: str) -> Optional[float]:
-        values = [r["eval"]["auccess"] for r in self._rows(cell_id)]
+        values = [r.eval["auccess"] for r in self._rows(cell_id)]
         return float(np.mean(values)) if values else None
 
     def error(self, cell_id: str, key: str = "pixel_mse") -> Optional[float]:
         if cell_id in self.base.values():
             return 0.0
-        values = [r["dynamics_error"][key] for r in self.record.rows(cell_id, self.setup)
-                  if r.get("dynamics_error")]
+        values = [r.dynamics_error[key] for r in self.record.rows(cell_id, self.setup)
+                  if r.dynamics_error]
         return float(np.mean(values)) if values else None
 
     def points(self, key: tuple) -> list:
@@ -101,10 +101,10 @@ class Ladder:
         (one fold: the first with every evaluation stored)."""
         points = self.points(key)
         ids = [p[3] for p in points] + [self.lfi[key[2]]]
-        for fold in sorted({r["fold"] for r in self._rows(ids[0])}):
+        for fold in sorted({r.fold for r in self._rows(ids[0])}):
             credits = []
             for cell_id in ids:
-                row = next((r for r in self._rows(cell_id) if r["fold"] == fold), None)
+                row = next((r for r in self._rows(cell_id) if r.fold == fold), None)
                 credits.append(_task_credits(row) if row else None)
             if any(c is None for c in credits) or len(points) < 2:
                 continue
