@@ -203,3 +203,15 @@ def test_one_ctrl_c_stops_an_evaluation_with_exit_130(sim_venv, tmp_path, eval_h
     assert victim.returncode == 130 and "lfid: interrupted" in err, (victim.returncode, err[-1500:])
     assert "Traceback" not in err
     assert not (out / "results.json").exists()
+
+
+def test_default_output_folders_are_under_the_home(sim_venv, tmp_path, fold0):
+    """Without --out, evaluations and datasets go under $LFID_HOME (a Path
+    joined with a name, not a Path plus a string)."""
+    env = _env(sim_venv, tmp_path)
+    task = fold0.test[0]
+    done = subprocess.run(LFID + ["evaluate", "--scorer", "random", "--task-ids", task,
+                                  "--candidates", "50", "--workers", "1", "--quiet"],
+                          env=env, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 0, done.stderr[-1000:]
+    assert len(list((tmp_path / "evaluations").glob("random-*-50-1tasks/results.json"))) == 1

@@ -208,9 +208,10 @@ def cmd_data_build(args: argparse.Namespace) -> None:
         config = preset(args.data_preset, eval_setup=args.eval_setup, fold=args.fold,
                         split=args.split, tasks=tasks, **overrides)
         status_cache = StatusCache(args.status_cache or cache_dir / "status", config.num_actions)
-        out = args.out or (cache_dir.parent / "datasets" /
-                           f"{args.data_preset}-{config.eval_setup}-{config.fold}-{config.split}"
-                           + (f"-{len(tasks)}tasks" if tasks else ""))
+        # The name is joined whole: Path / a + b would add b to the Path.
+        name = (f"{args.data_preset}-{config.eval_setup}-{config.fold}-{config.split}"
+                + (f"-{len(tasks)}tasks" if tasks else ""))
+        out = args.out or cache_dir.parent / "datasets" / name
         manifest = build_dataset(config, out, status_cache, pool,
                                  shard=parse_shard(args.shard), progress=not args.quiet,
                                  samples_root=args.samples or cache_dir.parent / "samples")
@@ -394,10 +395,10 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                             shard=parse_shard(args.shard))
         scorer = _make_scorer(args, cache_dir, fold, config.tasks or split, config.candidates)
         index, count = config.shard
-        out = args.out or (default_cache_dir().parent / "evaluations" /
-                           f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
-                           + (f"-{len(config.tasks)}tasks" if config.tasks else "")
-                           + (f"-shard{index}of{count}" if count > 1 else ""))
+        name = (f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
+                + (f"-{len(config.tasks)}tasks" if config.tasks else "")
+                + (f"-shard{index}of{count}" if count > 1 else ""))
+        out = args.out or default_cache_dir().parent / "evaluations" / name
         results = evaluate(scorer, config, pool, out, progress=not args.quiet)
     print(summary_table(results))
     print(f"results: {Path(out) / 'results.json'}")

@@ -84,7 +84,8 @@ class RandomScorer:
     task tries the standard action list in its own order (the same order for
     all tasks), so the attempts are the first 100 valid actions. No seed: the
     standard list is itself PHYRE's seeded random sample. The published 13.7
-    (within) is this agent."""
+    (within, folds 0-9) is this agent; here it gives 13.44 on within fold 0
+    and 13.34 on fold 5 (500 test tasks, 10,000 candidates)."""
 
     name: str = "random"
     needs: str = NEEDS_NOTHING
@@ -100,8 +101,9 @@ class RandomScorer:
 class ShuffledRandomScorer:
     """A random baseline that draws a fresh order per task, seeded per
     (seed, task), so the order of a task is the same however tasks are
-    sharded. On the same tasks it scores about 3 points above PHYRE's RAND
-    (measured: 15.8 against 13.3 on within fold 0)."""
+    sharded. On the same tasks it scored above PHYRE's RAND (measured on
+    within fold 0's 500 test tasks, 10,000 candidates: 15.12 with seed 0 and
+    14.86 over seeds 0-2, against RAND's 13.44; RAND gives 13.34 on fold 5)."""
 
     seed: int = 0
     name: str = "random-shuffled"

@@ -197,9 +197,9 @@ class _Builder:
     def data(self, config: DataConfig, selected: tuple, degradation=None) -> str:
         """The status cache and dataset stages of one dataset; its name."""
         cache = self.status_root / f"actions-{config.num_actions}"
-        cache_stage = self.add(Stage(STATUS_CACHE, f"{cache.name} of {config.split} "
-                                                   f"{digest(list(selected))}", cache,
-                                     config=config, tasks=selected))
+        name = (f"{len(selected)} {config.split} tasks x {config.num_actions} actions "
+                f"(task list {digest(list(selected))})")
+        cache_stage = self.add(Stage(STATUS_CACHE, name, cache, config=config, tasks=selected))
         folder = self.store / "data" / data_folder_name(config, degradation)
         return self.add(Stage(DATA, folder.name, folder, (cache_stage,), config, selected,
                               {"status_root": self.status_root}))

@@ -1,0 +1,64 @@
+"""The plan: a pure function from (experiment, scale, setups, folds) to a
+graph of hash-named stages, made without a simulator or a store."""
+
+from __future__ import annotations
+
+from lfid.experiment import SCALES, load_experiment, plan_experiment
+from lfid.experiment.plan import DATA, EVALUATE, STATUS_CACHE, TRAIN
+
+
+def _plan(name, tmp_path, **kwargs):
+    return plan_experiment(load_experiment(name), SCALES["cpu"], tmp_path / "home",
+                           tmp_path / "status", **kwargs)
+
+
+def test_serial_ad_trains_after_its_predictor(tmp_path):
+    plan = _plan("exp3", tmp_path)
+    cells = {c.cell.id: c for c in plan.cells}
+    serial = plan.stages[cells["ad-serial"].train]
+    predictor = cells["predrnn"].train
+    assert predictor in serial.needs
+    assert serial.config.model_config["pretrained"] == str(plan.stages[predictor].output)
+    order = [s.name for s in plan.of_cell(cells["ad-serial"])]
+    assert order.index(predictor) < order.index(serial.name)
+    assert cells["predrnn"].evaluate is None  # PredRNN alone ranks nothing
+
+
+def test_shared_stages_are_one_stage_and_a_fold_is_read_once(tmp_path):
+    plan = _plan("exp5", tmp_path)
+    base = next(c for c in plan.cells if c.cell.id == "gd-nf4")
+    rungs = [c for c in plan.cells if c.cell.degrade and c.cell.degrade["regime"] == "test"
+             and c.cell.seed == base.cell.seed]
+    assert rungs and all(r.train == base.train for r in rungs), "a test-regime rung is scored, " \
+        "not trained: it uses its base cell's run"
+    trained = [c for c in plan.cells if c.cell.degrade and c.cell.degrade["regime"] == "train"]
+    assert all(c.train != base.train for c in trained)
+    assert all(plan.stages[c.dynamics_error].needs for c in rungs + trained)
+    kinds = [s.kind for s in plan.stages.values()]
+    assert kinds.count(TRAIN) == len({c.train for c in plan.cells if c.train})
+    # Every stage's inputs come before it.
+    seen = set()
+    for cell in plan.cells:
+        for stage in plan.of_cell(cell):
+            assert set(stage.needs) <= seen | set(), (stage.name, stage.needs)
+            seen.add(stage.name)
+
+
+def test_a_plan_names_its_folders_by_config_and_touches_nothing(tmp_path):
+    first = _plan("exp1", tmp_path, setups=("within", "cross"), folds=(0, 1))
+    again = _plan("exp1", tmp_path, setups=("within", "cross"), folds=(0, 1))
+    assert first.stages.keys() == again.stages.keys()
+    assert [s.output for s in first.stages.values()] == [s.output for s in again.stages.values()]
+    assert len([c for c in first.cells]) == 2 * 2 * len(load_experiment("exp1").cells)
+    data = [s for s in first.stages.values() if s.kind == DATA]
+    assert len({s.output for s in data}) == len(data) == 2 * 2 * 2  # train and test, 4 folds
+    assert {s.kind for s in first.stages.values()} >= {STATUS_CACHE, DATA, TRAIN, EVALUATE}
+    assert not (tmp_path / "home").exists() and not (tmp_path / "status").exists()
+
+
+def test_the_paper_scale_plans_ten_folds_of_whole_splits(tmp_path):
+    plan = plan_experiment(load_experiment("exp1"), SCALES["paper"], tmp_path, tmp_path)
+    folds = {c.fold for c in plan.cells}
+    assert folds == set(range(10))
+    evaluation = next(s for s in plan.stages.values() if s.kind == EVALUATE)
+    assert len(evaluation.tasks) == 500 and evaluation.config.candidates == 10_000
