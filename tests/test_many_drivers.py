@@ -142,13 +142,16 @@ def test_a_killed_lock_holder_is_taken_over_and_its_run_resumed(sim_venv, tmp_pa
     home, status = tmp_path / "home", tmp_path / "status"
     env = _env(sim_venv, home)
     steps = 1500
-    command = DRIVER + [str(home), str(status), str(steps), "10"]
+    # A checkpoint every 50 steps: a kill lands after steps past the last one
+    # (logged, then trained again on resume) 49 times in 50.
+    every = 50
+    command = DRIVER + [str(home), str(status), str(steps), str(every)]
     holder = subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL,
                               stderr=subprocess.DEVNULL)
     runs = home / "store" / "runs"
     metrics = lambda: next(runs.glob("vit-*/metrics.jsonl"), None)  # noqa: E731
     assert _wait_for(lambda: metrics() is not None and
-                     metrics().read_text().count("\n") >= 30), "the holder never trained"
+                     metrics().read_text().count("\n") >= 2 * every), "the holder never trained"
     log = tmp_path / "waiter.log"
     with open(log, "w") as stream:
         waiter = subprocess.Popen(command, env=env, stdout=stream, stderr=subprocess.STDOUT,
@@ -166,7 +169,8 @@ def test_a_killed_lock_holder_is_taken_over_and_its_run_resumed(sim_venv, tmp_pa
     assert not summary["interrupted"] and summary["steps"] == steps
     assert _train_steps(run) == list(range(1, steps + 1)), "every step logged once"
     after = (run / "metrics.jsonl").read_text().splitlines()
-    # Rows up to the last checkpoint that had surely been written (every 10 steps).
-    kept = [line for line in before if json.loads(line)["step"] <= 10 * (len(before) // 10) - 10]
+    # Rows up to the last checkpoint that had surely been written.
+    kept = [line for line in before
+            if json.loads(line)["step"] <= every * (len(before) // every) - every]
     assert after[:len(kept)] == kept, "the waiter resumed from the holder's checkpoint"
     assert "evaluate" in log.read_text()

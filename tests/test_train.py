@@ -163,14 +163,14 @@ def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
     import signal
     import time
 
-    from lfid.train_job import kill_process_group
+    from lfid.train_job import kill_process_tree
 
     command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
                "--master_port", "29518", "-m", "lfid.cli", "train", "--model", "vit",
                "--train-data", str(tiny_data["train"]), "--max-steps", "400", "--batch-size", "16",
                "--log-every", "1", "--out", str(tmp_path), "--quiet"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
-    # Its own session: a hang is ended with the whole group, ranks included
+    # Its own session: a hang is ended with the whole tree, ranks included
     # (ending torchrun alone once left both ranks blocked in an all-reduce).
     launcher = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env, start_new_session=True)
@@ -184,7 +184,7 @@ def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
     try:
         out, err = launcher.communicate(timeout=120)
     except subprocess.TimeoutExpired:
-        kill_process_group(launcher)
+        kill_process_tree(launcher)
         pytest.fail("a rank hung after another was interrupted")
     assert launcher.returncode == 0, err[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())

@@ -54,34 +54,49 @@ def train_after(config: dict, run_dir: str, processes: int = 1, *after) -> dict:
 
 def run_process_group(command: list, timeout: Optional[float] = None) -> subprocess.CompletedProcess:
     """Run ``command`` in a new session and wait for it; whatever ends the
-    wait (a timeout, Ctrl-C, the job cancelled) ends its whole process group,
+    wait (a timeout, Ctrl-C, the job cancelled) ends its whole process tree,
     torchrun's ranks included, not torchrun alone."""
     process = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                text=True, env=dict(os.environ), start_new_session=True)
     try:
         out, err = process.communicate(timeout=timeout)
     except BaseException:
-        kill_process_group(process)
+        kill_process_tree(process)
         raise
     return subprocess.CompletedProcess(command, process.returncode, out, err)
 
 
-def kill_process_group(process: subprocess.Popen) -> None:
-    """SIGKILL the process group ``process`` leads (started with
-    ``start_new_session``) and reap the leader."""
+def _descendants(pid: int) -> list:
+    """Every live process below ``pid`` (children, their children, ...),
+    read from /proc: torchrun starts each rank in a session of its own, so
+    the ranks are not in torchrun's process group."""
+    parents = {}
+    for entry in Path("/proc").iterdir():
+        if entry.name.isdigit():
+            try:
+                stat = (entry / "stat").read_text()
+            except OSError:
+                continue
+            parents[int(entry.name)] = int(stat.rsplit(")", 1)[1].split()[1])
+    found, frontier = [], [pid]
+    while frontier:
+        children = [child for child, parent in parents.items() if parent in frontier]
+        found += children
+        frontier = children
+    return found
+
+
+def kill_process_tree(process: subprocess.Popen) -> None:
+    """SIGKILL ``process`` (started with ``start_new_session``), its process
+    group and every process below it, then reap it."""
+    below = _descendants(process.pid)
     try:
         os.killpg(process.pid, signal.SIGKILL)
     except ProcessLookupError:
         pass
+    for pid in below:
+        try:
+            os.kill(pid, signal.SIGKILL)
+        except ProcessLookupError:
+            pass
     process.wait()
-
-
-def main() -> None:
-    from lfid.train import TrainConfig, train
-
-    config_path, run_dir = sys.argv[1:3]
-    train(TrainConfig(**json.loads(Path(config_path).read_text())), Path(run_dir), progress=False)
-
-
-if __name__ == "__main__":
-    main()
