@@ -414,6 +414,15 @@ def cmd_merge(args: argparse.Namespace) -> None:
     print(f"results: {args.out / RESULTS_NAME}")
 
 
+def cmd_compare(args: argparse.Namespace) -> None:
+    from lfid.statistics import compare, load_side, summary_lines
+
+    a = load_side(args.name or "A", args.evaluations)
+    b = load_side(args.against_name or "B", args.against)
+    comparison = compare(a, b, resamples=args.resamples, seed=args.seed)
+    print("\n".join(summary_lines((a, b), comparison)))
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="lfid", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -633,6 +642,20 @@ def build_parser() -> argparse.ArgumentParser:
                        help="samples shown, one a row (default 4)")
     strip.add_argument("--seed", type=int, default=0, help="which samples are drawn")
     strip.set_defaults(handler=cmd_strip)
+
+    compare_cmd = commands.add_parser(
+        "compare", help="AUCCESS of A minus B with a 95 %% interval over seeds and test tasks")
+    compare_cmd.add_argument("evaluations", type=Path, nargs="+",
+                             help="side A: evaluation folders (or results.json), one per seed "
+                                  "and fold")
+    compare_cmd.add_argument("--against", type=Path, nargs="+", required=True,
+                             help="side B: evaluation folders of the same tasks")
+    compare_cmd.add_argument("--name", default=None, help="side A's name in the verdict")
+    compare_cmd.add_argument("--against-name", default=None, help="side B's name in the verdict")
+    compare_cmd.add_argument("--resamples", type=_positive_int, default=4000,
+                             help="bootstrap resamples (default 4000)")
+    compare_cmd.add_argument("--seed", type=int, default=0, help="seeds the bootstrap")
+    compare_cmd.set_defaults(handler=cmd_compare)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")
     merge.add_argument("out", type=Path, help="folder for the merged results.json")

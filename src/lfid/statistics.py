@@ -1,0 +1,170 @@
+"""Comparisons with intervals: is method A above method B, beyond the noise
+of which seeds were trained and which test tasks were drawn?
+
+A side is one or more evaluations (``results.json``, one per seed and fold)
+on the same tasks as the other side's. AUCCESS is a mean of per-task
+credits (``lfid.metrics.task_credit``), so a side's AUCCESS on a fold is
+the mean over its seeds of the mean over the fold's tasks, and the
+difference is averaged over the folds both sides ran.
+
+The 95 % interval comes from a bootstrap that, within each fold (folds are
+strata: each keeps its own tasks), resamples the test tasks, paired (the
+same draw for both sides, since both ran the same tasks), and the seeds of
+each side. scipy's ``bootstrap`` resamples one level of observations and
+knows no strata, so it serves the single-fold, single-seed case only; a test
+checks that this two-level bootstrap agrees with it there.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Optional, Sequence
+
+import numpy as np
+
+from lfid.errors import LfidError
+from lfid.files import read_json
+from lfid.metrics import TaskRecord, task_credit
+
+RESAMPLES = 4000
+LEVEL = 0.95
+
+
+@dataclass(frozen=True)
+class Side:
+    """One method's per-task credits: fold key -> float (seeds, tasks) in
+    percent, tasks in the order of ``tasks[fold key]``."""
+
+    label: str
+    credits: dict
+    tasks: dict
+
+    @property
+    def seeds(self) -> int:
+        return min(c.shape[0] for c in self.credits.values())
+
+    def auccess(self) -> float:
+        """Mean over folds of the seed-mean AUCCESS."""
+        return float(np.mean([c.mean() for c in self.credits.values()]))
+
+    def seed_values(self) -> np.ndarray:
+        """Per seed, the mean over folds of its AUCCESS (seeds in order)."""
+        return np.mean([c.mean(axis=1) for c in self.credits.values()], axis=0)
+
+
+def credits_of(results: dict) -> dict:
+    """{task: credit in percent} of one results.json."""
+    return {t: 100.0 * task_credit(TaskRecord.from_json(r).solved_at)
+            for t, r in results["tasks"].items()}
+
+
+def side_from_results(label: str, results: Sequence[dict]) -> Side:
+    """A side from evaluations (several per fold: seeds); every evaluation
+    of a fold must cover the same tasks."""
+    by_fold: dict = {}
+    for one in results:
+        key = (one["eval_setup"], one["fold"], one.get("split", "test"))
+        by_fold.setdefault(key, []).append(credits_of(one))
+    credits, tasks = {}, {}
+    for key, runs in by_fold.items():
+        order = sorted(runs[0])
+        if any(sorted(run) != order for run in runs):
+            raise LfidError(f"{label}: its evaluations of {key[0]} fold {key[1]} cover different "
+                            f"tasks; compare evaluations of the same tasks.")
+        credits[key] = np.array([[run[t] for t in order] for run in runs])
+        tasks[key] = tuple(order)
+    return Side(label, credits, tasks)
+
+
+def load_side(label: str, paths: Sequence[Path]) -> Side:
+    """A side from evaluation folders or results.json files."""
+    results = []
+    for path in paths:
+        path = Path(path)
+        file = path / "results.json" if path.is_dir() else path
+        data = read_json(file)
+        if data is None or "tasks" not in data:
+            raise LfidError(f"{path} holds no evaluation (results.json); pass an evaluation "
+                            f"folder from `lfid evaluate` or `lfid experiment`.")
+        results.append(data)
+    return side_from_results(label, results)
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """A's AUCCESS minus B's, with its bootstrap interval at ``level``."""
+
+    a: str
+    b: str
+    difference: float
+    low: float
+    high: float
+    level: float
+    folds: int
+    tasks: int
+    seeds: tuple
+
+    @property
+    def distinguishable(self) -> bool:
+        return self.low > 0 or self.high < 0
+
+    def verdict(self) -> str:
+        span = f"[{self.low:.2f}, {self.high:.2f}]"
+        size = (f"{self.tasks} tasks, {self.folds} fold{'s' if self.folds != 1 else ''}, "
+                f"{self.seeds[0]} vs {self.seeds[1]} seeds")
+        if self.low > 0:
+            return f"{self.a} above {self.b} by {self.difference:.2f} {span} ({size})"
+        if self.high < 0:
+            return f"{self.a} below {self.b} by {-self.difference:.2f} {span} ({size})"
+        return (f"{self.a} and {self.b} are not distinguishable at this size: difference "
+                f"{self.difference:.2f} {span} ({size})")
+
+
+def compare(a: Side, b: Side, resamples: int = RESAMPLES, level: float = LEVEL,
+            seed: int = 0) -> Comparison:
+    """A - B on the folds both ran, with a stratified, paired two-level
+    bootstrap interval (tasks within each fold, then seeds of each side)."""
+    folds = sorted(set(a.credits) & set(b.credits))
+    if not folds:
+        raise LfidError(f"{a.label} and {b.label} share no evaluated fold; compare evaluations "
+                        f"of the same setup, fold and split.")
+    for key in folds:
+        if a.tasks[key] != b.tasks[key]:
+            raise LfidError(f"{a.label} and {b.label} evaluated different tasks of "
+                            f"{key[0]} fold {key[1]}; compare evaluations of the same tasks.")
+    rng = np.random.default_rng(seed)
+    draws = np.zeros(resamples)
+    point = 0.0
+    for key in folds:
+        ca, cb = a.credits[key], b.credits[key]
+        point += ca.mean() - cb.mean()
+        tasks = ca.shape[1]
+        picks = rng.integers(0, tasks, size=(resamples, tasks))  # paired: one draw, both sides
+        seeds_a = rng.integers(0, ca.shape[0], size=(resamples, ca.shape[0]))
+        seeds_b = rng.integers(0, cb.shape[0], size=(resamples, cb.shape[0]))
+        # Mean over the drawn seeds of the mean over the drawn tasks, without
+        # building (resamples, seeds, tasks): a task's mean over drawn seeds first.
+        for side, credits, seeds in ((1.0, ca, seeds_a), (-1.0, cb, seeds_b)):
+            per_task = credits[seeds].mean(axis=1)  # (resamples, tasks)
+            draws += side * np.take_along_axis(per_task, picks, axis=1).mean(axis=1)
+    draws /= len(folds)
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(draws, [alpha, 1.0 - alpha])
+    return Comparison(a.label, b.label, point / len(folds), float(low), float(high), level,
+                      len(folds), sum(len(a.tasks[k]) for k in folds), (a.seeds, b.seeds))
+
+
+def mean_std_text(values: Sequence[float]) -> str:
+    """'m ± s (n seeds)' with the sample std; 'm (1 seed)' for one value."""
+    values = list(values)
+    if len(values) == 1:
+        return f"{values[0]:.2f} (1 seed)"
+    return f"{np.mean(values):.2f} ± {np.std(values, ddof=1):.2f} ({len(values)} seeds)"
+
+
+def summary_lines(sides: Sequence[Side], comparison: Optional[Comparison] = None) -> list:
+    lines = [f"{side.label}: AUCCESS {mean_std_text(side.seed_values())}" for side in sides]
+    if comparison is not None:
+        lines.append(comparison.verdict())
+    return lines
