@@ -35,7 +35,7 @@ def test_a_known_difference_is_covered_at_about_the_nominal_rate():
         for fold in (0, 1):
             difficulty = rng.uniform(0, 60, size=80)
             gain = rng.normal(4, 20, size=80)
-            seed_a, seed_b = rng.normal(0, 2, size=(3, 1)), rng.normal(0, 2, size=(3, 1))
+            seed_a, seed_b = rng.normal(0, 4, size=(3, 1)), rng.normal(0, 4, size=(3, 1))
             folds_a[fold] = difficulty + gain + seed_a + rng.normal(0, 3, size=(3, 80))
             folds_b[fold] = difficulty + seed_b + rng.normal(0, 3, size=(3, 80))
         result = compare(_side("A", folds_a), _side("B", folds_b), resamples=1000,
