@@ -23,7 +23,7 @@ def _side(label, credits_by_fold):
 
 
 def test_a_known_difference_is_covered_at_about_the_nominal_rate():
-    """Synthetic tasks of varied difficulty, two folds, 3 seeds a side.
+    """Synthetic tasks of varied difficulty, two folds, 8 seeds a side.
     A's gain over B differs from task to task (4 points in expectation) and
     each seed shifts a side as a whole, so both the tasks drawn and the
     seeds trained move the difference; the 95 % interval should hold the
@@ -35,9 +35,9 @@ def test_a_known_difference_is_covered_at_about_the_nominal_rate():
         for fold in (0, 1):
             difficulty = rng.uniform(0, 60, size=80)
             gain = rng.normal(4, 20, size=80)
-            seed_a, seed_b = rng.normal(0, 4, size=(3, 1)), rng.normal(0, 4, size=(3, 1))
-            folds_a[fold] = difficulty + gain + seed_a + rng.normal(0, 3, size=(3, 80))
-            folds_b[fold] = difficulty + seed_b + rng.normal(0, 3, size=(3, 80))
+            seed_a, seed_b = rng.normal(0, 6, size=(8, 1)), rng.normal(0, 6, size=(8, 1))
+            folds_a[fold] = difficulty + gain + seed_a + rng.normal(0, 3, size=(8, 80))
+            folds_b[fold] = difficulty + seed_b + rng.normal(0, 3, size=(8, 80))
         result = compare(_side("A", folds_a), _side("B", folds_b), resamples=1000,
                          seed=int(rng.integers(1 << 30)))
         covered += result.low <= 4 <= result.high
