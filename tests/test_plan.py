@@ -62,3 +62,18 @@ def test_the_paper_scale_plans_ten_folds_of_whole_splits(tmp_path):
     assert folds == set(range(10))
     evaluation = next(s for s in plan.stages.values() if s.kind == EVALUATE)
     assert len(evaluation.tasks) == 500 and evaluation.config.candidates == 10_000
+
+
+def test_heat_maps_are_planned_only_for_scorers_of_first_frames(tmp_path):
+    from lfid.experiment import experiment_from_dict
+    from lfid.experiment.plan import HEATMAPS
+
+    cells = [{"id": "vit", "label": "ViT", "published": "ViT", "model": "vit", "heatmaps": True},
+             {"id": "gd", "label": "GD", "published": "TimeSformer, 4 simulator frames",
+              "model": "timesformer", "input": "clip", "num_frames": 4, "heatmaps": True}]
+    plan = plan_experiment(experiment_from_dict({"name": "maps", "title": "Maps", "cells": cells},
+                                                "maps.yaml"),
+                           SCALES["cpu"], tmp_path, tmp_path)
+    maps = {c.cell.id: c.heatmaps for c in plan.cells}
+    assert maps["vit"] is not None and plan.stages[maps["vit"]].kind == HEATMAPS
+    assert maps["gd"] is None, "a GD model scores rollouts: it has no map of first frames"

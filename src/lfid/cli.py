@@ -71,7 +71,7 @@ def _add_pool_args(parser: argparse.ArgumentParser, ray: bool = False) -> None:
                         help="the simulator venv (default: $LFID_SIM_VENV or $LFID_HOME/sim-venv)")
 
 
-def _open_pool(args: argparse.Namespace, cache_dir: Path):
+def _open_pool(args: argparse.Namespace):
     """The simulator backend a command asked for: the local pool, or Ray's with --ray."""
     if getattr(args, "ray", None) is not None:
         from lfid.sim.ray_pool import RaySimulatorPool
@@ -94,8 +94,7 @@ def cmd_showcase(args: argparse.Namespace) -> None:
     test tasks of each template, and how often they solve them."""
     from lfid.tasks import get_fold, group_by_template, standard_actions
 
-    cache_dir = args.cache_dir or default_cache_dir()
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         fold = get_fold(args.eval_setup, args.fold)
         by_template = group_by_template(fold.test)
         tasks = [t for ids in by_template.values() for t in ids[:args.tasks_per_template]]
@@ -175,7 +174,7 @@ def cmd_cache_build(args: argparse.Namespace) -> None:
     cache_dir = args.cache_dir or default_cache_dir()
     root = args.out or cache_dir / "status"
     shard = parse_shard(args.shard)
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         tasks = _select_tasks(args, pool)
         cache = StatusCache(root, args.actions, create=True,
                             phyre_version=pool.versions()["phyre"])
@@ -202,7 +201,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     overrides = config_values(args, DATA_FLAGS)
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         tasks = tuple(_select_tasks(args, pool)) if (
             args.tasks_per_template or args.templates or args.task_ids) else None
         config = preset(args.data_preset, eval_setup=args.eval_setup, fold=args.fold,
@@ -263,7 +262,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     pretrained = _family_sources(args.pretrained)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         folder, _ = run_experiment(experiment, SCALES[args.scale], home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
@@ -290,13 +289,12 @@ def cmd_report(args: argparse.Namespace) -> None:
 def cmd_heatmap(args: argparse.Namespace) -> None:
     from lfid.report.heatmap import task_map, write_heatmaps
 
-    cache_dir = args.cache_dir or default_cache_dir()
     scorer = None
     if args.run is not None:
         from lfid.scoring import ModelScorer
 
         scorer = ModelScorer(args.run)
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         tasks = _select_tasks(args, pool)
         maps = [task_map(t, pool, scorer, args.actions) for t in tasks]
     out = args.out or (Path(args.run) / "heatmaps.png" if args.run else Path("heatmaps.png"))
@@ -384,7 +382,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.tasks import get_fold
 
     cache_dir = args.cache_dir or default_cache_dir()
-    with _open_pool(args, cache_dir) as pool:
+    with _open_pool(args) as pool:
         fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
         # The same selectors as every command; a subset must lie in the split.

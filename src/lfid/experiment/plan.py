@@ -278,7 +278,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                         EVALUATE, f"{run.name}{_degraded_label(cell)} on "
                                   f"{SHORT[eval_setup]}{fold} {test_split}",
                         run, (train,), evaluation, chosen_test, scorer))
-                    if cell.heatmaps:
+                    if cell.heatmaps and _reads_first_frames(config):
                         heatmaps = build.add(Stage(HEATMAPS, f"heat maps of {run.name}",
                                                    run / "heatmaps.png", (train,),
                                                    tasks=_heatmap_tasks(chosen_test),
@@ -286,6 +286,15 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                 cells.append(CellPlan(cell, eval_setup, fold, train_data, test_data, train,
                                       evaluate, heatmaps, error))
     return Plan(experiment, scale, holdout, build.stages, tuple(cells))
+
+
+def _reads_first_frames(config: TrainConfig) -> bool:
+    """Heat maps need a scorer of first frames (``evaluate.model_needs``)."""
+    from lfid.evaluate import NEEDS_FIRST_FRAMES, model_needs
+    from lfid.models.registry import scoring_input  # here: the registry imports torch
+
+    return model_needs(scoring_input(config.model, config.input),
+                       config.num_frames) == NEEDS_FIRST_FRAMES
 
 
 def _degraded_label(cell: Cell) -> str:

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from lfid.errors import LfidError
-from lfid.evaluate import NEEDS_FIRST_FRAMES, RESULTS_NAME, RandomScorer, ShuffledRandomScorer
+from lfid.evaluate import RESULTS_NAME, RandomScorer, ShuffledRandomScorer
 from lfid.experiment.plan import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS, STATUS_CACHE,
                                   TRAIN, Stage)
 from lfid.experiment.spec import SHORT
@@ -70,16 +70,27 @@ def make_scorer(stage: Stage):
     return ModelScorer(run)
 
 
+# (store, stage name) -> its evaluation folder, once known: naming it builds
+# the scorer, which for a model loads its checkpoint, and the executors ask
+# several times per stage (done? lock? record).
+_EVAL_FOLDERS: dict = {}
+
+
 def eval_folder(stage: Stage, store: Path, scorer=None) -> Optional[Path]:
     """An evaluation's folder, named by what is scored (so experiments
     share evaluations): None while a model's run is not trained."""
+    key = (str(store), stage.name)
+    if key in _EVAL_FOLDERS:
+        return _EVAL_FOLDERS[key]
     if stage.output is not None and not trained(stage.output):
         return None
     scorer = scorer or make_scorer(stage)
     config = stage.config
     kind = scorer.name.split(":")[0]
-    return store / "eval" / f"{kind}-{SHORT[config.eval_setup]}{config.fold}-" \
-                            f"{config.fingerprint(scorer)}"
+    folder = store / "eval" / f"{kind}-{SHORT[config.eval_setup]}{config.fold}-" \
+                              f"{config.fingerprint(scorer)}"
+    _EVAL_FOLDERS[key] = folder
+    return folder
 
 
 def is_done(stage: Stage, store: Path) -> bool:
@@ -137,20 +148,11 @@ def run_stage(stage: Stage, ws: Workspace) -> None:
         raise ValueError(f"unknown stage kind {stage.kind!r}")
 
 
-def draws_heatmaps(stage: Stage) -> bool:
-    """Heat maps are drawn for scorers of first frames (image models) only."""
-    from lfid.scoring import ModelScorer
-
-    return stage.output.exists() or ModelScorer(stage.output.parent).needs == NEEDS_FIRST_FRAMES
-
-
 def _draw_heatmaps(stage: Stage, ws: Workspace) -> None:
     from lfid.report.heatmap import task_map, write_heatmaps
     from lfid.scoring import ModelScorer
 
-    scorer = ModelScorer(stage.output.parent)
-    if scorer.needs != NEEDS_FIRST_FRAMES:
-        return
+    scorer = ModelScorer(stage.output.parent)  # of first frames: the plan made sure
     setup = SHORT[stage.options["eval_setup"]]
     write_heatmaps([task_map(t, ws.pool, scorer) for t in stage.tasks], stage.output,
                    title=f"{setup} test tasks: solving actions (left) beside the model's "
