@@ -38,14 +38,11 @@ def _tree(root: Path) -> dict:
 
 
 @pytest.fixture(scope="module")
-def eval_home(tmp_path_factory, cache_dir):
-    """A home whose cache folder already holds the fold lists (copied), so the
-    subprocesses need not ask phyre for them."""
-    import shutil
-
-    home = tmp_path_factory.mktemp("home")
-    shutil.copytree(cache_dir / "folds", home / "cache" / "folds")
-    return home
+def eval_home(tmp_path_factory):
+    """An empty home of the subprocesses' own: the fold lists ship with the
+    package, so nothing from the developer's home may be needed (CI starts from
+    a clean clone, where ``.lfid/cache`` does not exist)."""
+    return tmp_path_factory.mktemp("home")
 
 
 def test_a_killed_data_build_resumes_to_identical_bytes(pool, sim_venv, cache_dir, fold0,
