@@ -17,7 +17,7 @@ from lfid.errors import LfidError
 from lfid.tasks import standard_actions
 
 LEVELS = {"perturb": (0.01, 0.05, 0.2), "blur": (0.005, 0.02, 0.06),
-          "displace": (0.01, 0.04, 0.12)}
+          "displace": (0.01, 0.04, 0.12), "still": (1.0, 1.0, 1.0)}
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +45,8 @@ def test_level_zero_is_the_identity_and_levels_are_deterministic(kind, pool, pai
     again = degraded_clips(pool, Degradation(kind, level, seed=3), tasks, actions, indices, 4, 64)
     other = degraded_clips(pool, Degradation(kind, level, seed=4), tasks, actions, indices, 4, 64)
     assert np.array_equal(once.frames, again.frames)
-    assert not np.array_equal(once.frames, other.frames)
+    # The seed draws perturbed actions and directions; a blur and a still clip draw nothing.
+    assert np.array_equal(once.frames, other.frames) == (kind in ("blur", "still"))
     assert not np.array_equal(once.frames, clips)
     # The first frame is the true scene (what a dynamics model is given).
     assert np.array_equal(once.frames[:, 0], clips[:, 0])
@@ -56,7 +57,7 @@ def test_level_zero_is_the_identity_and_levels_are_deterministic(kind, pool, pai
     assert np.array_equal(alone.frames, once.frames[part])
 
 
-@pytest.mark.parametrize("kind", KINDS)
+@pytest.mark.parametrize("kind", ("perturb", "blur", "displace"))
 def test_the_measured_error_grows_with_the_level(kind, pool, pairs, truth):
     tasks, actions, indices = pairs
     clips, statuses = truth
@@ -223,3 +224,69 @@ def test_the_ladder_report_from_a_stored_record(tmp_path):
     assert "| perturb | test | 0 | 0.0015 | – |" in text
     assert "| perturb | 0.1 | train | 0 | 0.0050 | 0.0100 | -10.00 |" in text
     assert (tmp_path / "out" / "exp5-within-ladder.png").stat().st_size > 0
+
+
+def _scene() -> np.ndarray:
+    """uint8 (1, 4, 64, 64): a black floor, two gray boxes and the red ball,
+    the same in every frame (what moves is up to the degradation)."""
+    frame = np.zeros((64, 64), np.uint8)
+    frame[60:, :] = 6  # black static floor
+    frame[10:18, 8:16] = 5  # gray box, left
+    frame[10:18, 44:52] = 5  # gray box, right
+    frame[40:46, 30:36] = 1  # red ball
+    return np.repeat(frame[None, None], 4, axis=1)
+
+
+def test_displace_moves_each_body_its_own_way_by_the_level():
+    from scipy.ndimage import center_of_mass, label
+
+    from lfid.degrade import displace_frames
+
+    clips = _scene()
+    out = displace_frames(clips, Degradation("displace", 0.05, seed=1), ["00000:000"], [0])
+    assert np.array_equal(out[:, 0], clips[:, 0])
+    assert np.array_equal(out[0, 1] == 6, clips[0, 1] == 6)  # static bodies stay
+    moves = []
+    for t in (1, 2, 3):
+        labels, count = label(out[0, t] == 5)
+        assert count == 2  # both boxes, whole: moved, not cut
+        before = sorted(center_of_mass(clips[0, t] == 5, *label(clips[0, t] == 5)[:1],
+                                       index=[1, 2]), key=lambda c: c[1])
+        after = sorted(center_of_mass(out[0, t] == 5, labels, index=[1, 2]), key=lambda c: c[1])
+        steps = [np.subtract(a, b) for a, b in zip(after, before)]
+        for step in steps:
+            assert np.hypot(*step) == pytest.approx(0.05 * t * 64, abs=1.0)
+        moves.append(steps)
+        assert (out[0, t] == 5).sum() == (clips[0, t] == 5).sum()  # same shapes
+    # The two boxes, one colour, went different ways (a colour-wide shift would not).
+    assert np.hypot(*(moves[2][0] - moves[2][1])) > 2.0
+
+
+def test_blur_is_a_gaussian_blur_requantised_to_the_palette():
+    from scipy.ndimage import label
+
+    from lfid.degrade import blur_frames
+
+    clips = _scene()
+    out = blur_frames(clips, Degradation("blur", 0.02), ["00000:000"], [0])
+    assert np.array_equal(out, blur_frames(clips, Degradation("blur", 0.02, seed=5),
+                                           ["00000:000"], [0]))  # no draw
+    assert set(np.unique(out)) <= set(np.unique(clips))  # palette colours only
+    for t in (1, 2, 3):
+        for colour in (1, 5, 6):
+            # A blur rounds bodies; it scatters no pixels (a speckle would).
+            assert label(out[0, t] == colour)[1] <= label(clips[0, t] == colour)[1]
+        # Wider with time: the box's corners round off more and more.
+    corners = [int((out[0, t, 10:18, 8:16] == 5).sum()) for t in (1, 2, 3)]
+    assert corners[0] > corners[1] > corners[2] and corners[0] < 64
+
+
+def test_still_repeats_the_first_frame():
+    from lfid.degrade import still_frames
+
+    clips = _scene()
+    clips[0, 2, 40:46, 30:36] = 0  # the ball moved away in frame 2
+    out = still_frames(clips, Degradation("still", 1.0), ["00000:000"], [0])
+    assert all(np.array_equal(out[0, t], clips[0, 0]) for t in range(4))
+    with pytest.raises(LfidError, match="still rung repeats frame 0"):
+        Degradation("still", 0.5)

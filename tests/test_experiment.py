@@ -138,8 +138,7 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir):
     shutil.rmtree(home / "store")
     report = write_report([folder / RECORD], tmp_path / "report" / "report.md")
     text = report.read_text()
-    assert ("| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " (1 of 10 folds) | 84.16 ± 0.30 |"
-            in text)
+    assert ("| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " (1 of 10 folds) | 84.16 ± 0.30 (paper" in text)
     assert "RAND is PHYRE's RandomAgent" in text
     assert "| random | " in text and "13.70 ± 0.50" in text
     assert "Per-template AUCCESS, within" in text and "| 00002 |" in text
@@ -333,12 +332,14 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     for title in ("Exp. 1", "Exp. 2", "Exp. 3", "Exp. 4"):
         assert f"## {title}" in text
     # exp1: random is cell 0, the ViT cell 1: folds give 20, 30 and 21, 31.
-    assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 |" in text
-    assert "| ViT (LfI) | 26.00 ± 7.07 (2 of 10 folds) | 84.16 ± 0.30 |" in text
-    assert "RPIN (LfD (object, AD), RPIN model zoo) | – | 85.20 ± 0.70 (fold 0: 85.49) |" in text
+    assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 (PHYRE paper) |" in text
+    assert "| ViT (LfI) | 26.00 ± 7.07 (2 of 10 folds) | 84.16 ± 0.30 (paper Tables 1, 4) |" in text
+    # A published row's headline is the paper's printed number, other sources labelled.
+    assert ("| RPIN (LfD (object, AD)) | – | 85.49 (paper Tables 1, 4); RPIN model zoo: "
+            "85.20 ± 0.70 (folds 0-9) |") in text
     # exp2's 8-frame cell runs 3 seeds (cells 4-6): 24-26 and 34-36 over the folds, one row.
-    assert ("| TimeSformer, 8 simulator frames | 30.00 ± 5.55 (3 seeds, 2 of 10 folds) | 96.64 |"
-            in text)
+    assert ("| TimeSformer, 8 simulator frames | 30.00 ± 5.55 (3 seeds, 2 of 10 folds) | 96.64 ("
+            "paper text" in text)
     assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
     assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 of 10 folds) | 0.1285 | "
@@ -348,21 +349,53 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     assert "preset `cpu`, cpu models, 64 px, 250 train tasks, 50 test tasks x 1000 candidates, folds 0, 1 (2 of 10)" in text
 
 
-def test_the_ordering_line_sorts_cells_and_sets_each_gap_beside_its_spread(tmp_path):
+def _results_with(tmp_path: Path, name: str, solved: int, tasks: int = 50) -> str:
+    """An evaluation folder whose results.json has ``solved`` of ``tasks``
+    test tasks solved at the first attempt (a credit of 100 each)."""
+    folder = tmp_path / "eval" / name
+    folder.mkdir(parents=True)
+    per_task = {f"{i:05d}:000": {"attempts": 1 if i < solved else 100, "solved": i < solved}
+                for i in range(tasks)}
+    (folder / "results.json").write_text(json.dumps(
+        {"eval_setup": "ball_within_template", "fold": 0, "split": "test", "tasks": per_task}))
+    return str(folder)
+
+
+def test_the_ordering_line_gives_each_neighbouring_pair_its_interval(tmp_path):
     from lfid.report.experiments import ExperimentRecord, ordering_lines
 
-    # exp1's random gives 20 and 30 over the two folds, its ViT 21 and 31.
-    lines = ordering_lines(ExperimentRecord(_stored_record(tmp_path, "exp1")))
-    assert lines == ["- within: ViT (LfI) 26.00 ± 7.07 > random 25.00 ± 7.07 (gaps: 1.00 "
-                     "against a spread of 7.07; ± is the sample std over seeds and folds)"]
-    # One fold: no spread to set a gap beside.
-    path = _stored_record(tmp_path / "one", "exp1")
+    path = _stored_record(tmp_path, "exp1")
     data = json.loads(path.read_text())
     data["records"] = [r for r in data["records"] if r["fold"] == 0]
+    # random: 5 of 50 tasks solved at once; ViT: 30 of 50, on 3 seeds of 29-31.
+    ids = [c["id"] for c in data["experiment"]["cells"]]
+    assert ids[:2] == ["random", "vit"]
+    data["experiment"]["cells"] += [{**data["experiment"]["cells"][1], "id": f"vit-s{s}",
+                                     "group": "vit"} for s in (1, 2)]
+    vit = next(r for r in data["records"] if r["cell"] == "vit")
+    data["records"] += [{**vit, "cell": f"vit-s{s}", "eval": dict(vit["eval"])} for s in (1, 2)]
+    for row in data["records"]:
+        solved = {"random": 5, "vit": 30, "vit-s1": 29, "vit-s2": 31}[row["cell"]]
+        row["eval"]["folder"] = _results_with(tmp_path, row["cell"], solved)
     path.write_text(json.dumps(data))
-    assert ordering_lines(ExperimentRecord(path)) == [
-        "- within: ViT (LfI) 21.00 > random 20.00 (gaps: 1.00 with one run each, no spread; "
-        "± is the sample std over seeds and folds)"]
+    lines = ordering_lines(ExperimentRecord(path))
+    assert lines[0] == ("- within (1 fold; ± is the std over seeds of the fold mean): ViT (LfI) "
+                        "60.00 ± 2.00 (3 seeds) > random 10.00 (1 seed)")
+    assert lines[1].startswith("  - ViT (LfI) above random by 50.00 [")
+    assert "(50 tasks, 1 fold, 3 vs 1 seeds)" in lines[1]
+    # Two cells one task apart are within the noise of 50 tasks.
+    for row in data["records"]:
+        if row["cell"] == "random":
+            row["eval"]["folder"] = _results_with(tmp_path / "close", "random", 29)
+    path.write_text(json.dumps(data))
+    lines = ordering_lines(ExperimentRecord(path))
+    assert lines[1].startswith("  - ViT (LfI) and random are not distinguishable at this size: "
+                               "difference 2.00 [")
+    # A record whose evaluations are gone has no ordering to give.
+    for row in data["records"]:
+        row["eval"]["folder"] = str(tmp_path / "gone")
+    path.write_text(json.dumps(data))
+    assert ordering_lines(ExperimentRecord(path)) == []
 
 
 def test_report_refuses_a_file_that_is_not_a_record(tmp_path):

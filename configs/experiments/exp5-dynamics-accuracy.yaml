@@ -1,16 +1,20 @@
 # Experiment 5 (beyond the paper): how accurate must dynamics be?
-# GD (TimeSformer on 4 simulator frames) beats LfI by a wide margin and AD
-# (PredRNN + TimeSformer) falls below it: between the two, a ladder of
-# dynamics with a controlled error (lfid/degrade.py) finds where a dynamics
-# model stops being worth having. Each rung is scored on degraded clips
-# after training on true ones (regime test: the same run as gd-nf4) and
-# after training on degraded ones (regime train). The 0-error point is
-# exp2's gd-nf4 cell and the LfI line exp1's ViT, reused from the store.
+# GD (TimeSformer on 4 simulator frames) is the model with perfect dynamics;
+# the same TimeSformer on the first frame alone (GD-1, trained on the same
+# clips, which the paper counts as an LfI model) is the one with none.
+# Between the two, a ladder of dynamics with a controlled error
+# (lfid/degrade.py) finds where the dynamics stop being worth having: the
+# crossing is read where the seed-mean curve falls to GD-1. The ViT of exp1
+# is drawn for reference only (another architecture, ten times the samples).
+# Each rung is scored on degraded clips with the GD run trained on true ones
+# (regime test). `regimes: [test, train]` adds GD models trained on the
+# degraded clips too, one training per rung and seed (about 10 minutes each
+# on 2 cores at the cpu scale, so the cpu run keeps the test regime).
 name: exp5
 title: "Exp. 5: how accurate must dynamics be? (GD 4 frames on degraded dynamics)"
 question: >-
   At what dynamics error does reasoning from (approximate) dynamics fall to
-  the level of intuition (LfI)?
+  the level of the same model without dynamics (the first frame alone)?
 setups: [within]
 folds: [0]
 figures: [dynamics_ladder]
@@ -23,6 +27,12 @@ cells:
     label: ViT (LfI)
     published: ViT
     model: vit
+  - id: gd-nf1
+    label: TimeSformer, 1 frame
+    published: TimeSformer, 1 frame
+    model: timesformer
+    input: clip
+    num_frames: 1
   - id: gd-nf4
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
@@ -31,13 +41,15 @@ cells:
     num_frames: 4
 ladder:
   of: gd-nf4
-  lfi: vit
+  lfi: gd-nf1
+  reference: vit
   kinds:
-    # physically consistent: rollouts from the action perturbed by sigma
-    perturb: [0.005, 0.01, 0.02, 0.05, 0.1]
-    # visual: blur width / displacement per second, fraction of the image
-    blur: [0.01, 0.04]
-    displace: [0.02, 0.1]
-  regimes: [test, train]
-  seeds: [0]
-  ad_from: exp3
+    # physically consistent: the true future of a neighbouring action (sigma)
+    perturb: [0.02, 0.1]
+    # visual: blur width / body displacement per second, fraction of the image
+    blur: [0.02]
+    displace: [0.05]
+    # no motion: frame 0 repeated
+    still: [1]
+  regimes: [test]
+  seeds: [0, 1, 2]

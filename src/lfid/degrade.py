@@ -1,30 +1,38 @@
 """Dynamics with a controlled error, for exp5: simulator clips made wrong on
 purpose, by a chosen amount, so that AUCCESS can be read against dynamics
-error between perfect dynamics (GD) and none (LfI).
+error between perfect dynamics (GD) and none (the same model on the first
+frame alone).
 
-Two families, three kinds:
+Two families, four kinds:
 
-- ``perturb`` (physically consistent): frames 1.. are the rollout of the same
-  task from a perturbed action, the ball's x, y and radius each moved by
-  N(0, sigma) (sigma a fraction of the action space, clipped to [0, 1]).
-  Frame 0 stays the true first frame: the model sees the true scene and a
-  future that went wrong from a wrong initial condition, so the error grows
-  with time as a real dynamics model's does. A perturbed action that PHYRE
-  calls invalid (the ball overlaps a body) is drawn again, up to
-  ``MAX_DRAWS`` times, then the true action is used.
-- ``blur`` (visual, like a pixel predictor's washed-out frames): frame t is
-  blurred with a width of ``level * t`` of the image side.
-- ``displace`` (visual): each moving body (red, green, blue, gray) of frame t
-  is shifted by ``level * t`` of the image side in a direction drawn per
-  sample and body.
+- ``perturb`` (physically consistent): frames 1.. are the true rollout of a
+  *neighbouring action*: the ball's x, y and radius each moved by N(0, sigma)
+  (sigma a fraction of the action space, clipped to [0, 1]), while frame 0
+  stays the true first frame. The future is a real one, just not this
+  action's, so what it costs depends on how wide the task's solving regions
+  are as much as on the error: a wide region's neighbour has the same
+  outcome. A perturbed action that PHYRE calls invalid (the ball overlaps a
+  body) is drawn again, up to ``MAX_DRAWS`` times, then the true action is
+  used.
+- ``blur`` (visual, like a pixel predictor's washed-out frames): in frame t
+  each colour's mask is blurred with a Gaussian of width ``level * t`` of the
+  image side (scipy.ndimage.gaussian_filter), and each pixel takes the colour
+  whose blurred mask is largest there (ties: the lower colour index). That is
+  the Gaussian blur of the frame re-quantised to the palette: thin bodies
+  thin out or vanish, as they fade in a blurred prediction.
+- ``displace`` (visual): each moving body of frame t (a connected component
+  of a moving colour: red, green, blue or gray; scipy.ndimage.label) is
+  shifted by ``level * t`` of the image side, in a direction drawn per
+  sample, colour and the body's rank among that colour's bodies by position
+  (so a body keeps its direction while the bodies keep their order). Bodies
+  of one colour that touch are one component and move together.
+- ``still`` (no motion at all, the far end of the axis): frames 1.. repeat
+  frame 0. Its level is 1 (0 is the identity, as for every kind).
 
 Frames stay palette images (uint8 colour indices, ``lfid.sim.frames``) from
 the store to the model's first layer, as every other cell's do, so degraded
-clips go through the same datasets, loaders and scorers. A Gaussian blur of
-an RGB image is not a palette image; the blur here is its stochastic form:
-each pixel takes the colour found at a Gaussian-distributed offset of the
-given width. Averaged over seeds it is exactly the Gaussian blur of the
-colour map, and its pixel error grows with the width as a blur's does.
+clips go through the same datasets, loaders and scorers, and every rung's
+error is measured on palette frames the same way.
 
 Every draw is seeded by (seed, task, action index), so a sample is degraded
 the same way whatever the batching, sharding or order. Level 0 is the
@@ -44,8 +52,8 @@ from lfid.evaluate import UNKNOWN
 from lfid.sim.clips import pad_rollouts, rollout_clips
 from lfid.sim.frames import PALETTE_FLOAT
 
-KINDS = ("perturb", "blur", "displace")
-FAMILIES = {"perturb": "physical", "blur": "visual", "displace": "visual"}
+KINDS = ("perturb", "blur", "displace", "still")
+FAMILIES = {"perturb": "physical", "blur": "visual", "displace": "visual", "still": "none"}
 MAX_DRAWS = 10
 # Colour indices of the bodies that move (lfid.sim.frames.COLOUR_NAMES), in
 # the order they are painted when displaced: the red ball last, on top.
@@ -59,7 +67,8 @@ class Degradation:
 
     kind: perturb | blur | displace.
     level: perturb: sigma, a fraction of the action space; blur and
-        displace: width / offset per second, a fraction of the image side.
+        displace: width / offset per second, a fraction of the image side;
+        still: 1 (frames 1.. repeat frame 0).
     seed: seeds every draw (with the task and action index).
     """
 
@@ -73,6 +82,9 @@ class Degradation:
         if isinstance(self.level, bool) or not isinstance(self.level, (int, float)) \
                 or not 0 <= self.level <= 1:
             raise LfidError(f"A {self.kind} level must be a number from 0 to 1, got {self.level!r}.")
+        if self.kind == "still" and self.level not in (0, 1):
+            raise LfidError(f"A still rung repeats frame 0, so its level is 1 (or 0, the "
+                            f"identity), got {self.level!r}.")
         if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
             raise LfidError(f"A degradation seed must be a non-negative integer, got {self.seed!r}.")
 
@@ -102,19 +114,22 @@ def perturbed_draws(degradation: Degradation, task_ids: Sequence[str], actions: 
 
 def blur_frames(clips: np.ndarray, degradation: Degradation, task_ids: Sequence[str],
                 action_indices: Sequence[int]) -> np.ndarray:
-    """uint8 (N, T, R, R) -> the same, frame t >= 1 stochastically blurred
-    with width ``level * t * R`` pixels (frame 0 unchanged)."""
+    """uint8 (N, T, R, R) -> the same, frame t >= 1 blurred with a Gaussian
+    of width ``level * t * R`` pixels per colour mask and re-quantised to the
+    palette (frame 0 unchanged; deterministic, no draw)."""
+    from scipy.ndimage import gaussian_filter
+
     out = clips.copy()
-    n, t_len, size = clips.shape[0], clips.shape[1], clips.shape[-1]
-    grid = np.arange(size)
-    for s in range(n):
-        rng = degradation.rng(task_ids[s], action_indices[s])
-        offsets = rng.standard_normal((t_len, 2, size, size))
-        for t in range(1, t_len):
-            width = degradation.level * t * size
-            rows = np.clip(grid[:, None] + np.rint(width * offsets[t, 0]).astype(np.intp), 0, size - 1)
-            cols = np.clip(grid[None, :] + np.rint(width * offsets[t, 1]).astype(np.intp), 0, size - 1)
-            out[s, t] = clips[s, t][rows, cols]
+    colours = np.arange(len(PALETTE_FLOAT), dtype=np.uint8)[None, :, None, None]
+    for start in range(0, len(clips), BLUR_CHUNK):
+        part = slice(start, start + BLUR_CHUNK)
+        for t in range(1, clips.shape[1]):
+            width = degradation.level * t * clips.shape[-1]
+            masks = (clips[part, t, None] == colours).astype(np.float32)
+            # One blur over (n, colours, R, R), along the image axes only;
+            # mode "nearest" extends the border, so a body by the wall keeps its weight.
+            blurred = gaussian_filter(masks, sigma=(0, 0, width, width), mode="nearest")
+            out[part, t] = blurred.argmax(axis=1).astype(np.uint8)
     return out
 
 
@@ -132,30 +147,57 @@ def _shift(mask: np.ndarray, dy: int, dx: int) -> np.ndarray:
     return out
 
 
+BLUR_CHUNK = 64  # samples blurred at once: (64, 8, 224, 224) float32 is 100 MB
+MAX_BODIES = 16  # directions drawn per colour; a colour's later bodies reuse them cyclically
+
+
+def bodies(frame: np.ndarray, colour: int) -> list:
+    """The (R, R) masks of ``colour``'s connected bodies in a frame (8-connected),
+    ordered by their centroid (x, then y)."""
+    from scipy.ndimage import center_of_mass, label
+
+    labels, count = label(frame == colour, structure=np.ones((3, 3), bool))
+    if count == 0:
+        return []
+    centres = center_of_mass(np.ones_like(labels), labels, range(1, count + 1))
+    order = sorted(range(count), key=lambda k: (centres[k][1], centres[k][0]))
+    return [labels == k + 1 for k in order]
+
+
 def displace_frames(clips: np.ndarray, degradation: Degradation, task_ids: Sequence[str],
                     action_indices: Sequence[int]) -> np.ndarray:
     """uint8 (N, T, R, R) -> the same, each moving body of frame t >= 1 moved
-    by ``level * t * R`` pixels in a direction drawn per sample and colour
-    (its old pixels become background; frame 0 unchanged)."""
+    by ``level * t * R`` pixels in its own direction (its old pixels become
+    background; frame 0 unchanged)."""
     out = clips.copy()
     n, t_len, size = clips.shape[0], clips.shape[1], clips.shape[-1]
     for s in range(n):
         angles = degradation.rng(task_ids[s], action_indices[s]).uniform(
-            0, 2 * np.pi, len(MOVING_COLOURS))
+            0, 2 * np.pi, (len(MOVING_COLOURS), MAX_BODIES))
         for t in range(1, t_len):
             distance = degradation.level * t * size
             frame = clips[s, t]
-            masks = [frame == c for c in MOVING_COLOURS]
             moved = out[s, t]
-            for mask in masks:
-                moved[mask] = 0
-            for colour, mask, angle in zip(MOVING_COLOURS, masks, angles):
-                dy, dx = int(round(distance * np.sin(angle))), int(round(distance * np.cos(angle)))
-                moved[_shift(mask, dy, dx)] = colour
+            found = [bodies(frame, colour) for colour in MOVING_COLOURS]
+            for masks in found:
+                for mask in masks:
+                    moved[mask] = 0
+            for c, (colour, masks) in enumerate(zip(MOVING_COLOURS, found)):
+                for k, mask in enumerate(masks):
+                    angle = angles[c, k % MAX_BODIES]
+                    dy = int(round(distance * np.sin(angle)))
+                    dx = int(round(distance * np.cos(angle)))
+                    moved[_shift(mask, dy, dx)] = colour
     return out
 
 
-_VISUAL = {"blur": blur_frames, "displace": displace_frames}
+def still_frames(clips: np.ndarray, degradation: Degradation, task_ids: Sequence[str],
+                 action_indices: Sequence[int]) -> np.ndarray:
+    """uint8 (N, T, R, R) -> every frame a copy of frame 0: no motion at all."""
+    return np.repeat(clips[:, :1], clips.shape[1], axis=1)
+
+
+_VISUAL = {"blur": blur_frames, "displace": displace_frames, "still": still_frames}
 
 
 @dataclass(frozen=True)

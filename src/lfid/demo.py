@@ -49,7 +49,7 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     lines += ["", "Tiny models at 64 px from random init on a fixed subset of "
               "`ball_within_template` fold 0 (the CPU miniature: `lfid.experiment.SCALES"
               "[\"cpu\"]`), not the paper's pretrained models at 224 px.", ""]
-    lines += experiment_section(record, folder)
+    lines += experiment_section(record, folder, ordering=False)
     lines += ["", "Sample frames of the training data (the first frame with the red ball, then "
               "1 s steps of the rollout; each row's title gives its task, action and label):", "", f"![samples]({samples.name})", ""]
     report = folder / "report.md"

@@ -121,38 +121,72 @@ class Comparison:
                 f"{self.difference:.2f} {span} ({size})")
 
 
+def shared_folds(sides: Sequence[Side]) -> list:
+    """The fold keys every side ran, checked to hold the same tasks."""
+    folds = sorted(set.intersection(*(set(side.credits) for side in sides)))
+    if not folds:
+        names = " and ".join(side.label for side in sides)
+        raise LfidError(f"{names} share no evaluated fold; compare evaluations of the same "
+                        f"setup, fold and split.")
+    for key in folds:
+        for side in sides[1:]:
+            if side.tasks[key] != sides[0].tasks[key]:
+                raise LfidError(f"{sides[0].label} and {side.label} evaluated different tasks "
+                                f"of {key[0]} fold {key[1]}; compare evaluations of the same "
+                                f"tasks.")
+    return folds
+
+
+def bootstrap_means(sides: Sequence[Side], resamples: int = RESAMPLES, seed: int = 0,
+                    pair_seeds: bool = False) -> np.ndarray:
+    """float (sides, resamples): each side's AUCCESS (mean over the shared
+    folds of the seed-mean of the task-mean) under one bootstrap draw.
+
+    Within each fold (a stratum) the test tasks are drawn once for every side
+    (paired: all ran the same tasks), and each side's seeds are drawn on
+    their own; with ``pair_seeds`` (sides of equal seed count whose seed i
+    belong together, as a ladder's rungs scored with base run i) one seed
+    draw serves every side.
+    """
+    folds = shared_folds(sides)
+    rng = np.random.default_rng(seed)
+    draws = np.zeros((len(sides), resamples))
+    for key in folds:
+        tasks = sides[0].credits[key].shape[1]
+        picks = rng.integers(0, tasks, size=(resamples, tasks))
+        counts = {side.credits[key].shape[0] for side in sides}
+        if pair_seeds and len(counts) != 1:
+            raise LfidError("Paired seeds need the same number of seeds on every side.")
+        shared = rng.integers(0, counts.pop(), size=(resamples, sides[0].credits[key].shape[0])) \
+            if pair_seeds else None
+        for index, side in enumerate(sides):
+            credits = side.credits[key]  # (seeds, tasks)
+            seeds = shared if pair_seeds else rng.integers(
+                0, credits.shape[0], size=(resamples, credits.shape[0]))
+            # Mean over the drawn seeds of the mean over the drawn tasks, without
+            # building (resamples, seeds, tasks): a task's mean over drawn seeds first.
+            per_task = credits[seeds].mean(axis=1)  # (resamples, tasks)
+            draws[index] += np.take_along_axis(per_task, picks, axis=1).mean(axis=1)
+    return draws / len(folds)
+
+
+def interval(draws: np.ndarray, level: float = LEVEL) -> tuple:
+    """The central ``level`` interval of bootstrap draws (percentile method)."""
+    alpha = (1.0 - level) / 2.0
+    low, high = np.quantile(draws, [alpha, 1.0 - alpha])
+    return float(low), float(high)
+
+
 def compare(a: Side, b: Side, resamples: int = RESAMPLES, level: float = LEVEL,
             seed: int = 0) -> Comparison:
     """A - B on the folds both ran, with a stratified, paired two-level
     bootstrap interval (tasks within each fold, then seeds of each side)."""
-    folds = sorted(set(a.credits) & set(b.credits))
-    if not folds:
-        raise LfidError(f"{a.label} and {b.label} share no evaluated fold; compare evaluations "
-                        f"of the same setup, fold and split.")
-    for key in folds:
-        if a.tasks[key] != b.tasks[key]:
-            raise LfidError(f"{a.label} and {b.label} evaluated different tasks of "
-                            f"{key[0]} fold {key[1]}; compare evaluations of the same tasks.")
-    rng = np.random.default_rng(seed)
-    draws = np.zeros(resamples)
-    point = 0.0
-    for key in folds:
-        ca, cb = a.credits[key], b.credits[key]
-        point += ca.mean() - cb.mean()
-        tasks = ca.shape[1]
-        picks = rng.integers(0, tasks, size=(resamples, tasks))  # paired: one draw, both sides
-        seeds_a = rng.integers(0, ca.shape[0], size=(resamples, ca.shape[0]))
-        seeds_b = rng.integers(0, cb.shape[0], size=(resamples, cb.shape[0]))
-        # Mean over the drawn seeds of the mean over the drawn tasks, without
-        # building (resamples, seeds, tasks): a task's mean over drawn seeds first.
-        for side, credits, seeds in ((1.0, ca, seeds_a), (-1.0, cb, seeds_b)):
-            per_task = credits[seeds].mean(axis=1)  # (resamples, tasks)
-            draws += side * np.take_along_axis(per_task, picks, axis=1).mean(axis=1)
-    draws /= len(folds)
-    alpha = (1.0 - level) / 2.0
-    low, high = np.quantile(draws, [alpha, 1.0 - alpha])
-    return Comparison(a.label, b.label, point / len(folds), float(low), float(high), level,
-                      len(folds), sum(len(a.tasks[k]) for k in folds), (a.seeds, b.seeds))
+    folds = shared_folds([a, b])
+    point = float(np.mean([a.credits[k].mean() - b.credits[k].mean() for k in folds]))
+    means = bootstrap_means([a, b], resamples, seed)
+    low, high = interval(means[0] - means[1], level)
+    return Comparison(a.label, b.label, point, low, high, level, len(folds),
+                      sum(len(a.tasks[k]) for k in folds), (a.seeds, b.seeds))
 
 
 def mean_std_text(values: Sequence[float]) -> str:

@@ -234,7 +234,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
 
         def on_record(record: CellRecord) -> None:
             rows[(record.cell, record.eval_setup, record.fold)] = record
-            write_record(path, plan.experiment, scale, rows, home, holdout, log)
+            write_record(path, plan.experiment, scale, rows, holdout, log)
 
         executor.run(plan, on_record)
     verb = "would run" if dry_run else "run"

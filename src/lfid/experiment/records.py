@@ -81,7 +81,7 @@ def stored_rows(path: Path) -> dict:
     return {(r.cell, r.eval_setup, r.fold): r for r in rows}
 
 
-def write_record(path: Path, experiment: Experiment, scale: Scale, rows: dict, home: Path,
+def write_record(path: Path, experiment: Experiment, scale: Scale, rows: dict,
                  holdout: str, log: Callable[[str], None] = print) -> None:
     """Rewrite the experiment's record with ``rows`` merged into what is
     stored, under the record's lock: another driver of the same experiment
@@ -93,22 +93,4 @@ def write_record(path: Path, experiment: Experiment, scale: Scale, rows: dict, h
         record = {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
                   "scale": asdict(scale), "records": [r.to_json() for r in merged.values()],
                   "tested_on": HOLDOUTS[holdout][1], "code_version": code_version()}
-        if experiment.ladder is not None:
-            record["placed"] = placed_ad_models(home, experiment.ladder.get("ad_from", "exp3"),
-                                                scale)
         write_json_atomic(path, record, indent=1)
-
-
-def placed_ad_models(home: Path, name: str, scale: Scale) -> list:
-    """exp5: the AD cells of experiment ``name`` (exp3) at this scale, to be
-    placed on the dynamics-error axis by their measured test dynamics loss
-    (the same pixel MSE on the same test samples); [] until it has run."""
-    stored = read_json(Path(home) / "experiments" / f"{name}-{scale.name}" / RECORD) or {}
-    models = {c["id"] for c in stored.get("experiment", {}).get("cells", [])
-              if c.get("model") == "ad"}
-    return [{"experiment": name, "cell": r["cell"], "label": r["label"],
-             "eval_setup": r["eval_setup"], "fold": r["fold"], "auccess": r["eval"]["auccess"],
-             "pixel_mse": r["test"]["dynamics"]}
-            for r in stored.get("records", [])
-            if r["cell"] in models and "eval" in r and "auccess" in r["eval"]
-            and (r.get("test") or {}).get("dynamics") is not None]

@@ -251,19 +251,20 @@ def setup_names(values) -> tuple:
     return tuple(SETUP_ALIASES.get(v, v) for v in values)
 
 
-LADDER_KEYS = ("of", "lfi", "kinds", "regimes", "seeds", "ad_from")
+LADDER_KEYS = ("of", "lfi", "reference", "kinds", "regimes", "seeds")
 
 
 def expand_ladder(ladder: dict, cells: list, source: str) -> list:
     """exp5's cells from its ladder: for every seed, kind, level and regime a
     copy of the GD cell ``of`` with that ``degrade``; for seeds other than
-    the cells' own, copies of ``of`` and of the LfI cell ``lfi`` trained with
-    that seed (ids suffixed ``-s<seed>``), so each seed has its own 0-error
-    point and LfI line.
+    the cells' own, copies of ``of``, of the no-dynamics cell ``lfi`` and of
+    the ``reference`` cell trained with that seed (ids suffixed
+    ``-s<seed>``), so each seed has its own 0-error point and lines.
 
-    ladder: {of, lfi, kinds: {kind: [levels]}, regimes: [test, train],
-        seeds: [0, ...], ad_from: the experiment whose AD cells are placed
-        on the error axis (default exp3)}.
+    ladder: {of: the GD cell, lfi: the same model on the first frame alone
+        (the line the crossing is read against), reference: another cell
+        drawn for reference (optional), kinds: {kind: [levels]},
+        regimes: [test, train], seeds: [0, ...]}.
     """
     if not isinstance(ladder, dict):
         raise LfidError(f"{source}: ladder must be a mapping with of, lfi and kinds.")
@@ -272,11 +273,12 @@ def expand_ladder(ladder: dict, cells: list, source: str) -> list:
         raise LfidError(f"{source}: ladder has unknown key {bad[0]!r}; the keys are "
                         f"{', '.join(LADDER_KEYS)}.")
     by_id = {c.id: c for c in cells}
-    for key in ("of", "lfi"):
+    for key in ("of", "lfi") + (("reference",) if "reference" in ladder else ()):
         if ladder.get(key) not in by_id:
             raise LfidError(f"{source}: ladder {key} must name a cell of the file, got "
                             f"{ladder.get(key)!r}.")
     base, lfi = by_id[ladder["of"]], by_id[ladder["lfi"]]
+    lines = [lfi] + ([by_id[ladder["reference"]]] if "reference" in ladder else [])
     kinds = ladder.get("kinds")
     if not isinstance(kinds, dict) or not kinds:
         raise LfidError(f"{source}: ladder kinds must map a kind to its levels, e.g. "
@@ -285,19 +287,22 @@ def expand_ladder(ladder: dict, cells: list, source: str) -> list:
     for seed in ladder.get("seeds", [base.seed]):
         suffix = "" if seed == base.seed else f"-s{seed}"
         if suffix:
+            # In the group of the file's cell: the report's rows are over seeds.
             out += [replace(cell, id=cell.id + suffix, label=f"{cell.label}, seed {seed}",
-                            seed=seed, heatmaps=False) for cell in (lfi, base)]
+                            seed=seed, heatmaps=False, group=cell.id)
+                    for cell in lines + [base]]
         # Regime first: the test regime (scoring only) gives the whole curve
         # before the first rung is trained.
         for regime in ladder.get("regimes", list(REGIMES)):
             for kind, levels in kinds.items():
                 for level in levels:
                     where = "tested" if regime == "test" else "trained and tested"
+                    rung = f"{base.id}-{kind}-{level:g}-{regime}"
                     out.append(replace(
-                        base, id=f"{base.id}-{kind}-{level:g}-{regime}{suffix}",
+                        base, id=rung + suffix,
                         label=f"{base.label}, {kind} {level:g}, {where} degraded"
                               + (f", seed {seed}" if suffix else ""),
-                        published=None, seed=seed, heatmaps=False,
+                        published=None, seed=seed, heatmaps=False, group=rung,
                         degrade={"kind": kind, "level": level, "regime": regime, "seed": seed}))
     return out
 

@@ -21,6 +21,7 @@ from lfid.experiment.records import CellRecord
 from lfid.files import read_json
 from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
+from lfid.statistics import RESAMPLES, Side, compare, mean_std_text, side_from_results
 
 SETUP_NAMES = {"ball_within_template": "within", "ball_cross_template": "cross"}
 
@@ -58,7 +59,6 @@ class ExperimentRecord:
         self.path = Path(path)
         self.experiment, self.scale = data["experiment"], data["scale"]
         self.records = [CellRecord.from_json(r) for r in data["records"]]
-        self.placed = data.get("placed", [])  # exp5: AD models on the dynamics-error axis
         self.tested_on = data.get("tested_on", "test")  # "dev": a tuning run (--tune)
         self.name = self.experiment["name"]
         # A cell run with several seeds is one row: its copies share a group.
@@ -71,9 +71,11 @@ class ExperimentRecord:
 
     def rows(self, cell: str, setup: str) -> list:
         """The records of a cell (every seed of its group) on one setup."""
-        ids = set(self.members.get(cell, [cell]))
+        ids = self.members.get(cell, [cell])
+        # By fold, then in the group's order (by seed): a side's seed i is
+        # the same seed on every fold and in every cell of a ladder.
         return sorted((r for r in self.records if r.cell in ids and r.eval_setup == setup),
-                      key=lambda r: r.fold)
+                      key=lambda r: (r.fold, ids.index(r.cell)))
 
     def seeds(self, cell: str) -> int:
         return len(self.members.get(cell, [cell]))
@@ -81,10 +83,20 @@ class ExperimentRecord:
     def auccess(self, cell: str, setup: str) -> list:
         return [r.eval["auccess"] for r in self.rows(cell, setup) if r.eval is not None]
 
+    def side(self, cell: str, setup: str, label: Optional[str] = None) -> Optional[Side]:
+        """The cell's per-task credits on one setup (every seed and fold), from
+        the evaluations the record points at; None if one is missing (a record
+        moved without its store)."""
+        rows = [r for r in self.rows(cell, setup) if r.eval is not None]
+        results = [read_json(Path(r.eval["folder"]) / "results.json")
+                   if r.eval.get("folder") else None for r in rows]
+        if not rows or any(x is None or "tasks" not in x for x in results):
+            return None
+        return side_from_results(label or cell, results)
+
 
 def _published(row: Optional[str], setup: str) -> str:
-    value = PUBLISHED[row].value(setup) if row else None
-    return value.text() if value is not None else "–"
+    return PUBLISHED[row].text(setup) if row else "–"
 
 
 def _scale_lines(record: ExperimentRecord) -> list:
@@ -131,7 +143,7 @@ def _main_table(record: ExperimentRecord) -> list:
         lines.append("| " + " | ".join(values) + " |")
     for name in record.experiment.get("published_rows", []):
         row = PUBLISHED[name]
-        values = [f"{name} ({row.mechanism}, {row.source})"]
+        values = [f"{name} ({row.mechanism})"]
         for setup in record.setups:
             values += ["–", _published(name, setup)]
         lines.append("| " + " | ".join(values + ["–", "–"]) + " |")
@@ -231,37 +243,37 @@ def _heatmaps(record: ExperimentRecord, out_dir: Path) -> list:
 
 
 def ordering_lines(record: ExperimentRecord) -> list:
-    """Per setup, the evaluated cells from best to worst: mean ± sample std
-    over their seeds and folds, and each gap beside the larger spread of
-    the two cells it separates (a gap is clear when it is larger)."""
+    """Per setup, the evaluated cells from best to worst (mean ± std over
+    their seeds, with the count), and for each neighbouring pair the verdict
+    of ``lfid.statistics.compare``: the difference with its 95 % interval
+    over seeds and test tasks (folds as strata), or "not distinguishable"."""
     lines = []
     for setup in record.setups:
-        rows = []
+        sides = []
         for cell in record.cells:
-            values = record.auccess(cell["id"], setup) if cell.get("evaluate", True) else []
-            if values:
-                spread = float(np.std(values, ddof=1)) if len(values) > 1 else None
-                rows.append((float(np.mean(values)), spread, len(values), cell["label"]))
-        rows.sort(key=lambda row: row[0], reverse=True)
-        if len(rows) < 2:
+            side = record.side(cell["id"], setup, cell["label"]) \
+                if cell.get("evaluate", True) else None
+            if side is not None:
+                sides.append(side)
+        sides.sort(key=lambda side: side.auccess(), reverse=True)
+        if len(sides) < 2:
             continue
-        text = " > ".join(f"{label} {mean:.2f}" + (f" ± {spread:.2f}" if n > 1 else "")
-                          for mean, spread, n, label in rows)
-
-        def gap(a, b) -> str:
-            spreads = [x for x in (a[1], b[1]) if x is not None]
-            against = (f"against a spread of {max(spreads):.2f}" if spreads
-                       else "with one run each, no spread")
-            return f"{a[0] - b[0]:.2f} {against}"
-
-        gaps = [gap(a, b) for a, b in zip(rows, rows[1:])]
-        lines.append(f"- {SETUP_NAMES[setup]}: {text} (gaps: {'; '.join(gaps)}; ± is the "
-                     f"sample std over seeds and folds)")
+        folds = len(sides[0].credits)
+        text = " > ".join(f"{side.label} {mean_std_text(side.seed_values())}" for side in sides)
+        verdicts = [compare(a, b).verdict() for a, b in zip(sides, sides[1:])]
+        lines.append(f"- {SETUP_NAMES[setup]} ({folds} fold{'s' if folds > 1 else ''}; ± is the "
+                     f"std over seeds of the fold mean): {text}")
+        lines += [f"  - {verdict}" for verdict in verdicts]
+    if lines:
+        lines.append(f"  (95 % intervals from {RESAMPLES:,} bootstrap resamples of the test "
+                     f"tasks, paired, and of each side's seeds, within each fold.)")
     return lines
 
 
-def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
-    """The Markdown lines of one experiment (figures written into ``out_dir``)."""
+def experiment_section(record: ExperimentRecord, out_dir: Path, ordering: bool = True) -> list:
+    """The Markdown lines of one experiment (figures written into ``out_dir``);
+    ``ordering``: with the ordering lines under the table (the demo puts them
+    at the top of its report instead)."""
     lines = [f"## {record.experiment['title']}", ""]
     if record.tested_on == "dev":
         lines += ["A tuning run (`--tune`): trained on the fold's train split and tested on its "
@@ -269,6 +281,10 @@ def experiment_section(record: ExperimentRecord, out_dir: Path) -> list:
     if record.experiment.get("question"):
         lines += [record.experiment["question"], ""]
     lines += _scale_lines(record) + [""] + _main_table(record)
+    order = ordering_lines(record) if ordering else []
+    if order:
+        lines += ["", "The ordering (AUCCESS, best first), each neighbouring pair compared:", ""]
+        lines += order
     if any(c.get("scorer") == "random" for c in record.cells):
         lines += ["", RAND_NOTE]
     train_s = sum((r.train_seconds or 0) for r in record.records)

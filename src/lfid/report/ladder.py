@@ -1,12 +1,15 @@
-"""exp5's report part: AUCCESS against dynamics error, and where GD falls to LfI.
+"""exp5's report part: AUCCESS against dynamics error, and where GD falls to
+the same model without dynamics.
 
-A curve is one (kind, regime, seed): the undegraded GD cell at error 0, then
-each rung's (pixel MSE, AUCCESS), by level. Its crossing is the error at
-which the curve, linearly interpolated between rungs, first falls below the
-LfI cell's AUCCESS (same seed). Uncertainty: the spread over seeds where the
-ladder has several, and in every case a bootstrap over test tasks (the same
-resampled tasks for the curve and its LfI line, from each evaluation's
-per-task results in the store).
+A curve is one (kind, regime): the undegraded GD cell at error 0, then each
+rung by level, every point the mean over the ladder's seeds (seed i of a
+rung is scored with, or trained like, seed i of the GD cell). Its crossing
+is the error at which the seed-mean curve, linearly interpolated between
+rungs, first falls below the seed-mean of the ``lfi`` cell: the same
+TimeSformer on the first frame alone, trained on the same clips. The
+crossing's 95 % interval comes from ``lfid.statistics.bootstrap_means``:
+every point and the line redrawn together, the test tasks paired within each
+fold, the seeds paired across points, over every fold run.
 """
 
 from __future__ import annotations
@@ -16,22 +19,23 @@ from typing import Optional
 
 import numpy as np
 
-from lfid.files import read_json
-from lfid.metrics import task_credit
 from lfid.report.figures import save_figure
+from lfid.statistics import LEVEL, RESAMPLES, Side, bootstrap_means, compare, mean_std_text
 
-BOOTSTRAP = 1000
-KIND_COLOURS = {"perturb": "#1f77b4", "blur": "#ff7f0e", "displace": "#2ca02c"}
+KIND_COLOURS = {"perturb": "#1f77b4", "blur": "#ff7f0e", "displace": "#2ca02c",
+                "still": "#9467bd"}
 REGIME_STYLES = {"test": "--", "train": "-"}
-
-
-def _task_credits(row) -> Optional[dict]:
-    """{task: credit in percent} of a CellRecord's evaluation, from its results.json."""
-    results = read_json(Path(row.eval["folder"]) / "results.json") if row.eval else None
-    if results is None:
-        return None
-    return {t: 100.0 * task_credit(r["attempts"] if r["solved"] else None)
-            for t, r in results["tasks"].items()}
+NOT_PLACED = (
+    "exp3's AD models are not placed on this axis. Their predicted frames are continuous RGB, "
+    "the rungs' are palette frames: a prediction blurred toward the mean has a pixel MSE no "
+    "palette frame with the same bodies can reach, so the two MSEs do not measure the same "
+    "thing, and AD's classifier sees the continuous frames. Placing AD needs its frames "
+    "quantised to the palette both for the error and for what its classifier sees, which "
+    "has not been run.")
+PERTURB_NOTE = (
+    "`perturb` shows the true future of a neighbouring action (the ball moved by sigma), so "
+    "its cost depends on how wide a task's solving regions are as well as on the error: "
+    "the neighbour of an action inside a wide region has the same outcome.")
 
 
 def crossing(errors, values, line: float) -> float:
@@ -47,80 +51,70 @@ def crossing(errors, values, line: float) -> float:
 
 
 class Ladder:
-    """The curves of one setup of an exp5 record (fold means)."""
+    """The curves of one setup of an exp5 record, over its seeds."""
 
     def __init__(self, record, setup: str):
         self.record, self.setup = record, setup
         self.spec = record.experiment["ladder"]
-        cells = {c["id"]: c for c in record.cells}
-        base = cells[self.spec["of"]]
-        self.curves = {}  # (kind, regime, seed) -> [(level, cell id)], level 0 = base
-        self.lfi = {}  # seed -> LfI cell id
-        self.base = {}  # seed -> GD cell id
+        self.seeds = len(self.spec.get("seeds", [0]))
+        self.curves = {}  # (kind, regime) -> [(level, rung group id)], by level
         for cell in record.cells:
             degrade = cell.get("degrade")
-            if degrade is None:
-                continue
-            seed = degrade.get("seed", 0)
-            suffix = "" if seed == base["seed"] else f"-s{seed}"
-            self.base[seed] = self.spec["of"] + suffix
-            self.lfi[seed] = self.spec["lfi"] + suffix
-            self.curves.setdefault((degrade["kind"], degrade["regime"], seed), []).append(
-                (degrade["level"], cell["id"]))
+            if degrade is not None:
+                self.curves.setdefault((degrade["kind"], degrade["regime"]), []).append(
+                    (degrade["level"], cell["id"]))
+        for rungs in self.curves.values():
+            rungs.sort()
 
-    def _rows(self, cell_id: str) -> list:
-        return [r for r in self.record.rows(cell_id, self.setup) if r.eval is not None]
+    def side(self, group: str) -> Optional[Side]:
+        """A cell's every seed, or None until each has been evaluated."""
+        side = self.record.side(group, self.setup)
+        return side if side is not None and side.seeds == self.seeds else None
 
-    def value(self, cell_id: str) -> Optional[float]:
-        values = [r.eval["auccess"] for r in self._rows(cell_id)]
-        return float(np.mean(values)) if values else None
-
-    def error(self, cell_id: str, key: str = "pixel_mse") -> Optional[float]:
-        if cell_id in self.base.values():
+    def error(self, group: str, key: str = "pixel_mse") -> Optional[float]:
+        """Mean over seeds and folds of a rung's measured error."""
+        if group == self.spec["of"]:
             return 0.0
-        values = [r.dynamics_error[key] for r in self.record.rows(cell_id, self.setup)
+        values = [r.dynamics_error[key] for r in self.record.rows(group, self.setup)
                   if r.dynamics_error]
         return float(np.mean(values)) if values else None
 
+    def line(self, key: str = "lfi") -> Optional[Side]:
+        return self.side(self.spec[key]) if key in self.spec else None
+
     def points(self, key: tuple) -> list:
-        """[(level, error, AUCCESS, cell id)] of a curve's finished rungs, from 0."""
-        kind, regime, seed = key
-        rungs = [(0.0, self.base[seed])] + sorted(self.curves[key])
-        out = [(level, self.error(c), self.value(c), c) for level, c in rungs]
+        """[(level, error, Side, group id)] of a curve's points whose every
+        seed is evaluated, from the undegraded cell (level 0) on."""
+        rungs = [(0.0, self.spec["of"])] + self.curves[key]
+        out = [(level, self.error(g), self.side(g), g) for level, g in rungs]
         return [p for p in out if p[1] is not None and p[2] is not None]
 
-    def crossing(self, key: tuple) -> Optional[float]:
-        line = self.value(self.lfi[key[2]])
-        points = self.points(key)
-        if line is None or len(points) < 2:
+    def crossing(self, key: tuple) -> Optional[tuple]:
+        """(crossing, low, high): the seed-mean curve's crossing of the line,
+        with its bootstrap interval; None until two points and the line exist."""
+        line, points = self.line(), self.points(key)
+        if key[0] == "still" or line is None or len(points) < 2:
             return None
-        return crossing([p[1] for p in points], [p[2] for p in points], line)
+        errors = [p[1] for p in points]
+        value = crossing(errors, [p[2].auccess() for p in points], line.auccess())
+        means = bootstrap_means([p[2] for p in points] + [line], RESAMPLES, pair_seeds=True)
+        found = np.array([crossing(errors, means[:-1, b], means[-1, b])
+                          for b in range(means.shape[1])])
+        alpha = (1.0 - LEVEL) / 2.0
+        # 'nearest': a resample whose curve never falls below the line gives inf.
+        low, high = np.quantile(found, [alpha, 1.0 - alpha], method="nearest")
+        return value, float(low), float(high)
 
-    def bootstrap(self, key: tuple, seed: int = 0) -> Optional[tuple]:
-        """(16th, 84th percentile) of the crossing over test-task resamples
-        (one fold: the first with every evaluation stored)."""
-        points = self.points(key)
-        ids = [p[3] for p in points] + [self.lfi[key[2]]]
-        for fold in sorted({r.fold for r in self._rows(ids[0])}):
-            credits = []
-            for cell_id in ids:
-                row = next((r for r in self._rows(cell_id) if r.fold == fold), None)
-                credits.append(_task_credits(row) if row else None)
-            if any(c is None for c in credits) or len(points) < 2:
-                continue
-            tasks = sorted(credits[0])
-            if any(sorted(c) != tasks for c in credits):
-                continue
-            table = np.array([[c[t] for t in tasks] for c in credits])  # (cells + 1, tasks)
-            rng = np.random.default_rng(seed)
-            picks = rng.integers(0, len(tasks), (BOOTSTRAP, len(tasks)))
-            means = table[:, picks].mean(axis=-1)  # (cells + 1, BOOTSTRAP)
-            errors = [p[1] for p in points]
-            found = np.array([crossing(errors, means[:-1, b], means[-1, b])
-                              for b in range(BOOTSTRAP)])
-            # 'nearest': a resample whose curve never falls below LfI gives inf.
-            return tuple(float(v) for v in np.quantile(found, [0.16, 0.84], method="nearest"))
-        return None
+    def not_rising(self) -> list:
+        """[(kind, regime, level a, level b, error a, error b)] where a higher
+        level measured no larger error."""
+        out = []
+        for key, rungs in sorted(self.curves.items()):
+            errors = [(level, self.error(g)) for level, g in rungs]
+            errors = [(level, e) for level, e in errors if e is not None]
+            out += [(key[0], key[1], a, b, ea, eb)
+                    for (a, ea), (b, eb) in zip(errors, errors[1:]) if eb <= ea]
+        return out
 
 
 def _text(value: Optional[float]) -> str:
@@ -129,6 +123,13 @@ def _text(value: Optional[float]) -> str:
     if value == float("inf"):
         return "never"
     return f"{value:.4f}"
+
+
+def _short(comparison) -> str:
+    words = ("above" if comparison.low > 0 else "below" if comparison.high < 0
+             else "not distinguishable")
+    return (f"{comparison.difference:+.2f} [{comparison.low:+.2f}, {comparison.high:+.2f}], "
+            f"{words}")
 
 
 def ladder_section(record, out_dir: Path) -> list:
@@ -141,39 +142,44 @@ def ladder_section(record, out_dir: Path) -> list:
         if not ladder.curves:
             continue
         name = {"ball_within_template": "within", "ball_cross_template": "cross"}[setup]
+        lfi_label = next(c["label"] for c in record.cells if c["id"] == ladder.spec["lfi"])
         path = _figure(ladder, record, out_dir / f"{record.name}-{name}-ladder.png")
         lines += ["", f"![AUCCESS against dynamics error, {name}]({path.name})", "",
-                  f"Where GD 4-frame falls to LfI ({name}; pixel MSE of frames 1-3 against the "
-                  f"true rollout, as exp3's dynamics loss; 'never' = still above LfI at the "
-                  f"largest error; interval = 16th-84th percentile of 1,000 bootstrap resamples "
-                  f"of the test tasks):", "",
-                  "| kind | regime | seed | crossing (pixel MSE) | bootstrap interval |",
-                  "|---|---|---|---|---|"]
-        by_kind: dict = {}
+                  f"Where GD 4-frame falls to {lfi_label} ({name}; error = pixel MSE of frames "
+                  f"1-3 against the true rollout, on palette frames; the curve and the line are "
+                  f"means over {ladder.seeds} seed{'s' if ladder.seeds > 1 else ''}; "
+                  f"'never' = still above at the largest error; 95 % interval from "
+                  f"{RESAMPLES:,} bootstrap resamples of the seeds and of the test tasks within "
+                  f"each fold):", "",
+                  "| kind | regime | crossing (pixel MSE) | 95 % interval |", "|---|---|---|---|"]
         for key in sorted(ladder.curves):
-            kind, regime, seed = key
-            value = ladder.crossing(key)
-            interval = ladder.bootstrap(key)
-            by_kind.setdefault((kind, regime), []).append(value)
-            lines.append(f"| {kind} | {regime} | {seed} | {_text(value)} | "
-                         + (f"{_text(interval[0])} - {_text(interval[1])}" if interval else "–")
-                         + " |")
-        if any(len(v) > 1 for v in by_kind.values()):
-            lines += ["", "Across seeds (mean ± std of the crossings):", ""]
-            for (kind, regime), values in sorted(by_kind.items()):
-                finite = [v for v in values if v is not None and np.isfinite(v)]
-                if len(finite) > 1:
-                    lines.append(f"- {kind}, {regime}: {np.mean(finite):.4f} ± "
-                                 f"{np.std(finite, ddof=1):.4f} ({len(finite)} seeds)")
-        lines += ["", f"The rungs ({name}, fold means; position error = mean centroid distance "
-                  f"of the moving bodies, fraction of the image side):", "",
-                  "| kind | level | regime | seed | pixel MSE | position error | AUCCESS |",
-                  "|---|---|---|---|---|---|---|"]
+            found = ladder.crossing(key)
+            if found is not None:
+                lines.append(f"| {key[0]} | {key[1]} | {_text(found[0])} | "
+                             f"{_text(found[1])} - {_text(found[2])} |")
+        line = ladder.line()
+        lines += ["", f"The rungs ({name}; AUCCESS mean ± std over seeds; the last column is "
+                  f"the rung minus {lfi_label}, 95 % interval; position error = mean centroid "
+                  f"distance of the moving colours, fraction of the image side):", "",
+                  "| kind | level | regime | pixel MSE | position error | AUCCESS | "
+                  f"against {lfi_label} |", "|---|---|---|---|---|---|---|"]
+        base = ladder.side(ladder.spec["of"])
+        if base is not None:
+            against = _short(compare(base, line)) if line is not None else "–"
+            lines.append(f"| none | 0 | – | 0 | 0 | {mean_std_text(base.seed_values())} | "
+                         f"{against} |")
         for key in sorted(ladder.curves):
-            for level, error, value, cell_id in ladder.points(key)[1:]:
-                position = ladder.error(cell_id, "position_error")
-                lines.append(f"| {key[0]} | {level:g} | {key[1]} | {key[2]} | {error:.4f} | "
-                             f"{position:.4f} | {value:.2f} |")
+            for level, error, side, group in ladder.points(key)[1:]:
+                against = _short(compare(side, line)) if line is not None else "–"
+                lines.append(f"| {key[0]} | {level:g} | {key[1]} | {error:.4f} | "
+                             f"{ladder.error(group, 'position_error'):.4f} | "
+                             f"{mean_std_text(side.seed_values())} | {against} |")
+        rising = ladder.not_rising()
+        lines.append("")
+        lines += ([f"- The measured error does not rise with the level: {kind} ({regime}) "
+                   f"{a:g} -> {b:g} gives {ea:.4f} -> {eb:.4f}." for kind, regime, a, b, ea, eb
+                   in rising] or ["- The measured error rises with the level on every kind."])
+        lines += [f"- {PERTURB_NOTE}", f"- {NOT_PLACED}"]
     return lines
 
 
@@ -184,39 +190,32 @@ def _figure(ladder: Ladder, record, out_png: Path) -> Path:
     import matplotlib.pyplot as plt
 
     figure, axis = plt.subplots(figsize=(5.2, 3.4))
-    seeds = sorted({key[2] for key in ladder.curves})
-    for kind in KIND_COLOURS:
-        for regime, style in REGIME_STYLES.items():
-            keys = [(kind, regime, s) for s in seeds if (kind, regime, s) in ladder.curves]
-            curves = [ladder.points(k) for k in keys]
-            curves = [c for c in curves if len(c) > 1]  # a rung beyond error 0 has finished
-            if not curves:
-                continue
-            length = min(len(c) for c in curves)  # rungs every seed has finished
-            errors = np.mean([[p[1] for p in c[:length]] for c in curves], axis=0)
-            values = np.array([[p[2] for p in c[:length]] for c in curves])
-            axis.errorbar(errors, values.mean(axis=0),
-                          yerr=values.std(axis=0) if len(curves) > 1 else None,
-                          color=KIND_COLOURS[kind], linestyle=style, marker="o", markersize=3,
-                          label=f"{kind}, {'trained on true' if regime == 'test' else 'trained degraded'}")
-    lfi = [ladder.value(ladder.lfi[s]) for s in seeds]
-    lfi = [v for v in lfi if v is not None]
-    if lfi:
-        axis.axhline(np.mean(lfi), color="black", linewidth=1, label="LfI (ViT)")
+    for (kind, regime), _ in sorted(ladder.curves.items()):
+        points = ladder.points((kind, regime))
+        if len(points) < 2:
+            continue
+        errors = [p[1] for p in points]
+        values = np.array([p[2].seed_values() for p in points])  # (points, seeds)
+        marker = "*" if kind == "still" else "o"
+        axis.errorbar(errors, values.mean(axis=1),
+                      yerr=values.std(axis=1, ddof=1) if values.shape[1] > 1 else None,
+                      color=KIND_COLOURS.get(kind, "grey"), linestyle=REGIME_STYLES[regime],
+                      marker=marker, markersize=6 if kind == "still" else 3,
+                      label=f"{kind}, {'trained on true' if regime == 'test' else 'trained degraded'}")
+    for key, style, colour in (("lfi", "-", "black"), ("reference", "--", "grey")):
+        side = ladder.line(key)
+        if side is not None:
+            label = next(c["label"] for c in record.cells if c["id"] == ladder.spec[key])
+            axis.axhline(side.auccess(), color=colour, linewidth=1, linestyle=style,
+                         label=label + ("" if key == "lfi" else " (reference)"))
     random = next((c["id"] for c in record.cells if c.get("scorer") == "random"), None)
-    if random is not None and ladder.value(random) is not None:
-        axis.axhline(ladder.value(random), color="grey", linewidth=1, linestyle=":",
-                     label="random")
-    placed = [p for p in record.placed if p["eval_setup"] == ladder.setup]
-    for marker, cell in zip("^v<>", sorted({p["cell"] for p in placed})):
-        rows = [p for p in placed if p["cell"] == cell]
-        axis.scatter([np.mean([p["pixel_mse"] for p in rows])],
-                     [np.mean([p["auccess"] for p in rows])], marker=marker, color="#d62728",
-                     zorder=3, label=f"{rows[0]['label']} ({rows[0]['experiment']})")
+    values = record.auccess(random, ladder.setup) if random else []
+    if values:
+        axis.axhline(np.mean(values), color="grey", linewidth=1, linestyle=":", label="random")
     axis.set_xscale("symlog", linthresh=1e-3)
     axis.set_xlim(left=0)
     axis.set_xlabel("dynamics error: pixel MSE of frames 1-3")
-    axis.set_ylabel("AUCCESS")
+    axis.set_ylabel("AUCCESS (mean over seeds ± std)")
     axis.legend(fontsize=5)
     return save_figure(figure, f"{record.name}: GD 4-frame on degraded dynamics "
                                f"({'within' if 'within' in ladder.setup else 'cross'})", out_png)
