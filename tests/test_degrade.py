@@ -104,8 +104,15 @@ def test_exp5_loads_with_its_ladder():
     rungs = [c for c in exp5.cells if c.degrade]
     assert {c.degrade["kind"] for c in rungs} == set(KINDS)
     assert sorted({c.degrade["level"] for c in rungs if c.degrade["kind"] == "perturb"}) == [
-        0.005, 0.01, 0.02, 0.05, 0.1]
-    assert {c.degrade["regime"] for c in rungs} == {"test", "train"}
+        0.02, 0.1]
+    assert {c.degrade["regime"] for c in rungs} == {"test"}
+    # Three seeds of every rung, of GD-4, of the GD-1 line and of the ViT reference,
+    # each file cell's copies in its group (one report row over seeds).
+    groups = {}
+    for cell in exp5.cells:
+        groups.setdefault(cell.group or cell.id, []).append(cell.seed)
+    assert all(groups[g] == [0, 1, 2] for g in groups if g != "random")
+    assert exp5.ladder["lfi"] == "gd-nf1" and cells["gd-nf1"].num_frames == 1
     # Every rung is the exp2 cell it degrades, but for the degradation.
     exp2 = {c.id: c for c in load_experiment("exp2").cells}
     for cell in rungs:
@@ -189,41 +196,75 @@ def test_the_crossing_is_interpolated_between_rungs():
         pytest.approx(0.005)
 
 
-def test_the_ladder_report_from_a_stored_record(tmp_path):
-    """exp5's figure and tables from hand-picked values: GD 40 at error 0,
-    perturb rungs falling by 10 per rung, LfI at 25."""
+def _ladder_record(tmp_path, errors=None) -> Path:
+    """An exp5 record.json (3 seeds) with hand-picked per-task results, 50
+    tasks each solved at the first attempt or not: AUCCESS = 2 x solved.
+    GD-4 40, GD-1 24 / 26 / 28 over the seeds (mean 26), ViT 60, random 10;
+    perturb 0.02 and 0.1: 30 and 10 at errors 0.002 and 0.004; blur: 36 at
+    0.003; displace: 24 at 0.001; still: 26 at 0.005."""
     from dataclasses import asdict
 
+    from test_experiment import _results_with
+
     from lfid.experiment import RECORD, SCALES, load_experiment
-    from lfid.report.experiments import write_report
 
     experiment = load_experiment("exp5")
+    rungs = {("perturb", 0.02): (15, 0.002), ("perturb", 0.1): (5, 0.004),
+             ("blur", 0.02): (18, 0.003), ("displace", 0.05): (12, 0.001),
+             ("still", 1): (13, 0.005)}
+    rungs.update(errors or {})
     records = []
     for cell in experiment.cells:
-        row = {"cell": cell.id, "label": cell.label, "eval_setup": "ball_within_template",
-               "fold": 0, "eval": {"auccess": {"random": 10.0, "vit": 25.0, "gd-nf4": 40.0}.get(
-                   cell.id, 0.0), "num_tasks": 50, "candidates": 1000, "seconds": 1.0,
-                   "per_template": {}, "folder": str(tmp_path / "missing")}}
+        seed = cell.seed
         if cell.degrade:
-            rung = (0.005, 0.01, 0.02, 0.05, 0.1).index(cell.degrade["level"]) \
-                if cell.degrade["kind"] == "perturb" else 0
-            row["eval"]["auccess"] = 40.0 - 10.0 * (rung + 1)
-            row["dynamics_error"] = {"pixel_mse": 0.001 * (rung + 1), "position_error": 0.01,
+            solved, error = rungs[(cell.degrade["kind"], cell.degrade["level"])]
+        else:
+            solved = {"random": 5, "vit": 30, "gd-nf1": 12 + seed, "gd-nf4": 20}[
+                cell.group or cell.id]
+        row = {"cell": cell.id, "label": cell.label, "eval_setup": "ball_within_template",
+               "fold": 0, "eval": {"auccess": 2.0 * solved, "num_tasks": 50, "candidates": 1000,
+                                   "seconds": 1.0, "per_template": {},
+                                   "folder": _results_with(tmp_path, cell.id, solved)}}
+        if cell.degrade:
+            row["dynamics_error"] = {"pixel_mse": error, "position_error": 0.01,
                                      "missing": 0.0, "samples": 10}
         records.append(row)
-    placed = [{"experiment": "exp3", "cell": "ad-serial", "label": "PredRNN + TimeSformer, serial",
-               "eval_setup": "ball_within_template", "fold": 0, "auccess": 20.0,
-               "pixel_mse": 0.02}]
     path = tmp_path / "exp5" / RECORD
     path.parent.mkdir()
     path.write_text(json.dumps({"experiment": json.loads(json.dumps(asdict(experiment))),
-                                "scale": asdict(SCALES["cpu"]), "records": records,
-                                "placed": placed}))
-    text = write_report([path], tmp_path / "out" / "report.md").read_text()
-    # 30 at 0.001, 20 at 0.002: LfI 25 is crossed at 0.0015.
-    assert "| perturb | test | 0 | 0.0015 | – |" in text
-    assert "| perturb | 0.1 | train | 0 | 0.0050 | 0.0100 | -10.00 |" in text
+                                "scale": asdict(SCALES["cpu"]), "records": records}))
+    return path
+
+
+def test_the_ladder_report_reads_the_crossing_against_gd1_over_seeds(tmp_path):
+    from lfid.report.experiments import write_report
+
+    text = write_report([_ladder_record(tmp_path)], tmp_path / "out" / "report.md").read_text()
+    # Against GD-1's seed mean (26), not the ViT (60, from which every curve starts below):
+    # perturb falls from 30 at 0.002 to 10 at 0.004, so 0.002 + 4/20 x 0.002.
+    row = next(line for line in text.splitlines() if line.startswith("| perturb | test |"))
+    cells = [c.strip() for c in row.split("|")[1:-1]]
+    assert cells[2] == "0.0024"
+    low, high = (float(v) for v in cells[3].split(" - "))
+    assert low <= 0.0024 <= high and low < high
+    assert "| blur | test | never |" in text
+    assert "| displace | test | 0.0009 |" in text  # 40 -> 24 over 0.001: 14/16 of it
+    assert "| still | test |" not in text  # one point: the far end, no curve
+    assert "| still | 1 | test | 0.0050 | 0.0100 | 26.00 ± 0.00 (3 seeds) | +0.00 [" in text
+    assert "| perturb | 0.02 | test | 0.0020 | 0.0100 | 30.00 ± 0.00 (3 seeds) | +4.00 [" in text
+    assert "| none | 0 | – | 0 | 0 | 40.00 ± 0.00 (3 seeds) | +14.00 [" in text
+    assert "The measured error rises with the level on every kind." in text
+    assert "AD models are not placed" in text and "neighbouring action" in text
     assert (tmp_path / "out" / "exp5-within-ladder.png").stat().st_size > 0
+
+
+def test_the_ladder_report_says_where_the_error_does_not_rise(tmp_path):
+    from lfid.report.experiments import write_report
+
+    path = _ladder_record(tmp_path, {("perturb", 0.1): (5, 0.001)})
+    text = write_report([path], tmp_path / "out" / "report.md").read_text()
+    assert ("The measured error does not rise with the level: perturb (test) 0.02 -> 0.1 "
+            "gives 0.0020 -> 0.0010.") in text
 
 
 def _scene() -> np.ndarray:
