@@ -5,7 +5,13 @@ an .npz file of answers.
 Request: {"out": path, "task_ids": [...], "actions": [[x, y, r], ...],
           "stride": 60, "standard_actions": 0, "folds": [[setup, fold], ...],
           "evaluator_runs": [{"task_ids": [...], "log": [[task_index, status], ...]}, ...],
-          "palette": true, "official_cache": {"folder", "task_ids", "count", "corrupt"}}
+          "palette": true, "official_cache": {"folder", "task_ids", "count", "corrupt"},
+          "random_agents": {"setup", "fold", "count", "seeds"}}
+
+random_agents: AUCCESS on the fold's test tasks of PHYRE's RandomAgent (the
+standard list in its order, the same for every task) and of agents that walk
+it in a fresh order per task (numpy RandomState per seed and task), each
+walk stopped at the first success or after 100 valid attempts.
 """
 
 import json
@@ -69,6 +75,31 @@ def main():
                 statuses[task_id] = -statuses[task_id]
         joblib.dump({"actions": actions, "statuses_per_task": statuses},
                     spec["folder"] + "/simulation_cache.gz")
+    agents = request.get("random_agents")
+    if agents:
+        _, _, test = phyre.get_fold(agents["setup"], agents["fold"])
+        rng = np.random.RandomState(42)
+        mapper = phyre.action_mappers.SingleBallActionMapper()
+        actions = np.array([mapper.sample(rng=rng) for _ in range(agents["count"])], np.float32)
+        simulator = phyre.initialize_simulator(test, "ball")
+        orders = [None] + list(agents["seeds"])
+        values = []
+        for seed in orders:
+            evaluator = phyre.Evaluator(tuple(test))
+            for index in range(len(test)):
+                order = (np.arange(len(actions)) if seed is None else
+                         np.random.RandomState([seed, index]).permutation(len(actions)))
+                for action in actions[order]:
+                    if evaluator.get_attempts_for_task(index) >= phyre.MAX_TEST_ATTEMPTS:
+                        break
+                    status = simulator.simulate_action(index, action, need_images=False).status
+                    if status.is_invalid():
+                        continue
+                    evaluator.maybe_log_attempt(index, status)
+                    if status.is_solved():
+                        break
+            values.append(evaluator.get_auccess())
+        out["random_agents"] = np.array(values)  # RandomAgent first, then the seeds
     runs = request.get("evaluator_runs", [])
     if runs:
         values = []

@@ -11,7 +11,7 @@ import sys
 import numpy as np
 import pytest
 
-from lfid.evaluate import EvalConfig, ShuffledRandomScorer, evaluate
+from lfid.evaluate import EvalConfig, RandomScorer, ShuffledRandomScorer, evaluate
 from lfid.statistics import Comparison, Side, compare, load_side
 
 
@@ -86,6 +86,28 @@ def test_two_seeds_of_one_random_agent_are_not_distinguishable(pool, fold0, tmp_
     assert "seed 0 and seed 1 are not distinguishable at this size" in done.stdout
     results = json.loads((folders[0] / "results.json").read_text())
     assert done.stdout.startswith(f"seed 0: AUCCESS {results['auccess']:.2f} (1 seed)")
+
+
+@pytest.mark.slow
+def test_phyre_random_agent_is_below_a_shuffled_one_on_a_full_fold(pool, fold0, phyre_direct,
+                                                                   tmp_path):
+    """RAND (one fixed order for every task) against a fresh order per task, on
+    all 500 test tasks of within fold 0: the direction from phyre alone, then
+    lfid's verdict over the same tasks."""
+    seeds = (0, 1, 2, 3)
+    truth = phyre_direct(random_agents={"setup": "ball_within_template", "fold": 0,
+                                        "count": 10000, "seeds": list(seeds)})["random_agents"]
+    assert truth[1:].mean() > truth[0], truth  # measured with phyre alone: shuffled higher
+    config = EvalConfig(candidates=10000, tasks=tuple(fold0.test))
+    evaluate(RandomScorer(), config, pool, tmp_path / "rand", progress=False)
+    for seed in seeds:
+        evaluate(ShuffledRandomScorer(seed=seed), config, pool, tmp_path / f"s{seed}",
+                 progress=False)
+    shuffled = load_side("shuffled", [tmp_path / f"s{seed}" for seed in seeds])
+    result = compare(shuffled, load_side("RAND", [tmp_path / "rand"]))
+    assert result.distinguishable and result.difference > 0, result.verdict()
+    rand = json.loads((tmp_path / "rand" / "results.json").read_text())["auccess"]
+    assert rand == pytest.approx(100 * truth[0], abs=0.01)  # the same agent as phyre's
 
 
 def test_sides_of_other_tasks_are_refused(tmp_path):
