@@ -130,7 +130,8 @@ TINY5 = {
         {"id": "gd-nf4", "label": "TimeSformer, 4 frames", "model": "timesformer",
          "input": "clip", "num_frames": 4, "train": {"cpu": TINY_GD}},
     ],
-    "ladder": {"of": "gd-nf4", "lfi": "vit", "kinds": {"perturb": [0.05], "blur": [0.02]},
+    "ladder": {"of": "gd-nf4", "lfi": "vit",
+               "kinds": {"perturb": [0.05], "blur": [0.02], "still": [1]},
                "regimes": ["test", "train"], "seeds": [0]},
 }
 
@@ -151,9 +152,9 @@ def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
                                     status_root=tmp_path / "status")
     # Trained: ViT, GD, and one GD per rung of the train regime; the test
     # regime reuses the GD run.
-    assert [s for s, _ in stages].count("train") == 4
+    assert [s for s, _ in stages].count("train") == 5
     rows = {r["cell"]: r for r in json.loads((folder / RECORD).read_text())["records"]}
-    for kind in ("perturb-0.05", "blur-0.02"):
+    for kind in ("perturb-0.05", "blur-0.02", "still-1"):
         tested, trained = rows[f"gd-nf4-{kind}-test"], rows[f"gd-nf4-{kind}-train"]
         assert tested["run"] == rows["gd-nf4"]["run"] != trained["run"]
         assert tested["dynamics_error"] == trained["dynamics_error"]
@@ -174,9 +175,10 @@ def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
         assert (row["attempts"], row["solved"]) == (attempts, solved)
 
     report = write_report([folder / RECORD], tmp_path / "report" / "report.md").read_text()
-    assert "Where GD 4-frame falls to LfI" in report
+    assert "Where GD 4-frame falls to ViT (LfI)" in report
     assert (tmp_path / "report" / "tiny5-within-ladder.png").exists()
-    assert "| perturb | 0.05 | test | 0 |" in report and "| blur | 0.02 | train | 0 |" in report
+    assert "| perturb | 0.05 | test | 0." in report and "| blur | 0.02 | train | 0." in report
+    assert "| still | 1 | test | 0." in report
 
     again, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
                                    log=lambda _: None, progress=False,
