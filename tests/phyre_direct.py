@@ -15,10 +15,36 @@ walk stopped at the first success or after 100 valid attempts.
 """
 
 import json
+import multiprocessing
 import sys
+import zlib
 
 import numpy as np
 import phyre
+
+
+def _random_agent_log(job):
+    """[(task index, status)] of one agent's attempts on some tasks: the
+    standard list in order (seed None) or a fresh permutation per task."""
+    count, seed, tasks = job
+    rng = np.random.RandomState(42)
+    mapper = phyre.action_mappers.SingleBallActionMapper()
+    actions = np.array([mapper.sample(rng=rng) for _ in range(count)], np.float32)
+    simulator = phyre.initialize_simulator(tasks, "ball")
+    log = []
+    for index, task_id in enumerate(tasks):
+        order = (np.arange(count) if seed is None else
+                 np.random.RandomState([seed, zlib.crc32(task_id.encode())]).permutation(count))
+        attempts = 0
+        for action in actions[order]:
+            status = simulator.simulate_action(index, action, need_images=False).status
+            if status.is_invalid():
+                continue
+            log.append((index, int(status)))
+            attempts += 1
+            if status.is_solved() or attempts == phyre.MAX_TEST_ATTEMPTS:
+                break
+    return log
 
 
 def main():
@@ -78,26 +104,17 @@ def main():
     agents = request.get("random_agents")
     if agents:
         _, _, test = phyre.get_fold(agents["setup"], agents["fold"])
-        rng = np.random.RandomState(42)
-        mapper = phyre.action_mappers.SingleBallActionMapper()
-        actions = np.array([mapper.sample(rng=rng) for _ in range(agents["count"])], np.float32)
-        simulator = phyre.initialize_simulator(test, "ball")
         orders = [None] + list(agents["seeds"])
+        jobs = [(agents["count"], seed, tuple(test[start::2])) for seed in orders
+                for start in (0, 1)]  # two processes: this machine's two cores
+        with multiprocessing.Pool(2) as workers:
+            logs = workers.map(_random_agent_log, jobs)
         values = []
-        for seed in orders:
+        for k in range(len(orders)):
             evaluator = phyre.Evaluator(tuple(test))
-            for index in range(len(test)):
-                order = (np.arange(len(actions)) if seed is None else
-                         np.random.RandomState([seed, index]).permutation(len(actions)))
-                for action in actions[order]:
-                    if evaluator.get_attempts_for_task(index) >= phyre.MAX_TEST_ATTEMPTS:
-                        break
-                    status = simulator.simulate_action(index, action, need_images=False).status
-                    if status.is_invalid():
-                        continue
-                    evaluator.maybe_log_attempt(index, status)
-                    if status.is_solved():
-                        break
+            for part, log in zip((0, 1), logs[2 * k:2 * k + 2]):
+                for index, status in log:
+                    evaluator.maybe_log_attempt(2 * index + part, status)
             values.append(evaluator.get_auccess())
         out["random_agents"] = np.array(values)  # RandomAgent first, then the seeds
     runs = request.get("evaluator_runs", [])

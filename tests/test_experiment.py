@@ -383,6 +383,13 @@ def test_the_ordering_line_gives_each_neighbouring_pair_its_interval(tmp_path):
                         "60.00 ± 2.00 (3 seeds) > random 10.00 (1 seed)")
     assert lines[1].startswith("  - ViT (LfI) above random by 50.00 [")
     assert "(50 tasks, 1 fold, 3 vs 1 seeds)" in lines[1]
+    # `lfid compare` reads a record's cell (every seed) as a side.
+    from lfid.statistics import load_side
+
+    vit = load_side("ViT", [f"{path}:vit"])
+    assert (vit.seeds, vit.auccess()) == (3, 60.0)
+    with pytest.raises(LfidError, match="no evaluated cell 'dqn'"):
+        load_side("DQN", [f"{path}:dqn"])
     # Two cells one task apart are within the noise of 50 tasks.
     for row in data["records"]:
         if row["cell"] == "random":

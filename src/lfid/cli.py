@@ -645,9 +645,10 @@ def build_parser() -> argparse.ArgumentParser:
         "compare", help="AUCCESS of A minus B with a 95 %% interval over seeds and test tasks")
     compare_cmd.add_argument("evaluations", type=Path, nargs="+",
                              help="side A: evaluation folders (or results.json), one per seed "
-                                  "and fold")
+                                  "and fold, or RECORD:CELL (every seed of an experiment "
+                                  "record's cell, e.g. .lfid/experiments/demo-cpu/record.json:vit)")
     compare_cmd.add_argument("--against", type=Path, nargs="+", required=True,
-                             help="side B: evaluation folders of the same tasks")
+                             help="side B: evaluation folders of the same tasks, or RECORD:CELL")
     compare_cmd.add_argument("--name", default=None, help="side A's name in the verdict")
     compare_cmd.add_argument("--against-name", default=None, help="side B's name in the verdict")
     compare_cmd.add_argument("--resamples", type=_positive_int, default=4000,

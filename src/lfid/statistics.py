@@ -77,16 +77,40 @@ def side_from_results(label: str, results: Sequence[dict]) -> Side:
     return Side(label, credits, tasks)
 
 
-def load_side(label: str, paths: Sequence[Path]) -> Side:
-    """A side from evaluation folders or results.json files."""
-    results = []
+def _record_cell(spec: str) -> Optional[list]:
+    """The evaluation files of ``RECORD:CELL`` (a record.json of `lfid
+    experiment` and a cell id: every seed of its group, every setup and fold
+    it ran), or None when ``spec`` is no such pair."""
+    path, _, cell = str(spec).rpartition(":")
+    if not cell or not path.endswith(".json") or not Path(path).is_file():
+        return None
+    record = read_json(Path(path)) or {}
+    members = {c["id"] for c in record.get("experiment", {}).get("cells", [])
+               if cell in (c["id"], c.get("group"))}
+    rows = [r for r in record.get("records", []) if r["cell"] in members and r.get("eval")]
+    if not rows:
+        raise LfidError(f"{path} has no evaluated cell {cell!r}; name a cell id of its "
+                        f"experiment file.")
+    return [Path(r["eval"]["folder"]) / "results.json" for r in rows]
+
+
+def load_side(label: str, paths: Sequence) -> Side:
+    """A side from evaluation folders, results.json files, or ``RECORD:CELL``
+    (every seed of an experiment record's cell)."""
+    files = []
     for path in paths:
+        from_record = _record_cell(path)
+        if from_record is not None:
+            files += from_record
+            continue
         path = Path(path)
-        file = path / "results.json" if path.is_dir() else path
+        files.append(path / "results.json" if path.is_dir() else path)
+    results = []
+    for file in files:
         data = read_json(file)
         if data is None or "tasks" not in data:
-            raise LfidError(f"{path} holds no evaluation (results.json); pass an evaluation "
-                            f"folder from `lfid evaluate` or `lfid experiment`.")
+            raise LfidError(f"{file} holds no evaluation (results.json); pass an evaluation "
+                            f"folder from `lfid evaluate` or `lfid experiment`, or RECORD:CELL.")
         results.append(data)
     return side_from_results(label, results)
 
