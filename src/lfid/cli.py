@@ -297,7 +297,8 @@ def cmd_heatmap(args: argparse.Namespace) -> None:
     with _open_pool(args) as pool:
         tasks = _select_tasks(args, pool)
         maps = [task_map(t, pool, scorer, args.actions) for t in tasks]
-    out = args.out or (Path(args.run) / "heatmaps.png" if args.run else Path("heatmaps.png"))
+    beside_run = args.run is not None and not str(args.run).startswith("hf:")
+    out = args.out or (Path(args.run) / "heatmaps.png" if beside_run else Path("heatmaps.png"))
     print(f"heat maps: {write_heatmaps(maps, out, threshold=args.threshold)}")
 
 
@@ -412,6 +413,13 @@ def cmd_merge(args: argparse.Namespace) -> None:
     print(f"results: {args.out / RESULTS_NAME}")
 
 
+def cmd_export(args: argparse.Namespace) -> None:
+    from lfid.export import export_run
+
+    out = export_run(args.run, args.out, evaluations=args.evaluations or ())
+    print(f"exported {args.run} -> {out} (upload: huggingface-cli upload OWNER/NAME {out})")
+
+
 def cmd_compare(args: argparse.Namespace) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
@@ -452,7 +460,9 @@ def build_parser() -> argparse.ArgumentParser:
                                "train+dev for --split test, train for dev (needs a status "
                                "cache of those tasks with --candidates actions)")
     evaluate.add_argument("--run", type=Path, default=None,
-                          help="score with a trained model: a run folder from `lfid train`")
+                          help="score with a trained model: a run folder from `lfid train`, a "
+                               "folder from `lfid export`, or hf:OWNER/NAME (a Hub repo in the "
+                               "local Hugging Face cache)")
     evaluate.add_argument("--status-cache", type=Path, default=None,
                           help="status cache root for mem (default: $LFID_HOME/cache/status)")
     _add_task_args(evaluate, default_split="test", splits=("train", "dev", "test"))
@@ -623,7 +633,8 @@ def build_parser() -> argparse.ArgumentParser:
     heatmap = commands.add_parser("heatmap", help="P(success | action) maps: truth beside a model")
     _add_task_args(heatmap, default_split="test", every_task=True)
     heatmap.add_argument("--run", type=Path, default=None,
-                         help="a run whose predicted map to show (an LfI or AD model)")
+                         help="a run whose predicted map to show (an LfI or AD model): a run "
+                              "folder, an exported folder or hf:OWNER/NAME")
     heatmap.add_argument("--actions", type=_positive_int, default=10_000,
                          help="the first N standard actions (default 10000)")
     heatmap.add_argument("--threshold", type=float, default=0.8,
@@ -640,6 +651,15 @@ def build_parser() -> argparse.ArgumentParser:
                        help="samples shown, one a row (default 4)")
     strip.add_argument("--seed", type=int, default=0, help="which samples are drawn")
     strip.set_defaults(handler=cmd_strip)
+
+    export = commands.add_parser(
+        "export", help="write a run as a self-contained Hugging Face model folder (safetensors)")
+    export.add_argument("run", type=Path, help="a run folder from `lfid train` or `lfid experiment`")
+    export.add_argument("out", type=Path, help="the folder to write (replaced if it exists)")
+    export.add_argument("--evaluations", type=Path, nargs="+", default=None,
+                        help="evaluation folders of the run to include (default: every "
+                             "evaluation of it in its store)")
+    export.set_defaults(handler=cmd_export)
 
     compare_cmd = commands.add_parser(
         "compare", help="AUCCESS of A minus B with a 95 %% interval over seeds and test tasks")

@@ -26,7 +26,8 @@ class ModelScorer:
     """Scores = the model's logits for P(solved | input).
 
     Args:
-        run: a run folder (or checkpoint file) written by ``lfid train``.
+        run: a run folder (or checkpoint file) written by ``lfid train``, an
+            exported folder (``lfid export``) or ``hf:OWNER/NAME``.
         batch_size: candidates per forward pass.
         precision: "fp32" (default) or "bf16"/"auto" (bf16 on GPUs that
             support it). Scores are ranked, so they are computed in fp32: in
@@ -37,6 +38,9 @@ class ModelScorer:
 
     def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32",
                  mirror: bool = False):
+        from lfid.export import resolve_run
+
+        run = resolve_run(run)  # hf:OWNER/NAME -> its snapshot in the local cache
         self.device = pick_device()
         self.model, self.config = load_model(run, device=self.device)
         # Test-time mirroring: the mean logit of the input and its left-right

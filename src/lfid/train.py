@@ -145,8 +145,15 @@ def _epoch_batches(sampler, epoch: int, batch_size: int, dist_info: _Distributed
 
 
 def load_model(path: Path, device: str = "cpu") -> tuple:
-    """(model in eval mode, TrainConfig) from a run folder or checkpoint file,
-    with no command line: the checkpoint holds the construction config."""
+    """(model in eval mode, TrainConfig) from a run folder, a checkpoint file,
+    an exported folder (``lfid export``) or ``hf:OWNER/NAME`` in the local
+    Hugging Face cache, with no command line: each holds the construction config."""
+    from lfid.export import is_export, load_export, resolve_run
+
+    path = resolve_run(path)
+    if is_export(path):
+        model, config = load_export(path)
+        return model.to(device), config
     path = checkpoint_path(Path(path))
     if not path.exists():
         raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
