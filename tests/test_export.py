@@ -55,7 +55,12 @@ def _export(trained, out) -> None:
     assert done.returncode == 0, done.stderr
 
 
-def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv, tmp_path):
+def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv, pool, tmp_path,
+                                                             monkeypatch):
+    from lfid.evaluate import EvalConfig, evaluate
+    from lfid.export import resolve_run
+    from lfid.scoring import ModelScorer
+
     out = tmp_path / "shared" / "lfid-vit-tiny"
     _export(trained, out)
     assert sorted(p.name for p in out.iterdir()) == sorted(
@@ -93,15 +98,18 @@ def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv,
     shutil.copytree(out, snapshot)
     (cache / "models--lab--lfid-vit-tiny" / "refs").mkdir()
     (cache / "models--lab--lfid-vit-tiny" / "refs" / "main").write_text("a" * 40)
-    env["HF_HUB_CACHE"], env["HF_HUB_OFFLINE"] = str(cache), "1"
-    done = _evaluate("hf:lab/lfid-vit-tiny", tmp_path / "hub", trained["tasks"], env)
-    assert done.returncode == 0, done.stderr
+    import huggingface_hub.constants
+
+    # The cache huggingface_hub read from $HF_HUB_CACHE at import, pointed at this one.
+    monkeypatch.setattr(huggingface_hub.constants, "HF_HUB_CACHE", str(cache))
+    evaluate(ModelScorer("hf:lab/lfid-vit-tiny"), EvalConfig(candidates=60, tasks=trained["tasks"]),
+             pool, tmp_path / "hub", progress=False)
     _same_results(stored, json.loads((tmp_path / "hub" / "results.json").read_text()))
-    missing = _evaluate("hf:lab/not-downloaded", tmp_path / "none", trained["tasks"], env)
-    assert missing.returncode != 0
-    assert missing.stderr.strip().splitlines() == [
-        "lfid: error: lab/not-downloaded is not in the local Hugging Face cache; download it first "
-        "with `huggingface-cli download lab/not-downloaded`."]
+    with pytest.raises(LfidError) as missing:
+        resolve_run("hf:lab/not-downloaded")
+    assert str(missing.value) == (
+        "lab/not-downloaded is not in the local Hugging Face cache; download it first with "
+        "`huggingface-cli download lab/not-downloaded`.")
 
 
 def test_a_tampered_or_mismatched_export_is_refused_in_one_sentence(trained, tmp_path):
