@@ -58,7 +58,7 @@ def _export(trained, out) -> None:
 def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv, pool, tmp_path,
                                                              monkeypatch):
     from lfid.evaluate import EvalConfig, evaluate
-    from lfid.export import resolve_run
+    from lfid.hub import resolve_run
     from lfid.scoring import ModelScorer
 
     out = tmp_path / "shared" / "lfid-vit-tiny"

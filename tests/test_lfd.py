@@ -37,6 +37,18 @@ def test_serial_schedule_keeps_the_predictor_fixed(tiny_data, tmp_path):
     assert {"bce", "dynamics", "accuracy"} <= set(second["test"])  # Table 3's two losses
 
 
+def test_serial_ad_takes_its_predictor_from_an_exported_folder(tiny_data, tmp_path):
+    from lfid.export import export_run
+
+    train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "predrnn", progress=False)
+    shared = export_run(tmp_path / "predrnn", tmp_path / "shared")
+    ad = build_model("ad", preset="cpu", pretrained=str(shared), freeze_predictor=True)
+    predictor = _weights(tmp_path / "predrnn", "predictor.")
+    inside = {f"predictor.{k}": v for k, v in ad.predictor.state_dict().items()}
+    assert predictor.keys() == inside.keys() and predictor
+    assert all(torch.equal(predictor[k], inside[k]) for k in predictor)
+
+
 def test_parallel_schedule_updates_both_networks(tiny_data, tmp_path):
     config = _config(tiny_data, "ad", {})
     train(config, tmp_path, progress=False)

@@ -25,7 +25,6 @@ local Hugging Face cache (offline once downloaded).
 
 from __future__ import annotations
 
-import hashlib
 import json
 import shutil
 from dataclasses import asdict
@@ -35,48 +34,9 @@ from typing import Optional, Sequence
 from lfid.checkpoints import checkpoint_path, load_checkpoint
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
+from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, MANIFEST, TRAINING, WEIGHTS,
+                      export_weights, is_export, sha256)
 from lfid.version import code_version
-
-FORMAT = 1
-WEIGHTS = "model.safetensors"
-CONFIG = "config.json"
-TRAINING = "training_config.json"
-DATA = "data_config.json"
-EVALUATIONS = "evaluations.json"
-MANIFEST = "lfid_export.json"
-CARD = "README.md"
-HUB_PREFIX = "hf:"
-
-
-def is_export(path: Path) -> bool:
-    return (Path(path) / MANIFEST).is_file()
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
-
-
-def resolve_run(spec) -> Path:
-    """A run folder, checkpoint file or exported folder as given, or
-    ``hf:OWNER/NAME[@REVISION]`` as its snapshot in the local Hugging Face
-    cache (nothing is downloaded)."""
-    text = str(spec)
-    if not text.startswith(HUB_PREFIX):
-        return Path(spec)
-    repo, _, revision = text[len(HUB_PREFIX):].partition("@")
-    from huggingface_hub import snapshot_download
-    from huggingface_hub.errors import LocalEntryNotFoundError
-
-    try:
-        return Path(snapshot_download(repo, revision=revision or None, local_files_only=True))
-    except (LocalEntryNotFoundError, OSError, ValueError):
-        raise LfidError(f"{repo} is not in the local Hugging Face cache; download it first with "
-                        f"`huggingface-cli download {repo}`.") from None
-
 
 def _data_config(folder: Optional[str]) -> Optional[dict]:
     """A dataset's config and the hash that names its folder (NAME-HASH)."""
@@ -156,34 +116,21 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
 
 
 def load_export(folder: Path) -> tuple:
-    """(model in eval mode on the CPU, TrainConfig) of an exported folder,
-    read with safetensors and json only; a folder whose weights were changed
-    or do not fit its config is refused in one sentence."""
-    from safetensors import SafetensorError
-    from safetensors.torch import load_file
-
+    """(model in eval mode on the CPU, TrainConfig) of an exported folder; a
+    folder whose weights were changed or do not fit its config is refused in
+    one sentence."""
     from lfid.models import rebuild
     from lfid.train_config import TrainConfig
 
-    folder = Path(folder)
-    manifest = read_json(folder / MANIFEST) or {}
-    if manifest.get("format") != FORMAT:
-        raise LfidError(f"{folder} is an export of format {manifest.get('format')!r}; this lfid "
-                        f"reads format {FORMAT}.")
-    weights = folder / WEIGHTS
-    if not weights.is_file() or sha256(weights) != manifest.get("weights_sha256"):
-        raise LfidError(f"The weights in {folder} do not match the hash its {MANIFEST} records "
-                        f"(changed or incomplete); download or export the run again.")
-    config = {k: v for k, v in (read_json(folder / CONFIG) or {}).items() if k != "model_type"}
+    config, tensors = export_weights(folder)
     try:
-        tensors = load_file(weights)
         model = rebuild(config)
         model.load_state_dict(tensors)
-    except (SafetensorError, RuntimeError, KeyError, TypeError) as error:
+    except (RuntimeError, KeyError, TypeError) as error:
         first = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
         raise LfidError(f"The weights in {folder} do not fit the model its {CONFIG} describes "
                         f"({first}).") from None
-    return model.eval(), TrainConfig(**read_json(folder / TRAINING))
+    return model.eval(), TrainConfig(**read_json(Path(folder) / TRAINING))
 
 
 def model_card(state: dict, data: dict, evaluations: list, manifest: dict,

@@ -38,7 +38,7 @@ class ModelScorer:
 
     def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32",
                  mirror: bool = False):
-        from lfid.export import resolve_run
+        from lfid.hub import resolve_run
 
         run = resolve_run(run)  # hf:OWNER/NAME -> its snapshot in the local cache
         self.device = pick_device()

@@ -148,7 +148,8 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
     """(model in eval mode, TrainConfig) from a run folder, a checkpoint file,
     an exported folder (``lfid export``) or ``hf:OWNER/NAME`` in the local
     Hugging Face cache, with no command line: each holds the construction config."""
-    from lfid.export import is_export, load_export, resolve_run
+    from lfid.export import load_export
+    from lfid.hub import is_export, resolve_run
 
     path = resolve_run(path)
     if is_export(path):

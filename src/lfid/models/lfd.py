@@ -141,14 +141,23 @@ class ApproxDynamicsClassifier(nn.Module):
 
 
 def _predictor_state(run: str) -> dict:
-    path = checkpoint_path(Path(run))
-    if not path.exists():
-        raise LfidError(f"No predictor checkpoint at {path}; train one first with "
-                        f"`lfid train --model predrnn --input clip --num-frames 4`.")
-    state = load_checkpoint(path)
-    if state["model_config"]["name"] != "predrnn":
-        raise LfidError(f"{path} is a {state['model_config']['name']} run, not a predrnn run.")
-    return {k[len("predictor."):]: v for k, v in state["model"].items() if k.startswith("predictor.")}
+    """The PredRNN weights of a predrnn run: a run folder, an exported folder
+    (``lfid export``) or ``hf:OWNER/NAME`` in the local Hugging Face cache."""
+    from lfid.hub import export_weights, is_export, resolve_run
+
+    path = resolve_run(run)
+    if is_export(path):
+        config, weights = export_weights(path)
+    else:
+        path = checkpoint_path(Path(path))
+        if not path.exists():
+            raise LfidError(f"No predictor checkpoint at {path}; train one first with "
+                            f"`lfid train --model predrnn --input clip --num-frames 4`.")
+        state = load_checkpoint(path)
+        config, weights = state["model_config"], state["model"]
+    if config["name"] != "predrnn":
+        raise LfidError(f"{path} is a {config['name']} run, not a predrnn run.")
+    return {k[len("predictor."):]: v for k, v in weights.items() if k.startswith("predictor.")}
 
 
 @register_model("predrnn")
