@@ -82,6 +82,14 @@ def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv,
     card = (out / "README.md").read_text()
     assert card.startswith("---\nlibrary_name: lfid\n") and "84.16 ± 0.30 (paper Tables 1, 4)" \
         in card and f"{stored['auccess']:.2f}" in card
+    # The rebuild of a run made by `lfid train`: every setting spelled out, as the parser reads it.
+    from lfid.cli import build_parser
+
+    line = next(l for l in card.splitlines() if l.startswith("lfid train "))
+    args = build_parser().parse_args(line.split("  #")[0].split()[1:])
+    train_config = json.loads((out / "training_config.json").read_text())
+    assert (args.model, args.max_steps, args.batch_size, args.lr, args.augment) == (
+        "vit", 3, 8, train_config["lr"], train_config["augment"])
 
     # Another home, the run's own folders gone: the exported folder alone.
     fresh = tmp_path / "fresh-home"
@@ -133,3 +141,19 @@ def test_a_tampered_or_mismatched_export_is_refused_in_one_sentence(trained, tmp
             as refused:
         load_export(out)
     assert "\n" not in str(refused.value)
+
+
+def test_the_card_names_the_experiment_that_made_a_run(tmp_path):
+    from lfid.export import experiment_command
+
+    run = tmp_path / "home" / "store" / "runs" / "vit-within0-abc"
+    run.mkdir(parents=True)
+    assert experiment_command(run) is None  # no record lists it: the card gives `lfid train`
+    record = tmp_path / "home" / "experiments" / "exp1-cpu" / "record.json"
+    record.parent.mkdir(parents=True)
+    record.write_text(json.dumps({
+        "experiment": {"name": "exp1"}, "scale": {"name": "cpu"}, "tested_on": "test",
+        "records": [{"cell": "vit", "eval_setup": "ball_cross_template", "fold": 3,
+                     "run": str(run)}]}))
+    assert experiment_command(run) == (
+        "lfid experiment exp1 --scale cpu --setups cross --folds 3  # cell vit")

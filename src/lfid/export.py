@@ -108,6 +108,7 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
                 "data_hashes": {k: v["hash"] for k, v in data.items() if v},
                 "steps": state.get("step")}
     write_json_atomic(staging / MANIFEST, manifest, indent=1)
+    command = command or experiment_command(run)
     (staging / CARD).write_text(model_card(state, data, entries, manifest, command))
     if out.exists():
         shutil.rmtree(out)
@@ -183,16 +184,39 @@ def model_card(state: dict, data: dict, evaluations: list, manifest: dict,
     return "\n".join(lines)
 
 
-def _train_command(train: dict) -> str:
-    """An `lfid train` line with this run's settings (its data built first
-    with the configs in data_config.json)."""
-    from lfid.train_config import TrainConfig
+def experiment_command(run: Path) -> Optional[str]:
+    """`lfid experiment ...` that made ``run``, where an experiment record of
+    its home (``<home>/experiments/*/record.json``) lists it; else None."""
+    home = Path(run).resolve().parent.parent.parent
+    for path in sorted((home / "experiments").glob("*/record.json")):
+        record = read_json(path) or {}
+        for row in record.get("records", []):
+            if row.get("run") and Path(row["run"]).resolve() == Path(run).resolve():
+                setup = row["eval_setup"].replace("ball_", "").replace("_template", "")
+                tune = " --tune" if record.get("tested_on") == "dev" else ""
+                return (f"lfid experiment {record['experiment']['name']} --scale "
+                        f"{record['scale']['name']} --setups {setup} --folds {row['fold']}{tune}"
+                        f"  # cell {row['cell']}")
+    return None
 
-    defaults = asdict(TrainConfig(train_data=train["train_data"]))
-    parts = ["lfid train"]
+
+def _train_command(train: dict) -> str:
+    """An `lfid train` line that sets every field of this run's TrainConfig
+    (so no recipe default can differ), its data built first with the
+    configs in data_config.json."""
+    model_config = train.get("model_config") or {}
+    parts = ["lfid train", f"--model {train['model']}"]
+    if model_config.get("preset"):
+        parts.append(f"--model-size {model_config['preset']}")
     for key, value in train.items():
-        if key.endswith("_data") or key == "model_config" or value == defaults.get(key):
+        if key.endswith("_data") or key in ("model", "model_config"):
             continue
         flag = "--" + key.replace("_", "-")
-        parts.append(flag if value is True else f"{flag} {value}")
+        if isinstance(value, bool):
+            parts.append(flag if value else "--no-" + key.replace("_", "-"))
+        elif value is None:
+            if key == "grad_clip":
+                parts.append(f"{flag} none")
+        else:
+            parts.append(f"{flag} {value}")
     return " ".join(parts) + " --train-data DATA  # DATA: built from data_config.json"
