@@ -105,6 +105,8 @@ def test_phyre_random_agent_is_below_a_shuffled_one_on_a_full_fold(pool, fold0, 
                  progress=False)
     shuffled = load_side("shuffled", [tmp_path / f"s{seed}" for seed in seeds])
     result = compare(shuffled, load_side("RAND", [tmp_path / "rand"]))
+    print(f"phyre alone: RAND {100 * truth[0]:.2f}, shuffled seeds 0, 1: "
+          f"{100 * truth[1]:.2f}, {100 * truth[2]:.2f}; lfid: {result.verdict()}")
     assert result.distinguishable and result.difference > 0, result.verdict()
     rand = json.loads((tmp_path / "rand" / "results.json").read_text())["auccess"]
     assert rand == pytest.approx(100 * truth[0], abs=0.01)  # the same agent as phyre's
