@@ -102,9 +102,8 @@ def test_exp5_loads_with_its_ladder():
     exp5 = load_experiment("exp5")
     cells = {c.id: c for c in exp5.cells}
     rungs = [c for c in exp5.cells if c.degrade]
-    assert {c.degrade["kind"] for c in rungs} == set(KINDS)
-    assert sorted({c.degrade["level"] for c in rungs if c.degrade["kind"] == "perturb"}) == [
-        0.02, 0.1]
+    assert sorted((c.degrade["kind"], c.degrade["level"]) for c in rungs if c.seed == 0) == [
+        ("blur", 0.02), ("displace", 0.05), ("still", 1)]
     assert {c.degrade["regime"] for c in rungs} == {"test"}
     # Three seeds of every rung, of GD-4, of the GD-1 line and of the ViT reference,
     # each file cell's copies in its group (one report row over seeds).
@@ -208,9 +207,16 @@ def _ladder_record(tmp_path, errors=None) -> Path:
 
     from test_experiment import _results_with
 
-    from lfid.experiment import RECORD, SCALES, load_experiment
+    import yaml
 
-    experiment = load_experiment("exp5")
+    from lfid.experiment import RECORD, SCALES, experiment_from_dict
+    from lfid.experiment.spec import experiments_folder
+
+    # exp5's file with perturb added back (the cpu run leaves it out for time).
+    data = yaml.safe_load(next(experiments_folder().glob("exp5*.yaml")).read_text())
+    data["ladder"]["kinds"] = {"perturb": [0.02, 0.1], "blur": [0.02], "displace": [0.05],
+                               "still": [1]}
+    experiment = experiment_from_dict(data, "exp5.yaml")
     rungs = {("perturb", 0.02): (15, 0.002), ("perturb", 0.1): (5, 0.004),
              ("blur", 0.02): (18, 0.003), ("displace", 0.05): (12, 0.001),
              ("still", 1): (13, 0.005)}

@@ -43,9 +43,11 @@ ladder:
   of: gd-nf4
   lfi: gd-nf1
   reference: vit
+  # One level per visual kind and the far end: with 3 seeds each rung costs 3
+  # scorings of about 3.5 minutes at the cpu scale on 2 cores. The physically
+  # consistent kind, `perturb: [0.02, 0.1]` (the true future of a
+  # neighbouring action, sigma of the action space), adds 6 more.
   kinds:
-    # physically consistent: the true future of a neighbouring action (sigma)
-    perturb: [0.02, 0.1]
     # visual: blur width / body displacement per second, fraction of the image
     blur: [0.02]
     displace: [0.05]
