@@ -262,6 +262,9 @@ def test_the_ladder_report_reads_the_crossing_against_gd1_over_seeds(tmp_path):
     assert "| perturb | 0.02 | test | 0.0020 | 0.0100 | 30.00 ± 0.00 (3 seeds) | +4.00 [" in text
     assert "| none | 0 | – | 0 | 0 | 40.00 ± 0.00 (3 seeds) | +14.00 [" in text
     assert "The measured error rises with the level on every kind." in text
+    # The ordering lines rank the cells; the rungs are compared with GD-1 in their own table.
+    ordering = next(line for line in text.splitlines() if line.startswith("- within (1 fold"))
+    assert "ViT (LfI) 60.00" in ordering and "degraded" not in ordering
     assert "AD models are not placed" in text and "neighbouring action" in text
     assert (tmp_path / "out" / "exp5-within-ladder.png").stat().st_size > 0
 

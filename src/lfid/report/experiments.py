@@ -250,7 +250,8 @@ def ordering_lines(record: ExperimentRecord) -> list:
     lines = []
     for setup in record.setups:
         sides = []
-        for cell in record.cells:
+        # exp5's rungs are compared with their own line (lfid.report.ladder).
+        for cell in (c for c in record.cells if not c.get("degrade")):
             side = record.side(cell["id"], setup, cell["label"]) \
                 if cell.get("evaluate", True) else None
             if side is not None:
