@@ -103,7 +103,7 @@ def test_exp5_loads_with_its_ladder():
     cells = {c.id: c for c in exp5.cells}
     rungs = [c for c in exp5.cells if c.degrade]
     assert sorted((c.degrade["kind"], c.degrade["level"]) for c in rungs if c.seed == 0) == [
-        ("blur", 0.02), ("displace", 0.05), ("still", 1)]
+        ("blur", 0.02), ("still", 1)]
     assert {c.degrade["regime"] for c in rungs} == {"test"}
     # Three seeds of every rung, of GD-4, of the GD-1 line and of the ViT reference,
     # each file cell's copies in its group (one report row over seeds).

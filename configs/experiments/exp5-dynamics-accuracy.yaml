@@ -43,14 +43,14 @@ ladder:
   of: gd-nf4
   lfi: gd-nf1
   reference: vit
-  # One level per visual kind and the far end: with 3 seeds each rung costs 3
-  # scorings of about 3.5 minutes at the cpu scale on 2 cores. The physically
-  # consistent kind, `perturb: [0.02, 0.1]` (the true future of a
-  # neighbouring action, sigma of the action space), adds 6 more.
+  # One blur level and the far end, 3 seeds each: at the cpu scale on 2 cores
+  # a blurred rung's scoring takes about 6 minutes, a still one's 3.5. More
+  # rungs, 3 scorings each: `displace: [0.05]` (each moving body shifted,
+  # offset per second as a fraction of the image) and `perturb: [0.02, 0.1]`
+  # (the true future of a neighbouring action, sigma of the action space).
   kinds:
-    # visual: blur width / body displacement per second, fraction of the image
+    # visual: blur width per second, fraction of the image
     blur: [0.02]
-    displace: [0.05]
     # no motion: frame 0 repeated
     still: [1]
   regimes: [test]
