@@ -101,9 +101,9 @@ class RandomScorer:
 class ShuffledRandomScorer:
     """A random baseline that draws a fresh order per task, seeded per
     (seed, task), so the order of a task is the same however tasks are
-    sharded. On the same tasks it scored above PHYRE's RAND (measured on
-    within fold 0's 500 test tasks, 10,000 candidates: 15.12 with seed 0 and
-    14.86 over seeds 0-2, against RAND's 13.44; RAND gives 13.34 on fold 5)."""
+    sharded. On within fold 0's 500 test tasks (10,000 candidates) it gave
+    15.12 with seed 0 and 14.86 over seeds 0-2, against RAND's 13.44: seed
+    0 minus RAND is 1.68 [-0.35, 3.75], within the noise of one fold."""
 
     seed: int = 0
     name: str = "random-shuffled"

@@ -27,10 +27,11 @@ SETUP_NAMES = {"ball_within_template": "within", "ball_cross_template": "cross"}
 
 
 ALL_FOLDS = 10  # the papers average over folds 0-9
-RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same for every task); "
-             "a random order drawn per task (`random-shuffled`) scored higher on "
-             "the same tasks (on within fold 0's 500 test tasks: 15.12 with seed 0, 14.86 over "
-             "seeds 0-2, against RAND's 13.44; RAND gives 13.34 on fold 5).")
+RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same for every task). "
+             "A random order drawn per task (`random-shuffled`) gave 15.12 with seed 0 and "
+             "14.86 over seeds 0-2 on within fold 0's 500 test tasks, against RAND's 13.44: "
+             "seed 0 minus RAND is 1.68 [-0.35, 3.75], not distinguishable on one fold "
+             "(`lfid compare`). RAND gives 13.34 on fold 5.")
 
 
 def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1, folds: int = 1) -> str:
