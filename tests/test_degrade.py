@@ -197,6 +197,12 @@ def test_the_crossing_is_interpolated_between_rungs():
         pytest.approx(0.005)
 
 
+def _results_folder(tmp_path, name, solved):
+    from test_experiment import _results_with
+
+    return _results_with(tmp_path, name, solved)
+
+
 def _ladder_record(tmp_path, errors=None) -> Path:
     """An exp5 record.json (3 seeds) with hand-picked per-task results, 50
     tasks each solved at the first attempt or not: AUCCESS = 2 x solved.
@@ -232,7 +238,7 @@ def _ladder_record(tmp_path, errors=None) -> Path:
         row = {"cell": cell.id, "label": cell.label, "eval_setup": "ball_within_template",
                "fold": 0, "eval": {"auccess": 2.0 * solved, "num_tasks": 50, "candidates": 1000,
                                    "seconds": 1.0, "per_template": {},
-                                   "folder": _results_with(tmp_path, cell.id, solved)}}
+                                   "folder": _results_folder(tmp_path, cell.id, solved)}}
         if cell.degrade:
             row["dynamics_error"] = {"pixel_mse": error, "position_error": 0.01,
                                      "missing": 0.0, "samples": 10}
@@ -267,6 +273,20 @@ def test_the_ladder_report_reads_the_crossing_against_gd1_over_seeds(tmp_path):
     assert "ViT (LfI) 60.00" in ordering and "degraded" not in ordering
     assert "AD models are not placed" in text and "neighbouring action" in text
     assert (tmp_path / "out" / "exp5-within-ladder.png").stat().st_size > 0
+
+
+def test_a_curve_below_the_line_from_the_start_crosses_at_zero(tmp_path):
+    from lfid.report.experiments import write_report
+
+    # GD-4 at 20 against GD-1's 26: dynamics never pay, whatever the error.
+    path = _ladder_record(tmp_path, {("perturb", 0.02): (15, 0.002)})
+    data = json.loads(path.read_text())
+    for row in data["records"]:
+        if row["cell"].startswith("gd-nf4") and "dynamics_error" not in row:
+            row["eval"]["folder"] = _results_folder(tmp_path / "low", row["cell"], 10)
+    path.write_text(json.dumps(data))
+    text = write_report([path], tmp_path / "out" / "report.md").read_text()
+    assert "| perturb | test | 0 (below from the start) |" in text
 
 
 def test_the_ladder_report_says_where_the_error_does_not_rise(tmp_path):

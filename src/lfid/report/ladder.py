@@ -155,7 +155,8 @@ def ladder_section(record, out_dir: Path) -> list:
         for key in sorted(ladder.curves):
             found = ladder.crossing(key)
             if found is not None:
-                lines.append(f"| {key[0]} | {key[1]} | {_text(found[0])} | "
+                value = "0 (below from the start)" if found[0] == 0.0 else _text(found[0])
+                lines.append(f"| {key[0]} | {key[1]} | {value} | "
                              f"{_text(found[1])} - {_text(found[2])} |")
         line = ladder.line()
         lines += ["", f"The rungs ({name}; AUCCESS mean ± std over seeds; the last column is "
