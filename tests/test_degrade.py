@@ -267,7 +267,8 @@ def test_the_ladder_report_reads_the_crossing_against_gd1_over_seeds(tmp_path):
     assert "| still | 1 | test | 0.0050 | 0.0100 | 26.00 ± 0.00 (3 seeds) | +0.00 [" in text
     assert "| perturb | 0.02 | test | 0.0020 | 0.0100 | 30.00 ± 0.00 (3 seeds) | +4.00 [" in text
     assert "| none | 0 | – | 0 | 0 | 40.00 ± 0.00 (3 seeds) | +14.00 [" in text
-    assert "The measured error rises with the level on every kind." in text
+    assert "The measured error rises with the level on every kind with more than one level." \
+        in text
     # The ordering lines rank the cells; the rungs are compared with GD-1 in their own table.
     ordering = next(line for line in text.splitlines() if line.startswith("- within (1 fold"))
     assert "ViT (LfI) 60.00" in ordering and "degraded" not in ordering

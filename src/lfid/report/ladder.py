@@ -176,10 +176,17 @@ def ladder_section(record, out_dir: Path) -> list:
                              f"{ladder.error(group, 'position_error'):.4f} | "
                              f"{mean_std_text(side.seed_values())} | {against} |")
         rising = ladder.not_rising()
+        checked = [k for k, rungs in ladder.curves.items() if len(rungs) > 1]
         lines.append("")
-        lines += ([f"- The measured error does not rise with the level: {kind} ({regime}) "
-                   f"{a:g} -> {b:g} gives {ea:.4f} -> {eb:.4f}." for kind, regime, a, b, ea, eb
-                   in rising] or ["- The measured error rises with the level on every kind."])
+        if not checked:
+            lines.append("- One level per kind: whether the error rises with the level is not "
+                         "checked here (the tests check it on real rollouts).")
+        else:
+            lines += ([f"- The measured error does not rise with the level: {kind} ({regime}) "
+                       f"{a:g} -> {b:g} gives {ea:.4f} -> {eb:.4f}." for kind, regime, a, b,
+                       ea, eb in rising]
+                      or ["- The measured error rises with the level on every kind with more "
+                          "than one level."])
         lines += [f"- {PERTURB_NOTE}", f"- {NOT_PLACED}"]
     return lines
 
