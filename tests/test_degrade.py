@@ -290,6 +290,22 @@ def test_a_curve_below_the_line_from_the_start_crosses_at_zero(tmp_path):
     assert "| perturb | test | 0 (below from the start) |" in text
 
 
+def test_an_unfinished_ladder_reports_the_seeds_every_cell_has(tmp_path):
+    from lfid.report.experiments import write_report
+
+    path = _ladder_record(tmp_path)
+    data = json.loads(path.read_text())
+    # Seed 2 has run only its GD-4 cell so far.
+    data["records"] = [r for r in data["records"]
+                       if not r["cell"].endswith("-s2") or r["cell"] == "gd-nf4-s2"]
+    path.write_text(json.dumps(data))
+    text = write_report([path], tmp_path / "out" / "report.md").read_text()
+    assert "means over 2 seeds (of the 3 planned: the rest have not run yet)" in text
+    assert "| perturb | 0.02 | test | 0.0020 | 0.0100 | 30.00 ± 0.00 (2 seeds) |" in text
+    # GD-1's first two seeds: 24 and 26, so the line is 25 and perturb crosses at 0.002 + 5/20 x 0.002.
+    assert "| perturb | test | 0.0025 |" in text
+
+
 def test_the_ladder_report_says_where_the_error_does_not_rise(tmp_path):
     from lfid.report.experiments import write_report
 

@@ -65,11 +65,20 @@ class Ladder:
                     (degrade["level"], cell["id"]))
         for rungs in self.curves.values():
             rungs.sort()
+        # Cells finish seed by seed (seed 0's whole ladder first): the curves use
+        # the seeds every cell of the ladder has been evaluated with so far.
+        groups = [self.spec["of"], self.spec["lfi"]] + [g for rungs in self.curves.values()
+                                                        for _, g in rungs]
+        self.planned = self.seeds
+        self.seeds = min([self.seeds] + [
+            len({r.cell for r in record.rows(g, setup) if r.eval is not None}) for g in groups])
 
     def side(self, group: str) -> Optional[Side]:
-        """A cell's every seed, or None until each has been evaluated."""
+        """A cell's first ``self.seeds`` seeds, or None until they are evaluated."""
         side = self.record.side(group, self.setup)
-        return side if side is not None and side.seeds == self.seeds else None
+        if side is None or self.seeds == 0 or side.seeds < self.seeds:
+            return None
+        return Side(side.label, {k: c[:self.seeds] for k, c in side.credits.items()}, side.tasks)
 
     def error(self, group: str, key: str = "pixel_mse") -> Optional[float]:
         """Mean over seeds and folds of a rung's measured error."""
@@ -147,7 +156,9 @@ def ladder_section(record, out_dir: Path) -> list:
         lines += ["", f"![AUCCESS against dynamics error, {name}]({path.name})", "",
                   f"Where GD 4-frame falls to {lfi_label} ({name}; error = pixel MSE of frames "
                   f"1-3 against the true rollout, on palette frames; the curve and the line are "
-                  f"means over {ladder.seeds} seed{'s' if ladder.seeds > 1 else ''}; "
+                  f"means over {ladder.seeds} seed{'s' if ladder.seeds != 1 else ''}"
+                  + (f" (of the {ladder.planned} planned: the rest have not run yet)"
+                     if ladder.seeds < ladder.planned else "") + "; "
                   f"'never' = still above at the largest error; 95 % interval from "
                   f"{RESAMPLES:,} bootstrap resamples of the seeds and of the test tasks within "
                   f"each fold):", "",
