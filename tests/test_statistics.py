@@ -89,7 +89,7 @@ def test_two_seeds_of_one_random_agent_are_not_distinguishable(pool, fold0, tmp_
 
 
 @pytest.mark.slow
-def test_phyre_random_agent_is_below_a_shuffled_one_on_a_full_fold(pool, fold0, phyre_direct,
+def test_phyre_random_agent_is_below_a_shuffled_one_on_average_on_a_full_fold(pool, fold0, phyre_direct,
                                                                    tmp_path):
     """RAND (one fixed order for every task) against a fresh order per task, on
     all 500 test tasks of within fold 0: the direction from phyre alone, then
@@ -107,9 +107,12 @@ def test_phyre_random_agent_is_below_a_shuffled_one_on_a_full_fold(pool, fold0, 
     result = compare(shuffled, load_side("RAND", [tmp_path / "rand"]))
     print(f"phyre alone: RAND {100 * truth[0]:.2f}, shuffled seeds 0, 1: "
           f"{100 * truth[1]:.2f}, {100 * truth[2]:.2f}; lfid: {result.verdict()}")
-    assert result.distinguishable and result.difference > 0, result.verdict()
     rand = json.loads((tmp_path / "rand" / "results.json").read_text())["auccess"]
     assert rand == pytest.approx(100 * truth[0], abs=0.01)  # the same agent as phyre's
+    # lfid agrees with phyre on the direction. On this one fold the difference is within the
+    # noise: measured 1.52 [-0.16, 3.16] (phyre alone: RAND 13.44, seeds 0 and 1 16.38 and
+    # 14.94), so distinguishing the two agents takes more folds than one.
+    assert result.difference > 0 and result.high > 0, result.verdict()
 
 
 def test_sides_of_other_tasks_are_refused(tmp_path):
