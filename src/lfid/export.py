@@ -33,9 +33,9 @@ from typing import Optional, Sequence
 
 from lfid.checkpoints import checkpoint_path, load_checkpoint
 from lfid.errors import LfidError
-from lfid.files import read_json, write_json_atomic
+from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, MANIFEST, TRAINING, WEIGHTS,
-                      export_weights, is_export, sha256)
+                      export_weights, is_export)
 from lfid.version import code_version
 
 def _data_config(folder: Optional[str]) -> Optional[dict]:
@@ -104,7 +104,7 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
     write_json_atomic(staging / EVALUATIONS, entries, indent=1)
     manifest = {"format": FORMAT, "code_version": code_version(),
                 "trained_with": state.get("code_version"), "run": run.name,
-                "weights_sha256": sha256(staging / WEIGHTS),
+                "weights_sha256": sha256_file(staging / WEIGHTS),
                 "data_hashes": {k: v["hash"] for k, v in data.items() if v},
                 "steps": state.get("step")}
     write_json_atomic(staging / MANIFEST, manifest, indent=1)

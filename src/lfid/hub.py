@@ -7,11 +7,10 @@ exported folder), as ``lfid.checkpoints`` does for run folders.
 
 from __future__ import annotations
 
-import hashlib
 from pathlib import Path
 
 from lfid.errors import LfidError
-from lfid.files import read_json
+from lfid.files import read_json, sha256_file
 
 FORMAT = 1
 WEIGHTS = "model.safetensors"
@@ -26,14 +25,6 @@ HUB_PREFIX = "hf:"
 
 def is_export(path: Path) -> bool:
     return (Path(path) / MANIFEST).is_file()
-
-
-def sha256(path: Path) -> str:
-    digest = hashlib.sha256()
-    with open(path, "rb") as handle:
-        for block in iter(lambda: handle.read(1 << 20), b""):
-            digest.update(block)
-    return digest.hexdigest()
 
 
 def resolve_run(spec) -> Path:
@@ -66,7 +57,7 @@ def export_weights(folder: Path) -> tuple:
         raise LfidError(f"{folder} is an export of format {manifest.get('format')!r}; this lfid "
                         f"reads format {FORMAT}.")
     weights = folder / WEIGHTS
-    if not weights.is_file() or sha256(weights) != manifest.get("weights_sha256"):
+    if not weights.is_file() or sha256_file(weights) != manifest.get("weights_sha256"):
         raise LfidError(f"The weights in {folder} do not match the hash its {MANIFEST} records "
                         f"(changed or incomplete); download or export the run again.")
     config = {k: v for k, v in (read_json(folder / CONFIG) or {}).items() if k != "model_type"}

@@ -69,13 +69,17 @@ class Ladder:
         # the seeds every cell of the ladder has been evaluated with so far.
         groups = [self.spec["of"], self.spec["lfi"]] + [g for rungs in self.curves.values()
                                                         for _, g in rungs]
+        self._sides = {}  # group -> Side read from its evaluations (None: not all there)
         self.planned = self.seeds
         self.seeds = min([self.seeds] + [
             len({r.cell for r in record.rows(g, setup) if r.eval is not None}) for g in groups])
 
     def side(self, group: str) -> Optional[Side]:
-        """A cell's first ``self.seeds`` seeds, or None until they are evaluated."""
-        side = self.record.side(group, self.setup)
+        """A cell's first ``self.seeds`` seeds, or None until they are evaluated
+        (each cell's results.json files read once per ladder)."""
+        if group not in self._sides:
+            self._sides[group] = self.record.side(group, self.setup)
+        side = self._sides[group]
         if side is None or self.seeds == 0 or side.seeds < self.seeds:
             return None
         return Side(side.label, {k: c[:self.seeds] for k, c in side.credits.items()}, side.tasks)
