@@ -9,6 +9,10 @@ TORCH := torch==2.14.1 torchvision==0.29.1
 export LFID_HOME ?= $(CURDIR)/.lfid
 export LFID_SIM_VENV ?= $(CURDIR)/.venv-sim
 PYTEST_ARGS ?=
+# `make test` runs the suite on two pytest-xdist workers, one test file each at
+# a time (tests of one file share their fixtures); PYTEST_WORKERS=0 runs it in
+# one process.
+PYTEST_WORKERS ?= 2
 
 .PHONY: setup demo test test-slow bench clean
 setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
@@ -26,7 +30,7 @@ demo: setup
 	$(BIN)/lfid demo
 
 test: setup
-	$(BIN)/python -m pytest -m "not slow" $(PYTEST_ARGS)
+	$(BIN)/python -m pytest -m "not slow" -n $(PYTEST_WORKERS) --dist loadfile $(PYTEST_ARGS)
 
 test-slow: setup
 	$(BIN)/python -m pytest $(PYTEST_ARGS)

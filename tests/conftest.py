@@ -29,6 +29,17 @@ LEFTOVER_GRACE_S = 15.0
 SAMPLE_TEMPLATES = ("00000", "00004", "00009", "00013", "00017", "00022")
 
 
+def pytest_configure(config):
+    """Under pytest-xdist (``make test`` runs two workers), each worker and
+    every process its tests start get one thread: two workers with two torch
+    threads each would oversubscribe CI's 2 cores."""
+    if os.environ.get("PYTEST_XDIST_WORKER"):
+        os.environ["OMP_NUM_THREADS"] = "1"
+        import torch
+
+        torch.set_num_threads(1)
+
+
 def marked_processes(mark: str) -> dict:
     """pid -> command line of every live process whose environment holds ``mark``."""
     found, needle = {}, f"{MARK}={mark}".encode()

@@ -31,6 +31,19 @@ def _check_forward_backward(model, x):
 CLASSIFIERS = [n for n in list_models() if n != "predrnn"]  # predrnn: tests/test_predrnn.py
 
 
+# Paper-size networks from random init (a base ViT or TimeSformer: 86-121M
+# parameters) cost seconds each to build; the tests that only read them share
+# one of each.
+@pytest.fixture(scope="module")
+def paper_vit():
+    return build_model("vit", preset="paper", pretrained=None).eval()
+
+
+@pytest.fixture(scope="module")
+def paper_timesformer():
+    return build_model("timesformer", preset="paper", num_frames=4, pretrained=None).eval()
+
+
 @pytest.mark.parametrize("name", CLASSIFIERS)
 def test_every_registered_classifier_at_cpu_size(name):
     torch.manual_seed(0)
@@ -75,13 +88,13 @@ def test_timm_models_take_both_presets(name):
     assert std == pytest.approx(paper.backbone.pretrained_cfg["std"])
 
 
-def test_paper_weights_are_pinned_and_normalised_their_way():
+def test_paper_weights_are_pinned_and_normalised_their_way(paper_vit, paper_timesformer):
     from lfid.models.classifiers import PAPER_TIMM_NAMES
 
     assert PAPER_TIMM_NAMES == {"vit": "vit_base_patch16_224.augreg_in21k_ft_in1k",
                                 "swin": "swin_base_patch4_window7_224.ms_in22k_ft_in1k",
                                 "beit": "beit_base_patch16_224.in22k_ft_in22k_in1k"}
-    vit = build_model("vit", preset="paper", pretrained=None).eval()
+    vit = paper_vit
     assert vit.backbone.pretrained_cfg["tag"] == "augreg_in21k_ft_in1k"
     assert vit.normalize.stats() == ((0.5,) * 3, (0.5,) * 3)
     x = torch.rand(1, 3, 224, 224)
@@ -90,7 +103,7 @@ def test_paper_weights_are_pinned_and_normalised_their_way():
         torch.testing.assert_close(vit(x), vit.backbone((x.flip(-2) - 0.5) / 0.5).squeeze(-1))
     swin = build_model("swin", preset="paper", pretrained=None)
     assert swin.normalize.stats()[0] == pytest.approx((0.485, 0.456, 0.406))
-    tsf = build_model("timesformer", preset="paper", num_frames=4, pretrained=None)
+    tsf = paper_timesformer
     assert tsf.normalize.stats()[0] == pytest.approx((0.45,) * 3)
     assert tsf.normalize.stats()[1] == pytest.approx((0.225,) * 3)
     assert tsf.sequence_frames == 8
@@ -247,7 +260,7 @@ def _red_rows(image: torch.Tensor) -> torch.Tensor:
     return torch.nonzero(((image - red).abs() < 1e-3).all(0))[:, 0]
 
 
-def test_pretrained_models_see_the_scene_upright(pool, fold0):
+def test_pretrained_models_see_the_scene_upright(pool, fold0, paper_vit, paper_timesformer):
     """A ball placed low in the scene (y = 0.1 of the height) is drawn in the
     stored frame's low rows (phyre's row 0 is the bottom). A model on
     pretrained weights (the paper preset) sees it in the bottom rows of its
@@ -264,12 +277,11 @@ def test_pretrained_models_see_the_scene_upright(pool, fold0):
     frame = first.frames[int(np.flatnonzero(first.valid)[0])]
     image = frames_to_tensor(downsample(frame[None, None], 224))[:, 0]   # (1, 3, 224, 224)
     assert _red_rows(image[0]).float().mean() < 56          # stored: near row 0
-    vit = build_model("vit", preset="paper", pretrained=None)
-    for model in (vit, rebuild(vit.lfid_config)):
+    for model in (paper_vit, rebuild(paper_vit.lfid_config)):
         seen = _backbone_input(model, image, model.backbone)[0]
         assert _red_rows(seen).float().mean() > 224 - 56     # upright: near the bottom row
-    tsf = build_model("timesformer", preset="paper", num_frames=1, pretrained=None)
-    seen = _backbone_input(tsf, image[:, None], tsf.network)[0, 0]
+    tsf = paper_timesformer
+    seen = _backbone_input(tsf, image[:, None].expand(-1, 4, -1, -1, -1), tsf.network)[0, 0]
     assert _red_rows(seen).float().mean() > 224 - 56
     small = frames_to_tensor(downsample(frame[None, None], 64))[:, 0]
     cpu = build_model("vit", preset="cpu")

@@ -355,22 +355,25 @@ def test_input_kind_must_match_the_model(tiny_data, tmp_path):
     ("timm:resnet18", ["--grad-clip", "none"], None),
     ("timm:vit_tiny_patch16_224", ["--grad-clip", "0.5"], 0.5),
 ])
-def test_cli_trains_any_timm_model_and_sets_clipping_both_ways(tiny_data, tmp_path, model, extra,
-                                                               clip):
+def test_cli_trains_any_timm_model_and_sets_clipping_both_ways(tiny_data, tmp_path, capsys, model,
+                                                               extra, clip):
     """Unregistered timm models (a CNN and a transformer) train one step from
-    the command line; --grad-clip none turns the cpu recipe's clipping off."""
+    the command line (its entry point, in this process: a fresh interpreter
+    would only add the imports); --grad-clip none turns the cpu recipe's
+    clipping off."""
+    from lfid.cli import main
+
     out = tmp_path / "run"
-    done = subprocess.run([sys.executable, "-m", "lfid.cli", "train", "--model", model,
-                           "--train-data", str(tiny_data["train"]), "--max-steps", "1",
-                           "--batch-size", "8", "--out", str(out), "--quiet", *extra],
-                          capture_output=True, text=True, timeout=300)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert main(["train", "--model", model, "--train-data", str(tiny_data["train"]),
+                 "--max-steps", "1", "--batch-size", "8", "--out", str(out), "--quiet",
+                 *extra]) == 0, capsys.readouterr().err[-2000:]
     config = json.loads((out / "config.json").read_text())
     assert config["model"] == model and config["grad_clip"] == clip
     assert json.loads((out / "summary.json").read_text())["steps"] == 1
-    bad = subprocess.run([sys.executable, "-m", "lfid.cli", "train", "--train-data", "x",
-                          "--grad-clip", "-1"], capture_output=True, text=True)
-    assert bad.returncode == 2 and "positive number or none" in bad.stderr
+    capsys.readouterr()
+    with pytest.raises(SystemExit) as bad:  # argparse refuses it before any work
+        main(["train", "--train-data", "x", "--grad-clip", "-1"])
+    assert bad.value.code == 2 and "positive number or none" in capsys.readouterr().err
 
 
 @pytest.mark.parametrize("name", ["vit", "swin", "beit"])

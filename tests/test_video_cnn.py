@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import subprocess
-import sys
 
 import torch
 
@@ -30,13 +28,13 @@ def test_it_reads_frames_in_order_and_takes_any_clip_length():
         torch.testing.assert_close(alone, inside)
 
 
-def test_gd_trains_from_the_cli_and_its_checkpoint_scores_the_same(tiny_data, tmp_path):
+def test_gd_trains_from_the_cli_and_its_checkpoint_scores_the_same(tiny_data, tmp_path, capsys):
+    from lfid.cli import main
+
     out = tmp_path / "run"
-    command = [sys.executable, "-m", "lfid.cli", "train", "--model", "video-resnet",
-               "--input", "clip", "--num-frames", "4", "--train-data", str(tiny_data["train"]),
-               "--max-steps", "3", "--batch-size", "8", "--quiet", "--out", str(out)]
-    done = subprocess.run(command, capture_output=True, text=True)
-    assert done.returncode == 0, done.stderr[-2000:]
+    assert main(["train", "--model", "video-resnet", "--input", "clip", "--num-frames", "4",
+                 "--train-data", str(tiny_data["train"]), "--max-steps", "3", "--batch-size",
+                 "8", "--quiet", "--out", str(out)]) == 0, capsys.readouterr().err[-2000:]
     state = load_checkpoint(out / "checkpoints" / "last.pt")
     assert state["model_config"]["name"] == "video-resnet"
     assert state["model_config"]["num_frames"] == 4
