@@ -172,6 +172,18 @@ same = lambda dumps, ids=ids: [phyre.simulator.serialize(dumps.get(t))
                                == phyre.simulator.serialize(truth[t]) for t in ids]
 first = same(TaskDumps(phyre, root))
 plain = same(TaskDumps(phyre, unwritable), ids[3:])  # nowhere to write: the dump every time
+real_loader, loads = phyre.loader.load_compiled_task_dict, []
+def counting(task_ids, *args, **kwargs):
+    loads.append(list(task_ids))
+    return real_loader(task_ids, *args, **kwargs)
+phyre.loader.load_compiled_task_dict = counting
+lone = TaskDumps(phyre, unwritable)
+for task_id in ("99999:000", "99999:000", "00000:999", "00000:999", "00000:000"):
+    try:
+        lone.get(task_id)
+    except KeyError:
+        pass
+phyre.loader.load_compiled_task_dict = real_loader
 def refuse(*args, **kwargs):
     raise AssertionError("a dump was loaded")
 phyre.loader.load_compiled_task_dict = refuse  # what was split is read from the split alone
@@ -183,6 +195,7 @@ try:
 except KeyError as error:
     unknown = str(error)
 print(json.dumps({"first": first, "plain": plain, "again": again, "unknown": unknown,
+                  "loads": loads, "known_after_unknown": "00000:000" in lone._tasks,
                   "files": sorted(p.name for p in second.folder.iterdir())}))
 """
 
@@ -191,7 +204,8 @@ def test_tasks_split_by_template_equal_phyres_own(sim_venv, tmp_path):
     """The worker reads phyre's compiled tasks one template at a time, from a
     split it writes once (task_dumps.py): every task, of both tiers, equals
     what phyre's own loader gives, from the split as from the dump, and where
-    the split cannot be written the dump is read instead."""
+    the split cannot be written the dump is read instead (once per id that
+    phyre does not have)."""
     unwritable = tmp_path / "a-file"
     unwritable.write_text("not a folder")
     done = subprocess.run([str(venv_python(sim_venv)), "-s", "-c", _SPLIT_CHECK, str(SIM_DIR),
@@ -201,5 +215,9 @@ def test_tasks_split_by_template_equal_phyres_own(sim_venv, tmp_path):
     seen = json.loads(done.stdout.strip().splitlines()[-1])
     assert seen["first"] == seen["again"] == [True] * 5 and seen["plain"] == [True] * 2
     assert "unknown task id '00000:999'" in seen["unknown"]
+    # An id phyre refused is not looked up in a dump again, and its template's
+    # other tasks still load.
+    assert seen["loads"] == [["99999:000"], ["00000:999"], ["00000:000"]]
+    assert seen["known_after_unknown"]
     assert {"00000.bin", "01000.bin"} <= set(seen["files"])
     assert not [name for name in seen["files"] if name.endswith(".partial")]

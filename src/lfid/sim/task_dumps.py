@@ -44,6 +44,9 @@ class TaskDumps(object):
         self._phyre = phyre
         self._tasks = {}
         self._read_templates = set()
+        # Ids phyre's loader refused: asked again, they fail at once instead
+        # of deserialising a whole dump per request.
+        self._unknown = set()
         self.folder = Path(split_root) / _dumps_key(Path(phyre.settings.TASK_DIR))
 
     def get(self, task_id):
@@ -58,7 +61,7 @@ class TaskDumps(object):
 
     def _load(self, task_id):
         template = template_of(task_id)
-        if template in self._read_templates:
+        if template in self._read_templates or task_id in self._unknown:
             return  # read already, and the id is not in it
         blob = _read(self.folder / (template + ".bin"))
         if blob is not None:
@@ -69,6 +72,7 @@ class TaskDumps(object):
         try:
             dump = self._phyre.loader.load_compiled_task_dict([task_id])
         except (RuntimeError, OSError):  # phyre's "Unknown task ids", or no such dump
+            self._unknown.add(task_id)
             return
         self._tasks.update(dump)
         self._read_templates.update(template_of(t) for t in dump)
