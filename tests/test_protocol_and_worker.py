@@ -170,6 +170,13 @@ two = sorted(t for t in truth if t >= "01000")
 ids = [ball[0], ball[len(ball) // 2], ball[-1], two[0], two[-1]]
 same = lambda dumps, ids=ids: [phyre.simulator.serialize(dumps.get(t))
                                == phyre.simulator.serialize(truth[t]) for t in ids]
+# What a writer killed between its write and its rename leaves behind.
+import os, subprocess
+dead = subprocess.Popen([sys.executable, "-c", "pass"])
+dead.wait()
+os.makedirs(TaskDumps(phyre, root).folder)
+for pid in (dead.pid, os.getppid()):  # a dead writer's, and a live one's (the test's)
+    (TaskDumps(phyre, root).folder / ("00000.bin.%d.partial" % pid)).write_bytes(b"half")
 first = same(TaskDumps(phyre, root))
 plain = same(TaskDumps(phyre, unwritable), ids[3:])  # nowhere to write: the dump every time
 real_loader, loads = phyre.loader.load_compiled_task_dict, []
@@ -196,6 +203,7 @@ except KeyError as error:
     unknown = str(error)
 print(json.dumps({"first": first, "plain": plain, "again": again, "unknown": unknown,
                   "loads": loads, "known_after_unknown": "00000:000" in lone._tasks,
+                  "live": os.getppid(),
                   "files": sorted(p.name for p in second.folder.iterdir())}))
 """
 
@@ -220,4 +228,6 @@ def test_tasks_split_by_template_equal_phyres_own(sim_venv, tmp_path):
     assert seen["loads"] == [["99999:000"], ["00000:999"], ["00000:000"]]
     assert seen["known_after_unknown"]
     assert {"00000.bin", "01000.bin"} <= set(seen["files"])
-    assert not [name for name in seen["files"] if name.endswith(".partial")]
+    # The dead writer's temporary file is removed; the live one's is kept.
+    assert [name for name in seen["files"] if name.endswith(".partial")] == [
+        f"00000.bin.{seen['live']}.partial"]

@@ -13,8 +13,9 @@ template: one serialised ``TaskCollection`` per template, in a folder of the
 simulator venv named after the dumps' sizes and times (a reinstalled phyre gets
 a fresh folder). Later workers read just the template they need. Each file is
 written to a temporary name and renamed, so workers that split at once, or one
-killed part-way, never leave a half-written template; where the folder cannot
-be written, every worker loads the dump itself, as before.
+killed part-way, never leave a half-written template (the next split removes
+a dead writer's temporary file); where the folder cannot be written, every
+worker loads the dump itself, as before.
 
 Like ``worker.py`` it runs under the simulator venv's Python 3.9: standard
 library and phyre only.
@@ -90,11 +91,30 @@ class TaskDumps(object):
                 partial = final.with_name("%s.%d.partial" % (final.name, os.getpid()))
                 partial.write_bytes(blob)
                 os.replace(str(partial), str(final))
+            _remove_abandoned_partials(self.folder)
         except OSError:
             pass  # a read-only venv: each worker keeps loading the dump itself
 
     def _collection_type(self):
         return sys.modules["phyre.interface.task.ttypes"].TaskCollection
+
+
+def _remove_abandoned_partials(folder):
+    """Delete the temporary files of writers that died before their rename
+    (``<template>.bin.<pid>.partial`` whose pid is gone). A live writer's file
+    is left alone; one on another host sharing the venv may lose its file, and
+    its rename then fails into the read-only path (the dump is loaded)."""
+    for path in folder.glob("*.partial"):
+        try:
+            pid = int(path.name.rsplit(".", 2)[1])
+            os.kill(pid, 0)
+        except ProcessLookupError:
+            try:
+                path.unlink()
+            except OSError:
+                pass
+        except (ValueError, IndexError, OSError):
+            pass  # not ours, or a pid we may not signal: alive
 
 
 def _dumps_key(task_dir):
