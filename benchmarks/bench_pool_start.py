@@ -28,9 +28,9 @@ import numpy as np
 from lfid.paths import default_sim_venv
 from lfid.sim.environment import venv_python
 from lfid.sim.pool import SimulatorPool
+from lfid.sim.task_dumps import split_root
 
 TASKS = ["00000:000", "00001:000", "00002:000", "00003:000"]
-SPLIT = "var/lfid-phyre-tasks"
 WHOLE_DUMP = ("import time, phyre; t = time.perf_counter(); "
               "phyre.loader.load_compiled_task_dict(); print(time.perf_counter() - t)")
 
@@ -50,7 +50,7 @@ def main() -> None:
     venv = default_sim_venv()
     cold, warm = [], []
     for _ in range(args.trials):
-        shutil.rmtree(venv / SPLIT, ignore_errors=True)
+        shutil.rmtree(split_root(venv), ignore_errors=True)
         cold.append(pool_start_s(args.workers))
         warm.append(pool_start_s(args.workers))
     whole = [float(subprocess.run([str(venv_python(venv)), "-c", WHOLE_DUMP], check=True,

@@ -27,7 +27,13 @@ import os
 import sys
 from pathlib import Path
 
-SPLIT_ROOT = Path(sys.prefix) / "var" / "lfid-phyre-tasks"
+
+def split_root(prefix):
+    """Where the split folders live in the venv at ``prefix``."""
+    return Path(prefix) / "var" / "lfid-phyre-tasks"
+
+
+SPLIT_ROOT = split_root(sys.prefix)  # this interpreter's venv: the simulator's, in a worker
 
 
 def template_of(task_id):
