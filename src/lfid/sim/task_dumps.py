@@ -37,6 +37,8 @@ SPLIT_ROOT = split_root(sys.prefix)  # this interpreter's venv: the simulator's,
 
 
 def template_of(task_id):
+    """'00012:345' -> '00012'. The simulator venv cannot import lfid, so this
+    mirrors ``lfid.phyre_b.template_of`` for the worker's side."""
     return task_id.split(":")[0]
 
 

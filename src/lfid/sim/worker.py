@@ -25,7 +25,7 @@ import numpy as np
 
 import frames as frame_ops
 import protocol
-from task_dumps import TaskDumps
+from task_dumps import TaskDumps, template_of
 
 phyre = None  # imported in main(), after stdout is protected
 
@@ -36,7 +36,7 @@ FIRST_TWO_BALLS_TEMPLATE = 100
 
 
 def tier_of(task_id):
-    return "two_balls" if int(task_id.split(":")[0]) >= FIRST_TWO_BALLS_TEMPLATE else "ball"
+    return "two_balls" if int(template_of(task_id)) >= FIRST_TWO_BALLS_TEMPLATE else "ball"
 
 
 class Worker(object):
