@@ -174,9 +174,10 @@ same = lambda dumps, ids=ids: [phyre.simulator.serialize(dumps.get(t))
 import os, subprocess
 dead = subprocess.Popen([sys.executable, "-c", "pass"])
 dead.wait()
-os.makedirs(TaskDumps(phyre, root).folder)
+split_folder = TaskDumps(phyre, root).folder
+os.makedirs(split_folder)
 for pid in (dead.pid, os.getppid()):  # a dead writer's, and a live one's (the test's)
-    (TaskDumps(phyre, root).folder / ("00000.bin.%d.partial" % pid)).write_bytes(b"half")
+    (split_folder / ("00000.bin.%d.partial" % pid)).write_bytes(b"half")
 first = same(TaskDumps(phyre, root))
 plain = same(TaskDumps(phyre, unwritable), ids[3:])  # nowhere to write: the dump every time
 real_loader, loads = phyre.loader.load_compiled_task_dict, []

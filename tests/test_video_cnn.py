@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-
 import torch
 
 from lfid.experiment.plan import train_config

@@ -113,16 +113,23 @@ def _remove_abandoned_partials(folder):
     is left alone; one on another host sharing the venv may lose its file, and
     its rename then fails into the read-only path (the dump is loaded)."""
     for path in folder.glob("*.partial"):
-        try:
-            pid = int(path.name.rsplit(".", 2)[1])
-            os.kill(pid, 0)
-        except ProcessLookupError:
+        if _writer_is_gone(path):
             try:
                 path.unlink()
-            except OSError:
+            except OSError:  # another worker removed it first
                 pass
-        except (ValueError, IndexError, OSError):
-            pass  # not ours, or a pid we may not signal: alive
+
+
+def _writer_is_gone(partial):
+    """Whether no process has the pid in ``<name>.<pid>.partial``; a name
+    without a pid, or a pid we may not signal, counts as alive."""
+    try:
+        os.kill(int(partial.name.rsplit(".", 2)[1]), 0)
+    except ProcessLookupError:
+        return True
+    except (ValueError, OSError):
+        pass
+    return False
 
 
 def _dumps_key(task_dir):
