@@ -6,6 +6,8 @@
 # training time? One step of the video CNN costs about twice the
 # TimeSformer's (benchmarks/bench_models.py: 0.446 against 0.229 s at 4
 # frames, 0.866 against 0.437 s at 8), so it gets half the steps.
+# The video CNN's cells come first, so that a run cut short has answered
+# the main question (does it put GD-8 above GD-4 and above LfI?) first.
 name: tune-video
 title: "Tuning the cpu GD family: TimeSformer against a video CNN (train split against dev split)"
 question: >-
@@ -18,11 +20,12 @@ cells:
   - id: random
     label: random
     scorer: random
-  - id: gd-nf4
-    label: TimeSformer, 4 simulator frames (3,000 steps)
-    model: timesformer
+  - id: video-nf8
+    label: video CNN, 8 simulator frames (1,500 steps)
+    model: video-resnet
     input: clip
-    num_frames: 4
+    num_frames: 8
+    train: {cpu: {max_steps: 1500}}
     seeds: [0, 1, 2]
   - id: video-nf4
     label: video CNN, 4 simulator frames (1,500 steps)
@@ -37,10 +40,9 @@ cells:
     input: clip
     num_frames: 8
     seeds: [0, 1, 2]
-  - id: video-nf8
-    label: video CNN, 8 simulator frames (1,500 steps)
-    model: video-resnet
+  - id: gd-nf4
+    label: TimeSformer, 4 simulator frames (3,000 steps)
+    model: timesformer
     input: clip
-    num_frames: 8
-    train: {cpu: {max_steps: 1500}}
+    num_frames: 4
     seeds: [0, 1, 2]
