@@ -100,6 +100,44 @@ def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
     assert rows("resumed") == rows("straight")
 
 
+def test_a_moving_average_run_is_scored_and_resumed_with_its_averaged_weights(tiny_data, tmp_path):
+    config = _config(tiny_data, ema=0.9)
+    train(config, tmp_path / "straight", progress=False)
+    train(config, tmp_path / "resumed", progress=False, stop_after_steps=5)
+    train(config, tmp_path / "resumed", progress=False)
+    straight = load_checkpoint(tmp_path / "straight" / "checkpoints" / "last.pt")
+    resumed = load_checkpoint(tmp_path / "resumed" / "checkpoints" / "last.pt")
+    for key in straight["ema"]:  # the average resumes too, not restarted from the weights
+        torch.testing.assert_close(straight["ema"][key], resumed["ema"][key])
+    assert any(not torch.equal(straight["ema"][k], straight["model"][k]) for k in straight["model"])
+    model, _ = load_model(tmp_path / "straight")
+    for key, value in model.state_dict().items():  # scored with the average
+        torch.testing.assert_close(value, straight["ema"][key])
+    # The last dev row is the averaged model's.
+    from lfid.data.dataset import PhyreSamples
+
+    dev = PhyreSamples(tiny_data["dev"])
+    x, y = dev.__getitems__(list(range(len(dev))))
+    with torch.no_grad():
+        logits = model(x)
+    rows = [json.loads(r) for r in (tmp_path / "straight" / "metrics.jsonl").read_text().splitlines()]
+    assert [r for r in rows if r["split"] == "dev"][-1]["bce"] == pytest.approx(
+        torch.nn.functional.binary_cross_entropy_with_logits(logits, y).item(), rel=1e-5)
+    with pytest.raises(LfidError, match="ema is a decay"):
+        _config(tiny_data, ema=1.0)
+
+
+def test_runs_stored_before_the_ema_field_keep_their_identity(tiny_data):
+    """A field added later is left out of config.json and the run id while at
+    its default, so the runs stored before it are reused, not retrained."""
+    plain, averaged = _config(tiny_data), _config(tiny_data, ema=0.99)
+    assert "ema" not in plain.identity() and averaged.identity()["ema"] == 0.99
+    from dataclasses import asdict
+
+    before = {k: v for k, v in json.loads(json.dumps(asdict(plain))).items() if k != "ema"}
+    assert plain.identity() == before
+
+
 def test_ranks_take_disjoint_slices_of_the_same_global_batches():
     from lfid.train import epoch_batches
 

@@ -53,6 +53,13 @@ def restore_rng_states(states: dict) -> None:
         torch.cuda.set_rng_state_all(states["cuda"])
 
 
+def scored_weights(state: dict) -> dict:
+    """The weights a trained run is scored, exported and reused with: the
+    moving average where the run kept one (``TrainConfig.ema``), else the
+    trained weights."""
+    return state.get("ema", state["model"])
+
+
 def save_checkpoint(path: Path, state: dict) -> None:
     """Write ``state`` atomically (a reader never sees half a file)."""
     path = Path(path)

@@ -31,7 +31,7 @@ from dataclasses import asdict
 from pathlib import Path
 from typing import Optional, Sequence
 
-from lfid.checkpoints import checkpoint_path, load_checkpoint
+from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, MANIFEST, TRAINING, WEIGHTS,
@@ -93,7 +93,7 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
     shutil.rmtree(staging, ignore_errors=True)
     staging.mkdir(parents=True)
     # Contiguous copies: safetensors refuses views and tensors that share memory.
-    tensors = {k: v.detach().cpu().contiguous().clone() for k, v in state["model"].items()}
+    tensors = {k: v.detach().cpu().contiguous().clone() for k, v in scored_weights(state).items()}
     save_file(tensors, staging / WEIGHTS, metadata={"format": "pt", "lfid_format": str(FORMAT)})
     data = {split: _data_config(run_config.get(f"{split}_data"))
             for split in ("train", "dev", "test")}

@@ -43,15 +43,15 @@ import numpy as np
 import torch
 import torch.nn as nn
 import torch.nn.functional as F
-from lfid.progress import progress_bar
 
 from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
-                              rng_states, save_checkpoint)
+                              rng_states, save_checkpoint, scored_weights)
 from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.data.loader import device_batches
 from lfid.errors import LfidError
 from lfid.files import read_json, write_json_atomic
 from lfid.locks import claim
+from lfid.progress import progress_bar
 from lfid.stopping import StopRequest
 from lfid.models import build_model, rebuild
 from lfid.version import code_version
@@ -160,17 +160,23 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
         raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
     state = load_checkpoint(path)
     model = rebuild(state["model_config"])
-    model.load_state_dict(state["model"])
+    model.load_state_dict(scored_weights(state))
     return model.to(device).eval(), TrainConfig(**state["train_config"])
 
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
-                     config: TrainConfig) -> None:
-    save_checkpoint(path, {
+                     config: TrainConfig, averaged: Optional[nn.Module] = None) -> None:
+    """"model" holds the trained weights (a resumed run continues from them),
+    "ema" their moving average where the run keeps one (what it is scored
+    with: ``scored_weights``)."""
+    state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(),
         "scheduler": scheduler.state_dict(), "step": step, "rng": rng_states(),
         "model_config": model.lfid_config, "train_config": asdict(config),
-        "code_version": code_version()})
+        "code_version": code_version()}
+    if averaged is not None:
+        state["ema"] = averaged.module.state_dict()
+    save_checkpoint(path, state)
 
 
 class TrainingObjective(nn.Module):
@@ -276,7 +282,7 @@ def finished_summary(out_dir: Path, config: TrainConfig) -> Optional[dict]:
     summary = read_json(Path(out_dir) / "summary.json")
     stored = read_json(Path(out_dir) / "config.json")
     if summary is None or summary["interrupted"] or \
-            stored != json.loads(json.dumps(asdict(config))):
+            stored != config.identity():
         return None
     return summary
 
@@ -336,7 +342,7 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
     dist_info = _init_distributed(device)
     last = out_dir / "checkpoints" / CHECKPOINT
     stored = read_json(out_dir / "config.json")
-    wanted = json.loads(json.dumps(asdict(config)))
+    wanted = config.identity()
     if stored is not None and stored != wanted:
         changed = sorted(k for k in wanted if stored.get(k) != wanted.get(k))
         raise LfidError(f"{out_dir} holds a run with another config (differs in "
@@ -381,10 +387,20 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
     scheduler = torch.optim.lr_scheduler.LambdaLR(
         optimizer, lambda s: cosine_lr(s, total_steps, config.lr, config.lr_min,
                                        config.warmup) / config.lr)
+    # The weights the run is scored with: a moving average of the trained
+    # ones where config.ema asks (timm's, so its warm-up of the decay is
+    # the maintained one), which damps the last steps' noise.
+    averaged = None
+    if config.ema is not None:
+        from timm.utils import ModelEmaV3  # timm loads slowly; only runs that average need it
+
+        averaged = ModelEmaV3(model, decay=config.ema, use_warmup=True)
     step = 0
     if last.exists():
         state = load_checkpoint(last, map_location=device)
         model.load_state_dict(state["model"])
+        if averaged is not None:
+            averaged.module.load_state_dict(state["ema"])
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         step = int(state["step"])
@@ -398,6 +414,8 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
                             f"--grad-checkpointing.")
         model.set_grad_checkpointing(True)
     objective = TrainingObjective(model, config.precision, device)
+    scored = (objective if averaged is None
+              else TrainingObjective(averaged.module, config.precision, device))
     forward_model = objective
     if config.compile:
         forward_model = torch.compile(forward_model)
@@ -429,7 +447,7 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
 
     def save() -> None:
         if dist_info.main:
-            _save_checkpoint(last, model, optimizer, scheduler, step, config)
+            _save_checkpoint(last, model, optimizer, scheduler, step, config, averaged)
 
     started, interrupted = time.perf_counter(), False
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
@@ -461,6 +479,8 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
                 optimizer.step()
                 scheduler.step()
                 step += 1
+                if averaged is not None:
+                    averaged.update(model, step=step)
                 bar.update()
                 window_samples += len(y) * dist_info.world_size
                 window_loss += loss.item()
@@ -491,11 +511,11 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
                 break
             if dev_data is not None and (step % steps_per_epoch == 0 or step == total_steps):
                 log({"step": step, "epoch": epoch, "split": "dev",
-                     **evaluate_split(objective, dev_data, dist_info)})
+                     **evaluate_split(scored, dev_data, dist_info)})
     bar.close()
     test_metrics = None
     if test_data is not None and not interrupted:
-        test_metrics = evaluate_split(objective, test_data, dist_info)
+        test_metrics = evaluate_split(scored, test_data, dist_info)
         log({"step": step, "split": "test", **test_metrics})
     if metrics is not None:
         metrics.close()

@@ -7,7 +7,8 @@ the experiment specs can read the configs without importing torch.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, replace
+import json
+from dataclasses import asdict, dataclass, field, replace
 from typing import Optional
 
 from lfid.errors import LfidError
@@ -41,6 +42,9 @@ class TrainConfig:
         from 0 to ``lr`` before the cosine decay (0 = none, the paper's).
     weight_decay: Adam's L2 weight decay.
     grad_clip: clip the gradient norm to this; None = no clipping.
+    ema: score the run with an exponential moving average of its weights of
+        this decay (timm's ModelEmaV3, its decay warmed up over the first
+        steps), e.g. 0.999; None = the last weights.
     micro_batch: samples per forward/backward pass on each process; the
         gradients of batch_size / world / micro_batch passes are accumulated
         into one optimizer step. None = the whole per-process batch at once.
@@ -72,6 +76,7 @@ class TrainConfig:
     warmup: float = 0.0
     weight_decay: float = 0.0
     grad_clip: Optional[float] = None
+    ema: Optional[float] = None
     micro_batch: Optional[int] = None
     grad_checkpointing: bool = False
     balanced: bool = True
@@ -108,12 +113,28 @@ class TrainConfig:
                             "<predrnn run> (the serial schedule's first part).")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
+        if self.ema is not None and (isinstance(self.ema, bool) or not 0 < self.ema < 1):
+            raise LfidError(f"ema is a decay in (0, 1), e.g. 0.999, or None, got {self.ema!r}.")
         if self.micro_batch is not None and (
                 isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
                 or not 1 <= self.micro_batch <= self.batch_size):
             raise LfidError(f"micro_batch must be an integer from 1 to batch_size "
                             f"({self.batch_size}), got {self.micro_batch!r}.")
 
+    def identity(self) -> dict:
+        """The config as plain JSON data, as a run folder's config.json holds it
+        and its run id digests it. Fields added after runs were stored
+        (``LATER_FIELDS``) are left out while at their default, so those runs
+        keep their ids and are reused."""
+        data = json.loads(json.dumps(asdict(self)))
+        for name, default in LATER_FIELDS.items():
+            if data.get(name) == default:
+                del data[name]
+        return data
+
+
+# TrainConfig fields added after runs were stored, with their defaults.
+LATER_FIELDS = {"ema": None}
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
 # batches, no gradient clipping) and the CPU miniature's for tiny models,

@@ -24,7 +24,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
@@ -184,7 +184,7 @@ def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
 def run_folder_name(cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> str:
     frames = f"-nf{cell.num_frames}" if cell.input == "clip" else ""
     return (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}{fold}-"
-            f"{digest(asdict(config))}")
+            f"{digest(config.identity())}")
 
 
 class _Builder:

@@ -29,7 +29,7 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lfid.checkpoints import checkpoint_path, load_checkpoint
+from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.models.predrnn import PredRNN, SamplingSchedule, build_predrnn
 from lfid.models.registry import build_model, register_model
@@ -158,7 +158,7 @@ def _predictor_state(run: str) -> dict:
             raise LfidError(f"No predictor checkpoint at {path}; train one first with "
                             f"`lfid train --model predrnn --input clip --num-frames 4`.")
         state = load_checkpoint(path)
-        config, weights = state["model_config"], state["model"]
+        config, weights = state["model_config"], scored_weights(state)
     if config["name"] != "predrnn":
         raise LfidError(f"{path} is a {config['name']} run, not a predrnn run.")
     return {k[len("predictor."):]: v for k, v in weights.items() if k.startswith("predictor.")}
