@@ -492,3 +492,20 @@ def test_report_refuses_a_file_that_is_not_a_record(tmp_path):
     path.write_text(json.dumps({"auccess": 1.0}))
     with pytest.raises(LfidError, match="not an experiment record"):
         write_report([path], tmp_path / "report.md")
+
+
+def test_the_report_says_in_one_line_which_families_replaced_the_models(tmp_path):
+    from lfid.report.experiments import write_report
+
+    def report(name, families):
+        path = _stored_record(tmp_path / f"{name}-{families}", name)
+        data = json.loads(path.read_text())
+        data["scale"]["families"] = families
+        path.write_text(json.dumps(data))
+        return write_report([path], path.parent / "report.md").read_text()
+
+    line = ("Model families: the `cnn` set (vit -> pixel-resnet, timesformer -> video-resnet, "
+            "AD's classifier too); `--families transformers` trains the models as named.")
+    assert report("exp1", "cnn").count(line) == 1
+    assert "Model families" not in report("exp1", "transformers")
+    assert "Model families" not in report("exp4", "cnn")  # it keeps its models by name

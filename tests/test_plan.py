@@ -158,3 +158,36 @@ def test_every_experiment_file_plans_on_both_two_ball_setups(name, scale, tmp_pa
     assert all(s.output.parent == tmp_path / "status" / "two_balls"
                for s in stages if s.kind == STATUS_CACHE)
     assert not [s for s in stages if s.kind == HEATMAPS]
+
+
+def test_a_family_set_replaces_the_files_models_and_its_record_is_its_own(tmp_path):
+    from lfid.experiment.records import experiment_folder
+
+    cnn, named = (replace(SCALES["cpu"], families=f) for f in ("cnn", "transformers"))
+
+    def trained(name, scale):
+        plan = plan_experiment(load_experiment(name), scale, tmp_path / "home",
+                               tmp_path / "status")
+        return {c.cell.id: (plan.stages[c.train].config, c.cell.label) for c in plan.cells
+                if c.train}, plan
+
+    runs, plan = trained("exp3", cnn)
+    assert runs["gd-nf4"][0].model == "video-resnet"
+    assert runs["gd-nf4"][1] == "video CNN, 4 simulator frames"
+    for ad in ("ad-serial", "ad-parallel"):  # AD's classifier is the video CNN too
+        assert runs[ad][0].model == "ad"
+        assert runs[ad][0].model_config["classifier"] == "video-resnet", ad
+    assert runs["predrnn"][0].model == "predrnn"
+    demo, _ = trained("demo", cnn)
+    assert demo["vit"][0].model == "pixel-resnet" and demo["vit"][1] == "pixel ResNet (LfI)"
+    as_named, _ = trained("demo", named)
+    assert as_named["vit"][0].model == "vit" and as_named["gd-nf4"][0].model == "timesformer"
+    # A file that compares families by name keeps them under any set.
+    kept, kept_plan = trained("exp4", cnn)
+    assert {c.model for c, _ in kept.values()} >= {"vit", "swin", "beit"}
+    home = tmp_path / "home"
+    assert experiment_folder(home, plan.experiment, cnn).name == "exp3-cpu-cnn"
+    assert experiment_folder(home, plan.experiment, named).name == "exp3-cpu"
+    assert experiment_folder(home, kept_plan.experiment, cnn).name == "exp4-cpu"
+    with pytest.raises(Exception, match="families must be one of"):
+        replace(SCALES["cpu"], families="lstm")

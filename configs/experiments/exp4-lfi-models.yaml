@@ -6,6 +6,9 @@ question: >-
   first frame?
 setups: [within, cross]
 folds: [0]
+# It compares model families by name: a scale's family set (--families)
+# leaves them as they are.
+keep_models: true
 cells:
   - id: random
     label: random

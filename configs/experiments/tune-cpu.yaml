@@ -10,6 +10,9 @@ question: >-
   2 cores?
 setups: [within]
 folds: [0]
+# It compares model families by name: a scale's family set (--families)
+# leaves them as they are.
+keep_models: true
 cells:
   - id: random
     label: random

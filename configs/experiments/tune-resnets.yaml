@@ -13,6 +13,9 @@ question: >-
   the tiny ViT on the miniature's data?
 setups: [within]
 folds: [0]
+# It compares model families by name: a scale's family set (--families)
+# leaves them as they are.
+keep_models: true
 cells:
   - id: random
     label: random

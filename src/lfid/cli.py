@@ -9,6 +9,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from dataclasses import replace
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -18,7 +19,7 @@ from lfid.cli_flags import config_flags, config_values, field_docs, renamed
 from lfid.data.build import PRESETS as DATA_PRESETS, DataConfig
 from lfid.errors import LfidError
 from lfid.evaluate import EvalConfig
-from lfid.experiment.spec import SCALES
+from lfid.experiment.spec import FAMILY_SETS, SCALES
 from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.tasks import EVAL_SETUPS
 from lfid.train_config import (INPUTS, MODEL_SIZES, PRECISIONS, TRAIN_PRESETS, VIDEO_CLASSIFIERS,
@@ -267,8 +268,11 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     pretrained = _family_sources(args.pretrained)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
+    scale = SCALES[args.scale]
+    if args.families is not None:
+        scale = replace(scale, families=args.families)
     with _open_pool(args) as pool:
-        folder, _ = run_experiment(experiment, SCALES[args.scale], home, cache_dir, pool,
+        folder, _ = run_experiment(experiment, scale, home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
                                    pretrained=pretrained, compile=args.compile,
@@ -641,6 +645,13 @@ def build_parser() -> argparse.ArgumentParser:
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",
                             help="validate the file and list the stages that would run")
+    experiment.add_argument("--families", choices=tuple(FAMILY_SETS),
+                            help="the model families trained for the file's ViT and TimeSformer "
+                                 "cells: cnn (the pixel ResNet and the video CNN) or "
+                                 "transformers (the models as named); default the scale's "
+                                 "(cpu: " + SCALES["cpu"].families + ", paper: "
+                                 + SCALES["paper"].families + "); the record goes to "
+                                 "<name>-<preset>-<families> where models are replaced")
     experiment.add_argument("--tune", action="store_true",
                             help="tune a recipe without touching the test tasks: train on the "
                                  "fold's train split, test on its dev split; the record goes to "

@@ -32,7 +32,7 @@ from lfid.data.build import DataConfig, preset as data_preset
 from lfid.data.cache import cache_folder
 from lfid.evaluate import EvalConfig
 from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, fold_tasks,
-                                  folds_to_run, setup_names)
+                                  folds_to_run, setup_names, with_families)
 from lfid.tasks import BALL, get_fold, tier_of_setup
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig, preset_config
 
@@ -226,6 +226,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
     setups = setup_names(setups) if setups else experiment.setups
     folds = folds_to_run(experiment, scale, folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
+    experiment = with_families(experiment, scale)
     train_split, test_split = HOLDOUTS[holdout]
     build = _Builder(Path(home) / "store", Path(status_root))
     cells = []

@@ -14,7 +14,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from lfid.errors import LfidError
-from lfid.experiment.spec import HOLDOUTS, Experiment, Scale
+from lfid.experiment.spec import HOLDOUTS, Experiment, Scale, applies_families
 from lfid.files import read_json, write_json_atomic
 from lfid.locks import claim
 from lfid.version import code_version
@@ -71,7 +71,10 @@ def experiment_folder(home: Path, experiment: Experiment, scale: Scale,
     """Where an experiment's record and report live; a tuning run (holdout
     dev) has its own folder beside the real one."""
     suffix = "" if holdout == "test" else f"-{holdout}"
-    return Path(home) / "experiments" / f"{experiment.name}-{scale.name}{suffix}"
+    # A family set that replaces models has its own record: one experiment
+    # run with the CNNs and with the transformers keeps both.
+    families = f"-{scale.families}" if applies_families(experiment, scale) else ""
+    return Path(home) / "experiments" / f"{experiment.name}-{scale.name}{families}{suffix}"
 
 
 def stored_rows(path: Path) -> dict:

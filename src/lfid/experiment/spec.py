@@ -18,7 +18,7 @@ from typing import Optional
 from lfid.errors import LfidError
 from lfid.report.published import PUBLISHED
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, template_of)
-from lfid.train_config import INPUTS, TRAIN_PRESETS, TrainConfig
+from lfid.train_config import AD_CLASSIFIER, INPUTS, TRAIN_PRESETS, VIDEO_CLASSIFIERS, TrainConfig
 
 SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template",
                  "2b-within": "two_balls_within_template", "2b-cross": "two_balls_cross_template"}
@@ -35,6 +35,16 @@ HOLDOUTS = {"test": (TRAIN_SPLIT, "test"), "dev": ("train", "dev")}
 DATA_OVERRIDES = ("num_actions", "positives", "negatives", "resolution", "seed", "near_solved",
                   "near_sigma")
 SHORT = {setup: short for short, setup in SETUP_ALIASES.items()}
+# The model families a scale trains for a cell's ``model`` (the paper's
+# names), per family set: the paper's transformers as named, or convolutional
+# networks, which learn from the CPU miniature's little data where tiny
+# transformers from random init do not (docs/cpu-miniature.md). Each set
+# also says how a cell's label names the family it trains.
+FAMILY_SETS = {
+    "transformers": {"models": {}, "labels": {}},
+    "cnn": {"models": {"vit": "pixel-resnet", "timesformer": "video-resnet"},
+            "labels": {"ViT": "pixel ResNet", "TimeSformer": "video CNN"}},
+}
 FIGURES = ("frames_curve", "losses", "dynamics_ladder")
 REGIMES = ("test", "train")  # exp5: degraded at test only, or in training and test
 
@@ -60,6 +70,9 @@ class Scale:
         experiment file's, the CPU default); the paper averages folds 0-9.
     heatmap_actions: the first N standard actions a heat map draws, each
         simulated and scored (10,000 per task: a few minutes on a laptop).
+    families: the family set (``FAMILY_SETS``) its cells train: "cnn" trains
+        the pixel ResNet for a cell's ViT and the video CNN for its TimeSformer
+        (AD's classifier too), "transformers" the models as named.
     """
 
     name: str
@@ -76,8 +89,12 @@ class Scale:
     folds: Optional[tuple] = None
     scene_data: str = "cpu-scene"
     heatmap_actions: int = 10_000
+    families: str = "transformers"
 
     def __post_init__(self):
+        if self.families not in FAMILY_SETS:
+            raise LfidError(f"Scale {self.name}: families must be one of "
+                            f"{', '.join(FAMILY_SETS)}, got {self.families!r}.")
         if not isinstance(self.heatmap_actions, int) or not 1 <= self.heatmap_actions <= 100_000:
             raise LfidError(f"Scale {self.name}: heatmap_actions must be from 1 to 100000, "
                             f"got {self.heatmap_actions!r}.")
@@ -196,8 +213,9 @@ class Cell:
             self.degradation  # validates kind, level and seed
             if self.degrade.get("regime") not in REGIMES:
                 raise LfidError(f"Cell {self.id!r}: degrade needs a regime, test or train.")
-            if self.input != "clip" or self.model != "timesformer" or self.num_frames < 2:
-                raise LfidError(f"Cell {self.id!r}: only a TimeSformer on 2 or more simulator "
+            if self.input != "clip" or self.model not in VIDEO_CLASSIFIERS or self.num_frames < 2:
+                raise LfidError(f"Cell {self.id!r}: only a video classifier "
+                                f"({', '.join(VIDEO_CLASSIFIERS)}) on 2 or more simulator "
                                 f"frames can be degraded.")
 
     @property
@@ -225,6 +243,9 @@ class Experiment:
         dynamics error); heat maps come from cells with ``heatmaps``.
     ladder: exp5's ladder (``expand_ladder``) as the file gave it; its cells
         are in ``cells``.
+    keep_models: the file compares model families by name (exp4, the tuning
+        files), so a scale's family set (``Scale.families``) leaves its
+        cells' models as they are.
     """
 
     name: str
@@ -236,8 +257,12 @@ class Experiment:
     published_rows: tuple = ()
     figures: tuple = ()
     ladder: Optional[dict] = None
+    keep_models: bool = False
 
     def __post_init__(self):
+        if not isinstance(self.keep_models, bool):
+            raise LfidError(f"Experiment {self.name}: keep_models is true or false, got "
+                            f"{self.keep_models!r}.")
         for setup in self.setups:
             if setup not in EVAL_SETUPS:
                 raise LfidError(f"Experiment {self.name}: unknown setup {setup!r}; use within, "
@@ -260,6 +285,39 @@ class Experiment:
             if figure not in FIGURES:
                 raise LfidError(f"Experiment {self.name}: unknown figure {figure!r}; choose from "
                                 f"{', '.join(FIGURES)}.")
+
+
+def applies_families(experiment: Experiment, scale: Scale) -> bool:
+    """Whether the scale's family set changes this experiment's models."""
+    return bool(FAMILY_SETS[scale.families]["models"]) and not experiment.keep_models
+
+
+def with_families(experiment: Experiment, scale: Scale) -> Experiment:
+    """The experiment with each cell's model replaced by the scale's family
+    for it (``Scale.families``), its label saying so: a ViT cell trains
+    the pixel ResNet under "cnn", a TimeSformer cell the video CNN, and an
+    AD cell that names no classifier gets the video CNN as its classifier."""
+    if not applies_families(experiment, scale):
+        return experiment
+    family_set = FAMILY_SETS[scale.families]
+    models = family_set["models"]
+
+    def relabel(label: str) -> str:
+        for old, new in family_set["labels"].items():
+            label = label.replace(old, new)
+        return label
+
+    cells = []
+    for cell in experiment.cells:
+        if cell.model in models:
+            cell = replace(cell, model=models[cell.model], label=relabel(cell.label))
+        elif cell.model == "ad" and "classifier" not in cell.model_config:
+            cell = replace(cell, model_config={**cell.model_config,
+                                               "classifier": models.get(AD_CLASSIFIER,
+                                                                        AD_CLASSIFIER)},
+                           label=relabel(cell.label))
+        cells.append(cell)
+    return replace(experiment, cells=tuple(cells))
 
 
 def setup_names(values) -> tuple:
@@ -370,7 +428,8 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
                       setups=setup_names(data.get("setups", ["within"])),
                       folds=tuple(data.get("folds", [0])), cells=tuple(cells),
                       published_rows=tuple(data.get("published_rows", ())),
-                      figures=tuple(data.get("figures", ())), ladder=data.get("ladder"))
+                      figures=tuple(data.get("figures", ())), ladder=data.get("ladder"),
+                      keep_models=data.get("keep_models", False))
 
 
 def experiments_folder() -> Path:

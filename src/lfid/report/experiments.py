@@ -23,7 +23,8 @@ from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
 from lfid.statistics import RESAMPLES, Side, compare, mean_std_text, side_from_results
 from lfid.tasks import BALL, tier_of_setup
-from lfid.experiment.spec import SHORT as SETUP_NAMES  # within, cross, 2b-within, 2b-cross
+from lfid.train_config import VIDEO_CLASSIFIERS
+from lfid.experiment.spec import FAMILY_SETS, SHORT as SETUP_NAMES  # within, cross, 2b-within, 2b-cross
 
 
 ALL_FOLDS = 10  # the papers average over folds 0-9
@@ -116,7 +117,20 @@ def _scale_lines(record: ExperimentRecord) -> list:
         parts.append(f"fold{'s' if len(folds) > 1 else ''} {', '.join(map(str, folds))} "
                      f"({len(folds)} of {ALL_FOLDS})")
         lines.append(f"- {SETUP_NAMES[setup]}: " + ", ".join(parts))
-    return lines
+    families = families_line(record)
+    return lines + ([f"- {families}"] if families else [])
+
+
+def families_line(record: ExperimentRecord) -> Optional[str]:
+    """The one line that says which families replaced the file's models, or
+    None where the models ran as named."""
+    name = record.scale.get("families", "transformers")  # records before family sets: as named
+    models = FAMILY_SETS.get(name, {}).get("models", {})
+    if not models or record.experiment.get("keep_models"):
+        return None
+    pairs = ", ".join(f"{old} -> {new}" for old, new in models.items())
+    return (f"Model families: the `{name}` set ({pairs}, AD's classifier too); "
+            f"`--families transformers` trains the models as named.")
 
 
 def _main_table(record: ExperimentRecord) -> list:
@@ -156,7 +170,7 @@ def _frames_curve(record: ExperimentRecord, out_dir: Path) -> list:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    cells = [c for c in record.cells if c.get("model") == "timesformer"]
+    cells = [c for c in record.cells if c.get("model") in VIDEO_CLASSIFIERS]
     if not cells:
         return []
     figure, axis = plt.subplots(figsize=(4.2, 3.0))
