@@ -34,7 +34,8 @@ def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache
     assert cells["vit"].model == "vit" and cells["vit"].input == "image"
     assert cells["gd-nf4"].model == "timesformer" and cells["gd-nf4"].num_frames == 4
     assert cells["random"].scorer == "random"
-    for stage in ("would evaluate: random-within0-", "would train: vit-within0-",
-                  "would train: timesformer-nf4-within0-", "would build data: within0-traindev-"):
+    # The cpu scale trains its CNN set for them (SCALES["cpu"].families).
+    for stage in ("would evaluate: random-within0-", "would train: pixel-resnet-within0-",
+                  "would train: video-resnet-nf4-within0-", "would build data: within0-traindev-"):
         assert stage in text
     assert not any(tmp_path.iterdir())  # a dry run writes nothing

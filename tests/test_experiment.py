@@ -17,9 +17,11 @@ from lfid.experiment import (RECORD, SCALES, experiment_folder, experiment_from_
                              experiments_folder, load_experiment, run_experiment)
 from lfid.report.experiments import write_report
 
+# The runner's tests train the tiny ViT as named; the end-to-end test runs the
+# cpu scale's own family set (the pixel ResNet for the ViT cell).
 TINY_SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), train_tasks=4,
                      test_tasks=2, candidates=60, num_actions=200, test_samples=4,
-                     heatmap_actions=300)
+                     heatmap_actions=300, families="transformers")
 TINY = {
     "name": "tiny", "title": "Tiny", "question": "Does the runner chain every stage?",
     "setups": ["within"], "folds": [0],
@@ -114,7 +116,8 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     home = Path("home")  # relative, as LFID_HOME=.lfid gives it
     status = tmp_path / "status"
     log = []
-    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=log.append,
+    scale = replace(TINY_SCALE, families=SCALES["cpu"].families)
+    folder, stages = run_experiment(experiment, scale, home, cache_dir, pool, log=log.append,
                                     progress=False, status_root=status)
     kinds = [s for s, _ in stages]
     assert kinds.count("build data") == 2 and kinds.count("train") == 1
@@ -149,7 +152,7 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     assert results["auccess"] == vit["eval"]["auccess"]
 
     before = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
-    again, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+    again, stages = run_experiment(experiment, scale, home, cache_dir, pool,
                                    log=log.append, progress=False, status_root=status)
     assert again == folder and stages == []
     after = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
@@ -159,7 +162,9 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     shutil.rmtree(home / "store")
     report = write_report([folder / RECORD], tmp_path / "report" / "report.md")
     text = report.read_text()
-    assert ("| ViT (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " (1 of 10 folds) | 84.16 ± 0.30 (paper" in text)
+    # The cpu scale trains the pixel ResNet for the ViT cell, and says so.
+    assert ("| pixel ResNet (LfI) | " + f"{vit['eval']['auccess']:.2f}" + " (1 of 10 folds) | 84.16 ± 0.30 (paper" in text)
+    assert "Model families: the `cnn` set" in text
     assert "RAND is PHYRE's RandomAgent" in text
     assert "| random | " in text and "13.70 ± 0.50" in text
     assert "Per-template AUCCESS, within" in text and "| 00002 |" in text

@@ -155,5 +155,10 @@ def test_the_card_names_the_experiment_that_made_a_run(tmp_path):
         "experiment": {"name": "exp1"}, "scale": {"name": "cpu"}, "tested_on": "test",
         "records": [{"cell": "vit", "eval_setup": "ball_cross_template", "fold": 3,
                      "run": str(run)}]}))
+    # A record made before family sets trained the models as named, which
+    # the cpu scale now does only with --families transformers.
+    assert experiment_command(run) == ("lfid experiment exp1 --scale cpu --setups cross "
+                                       "--folds 3 --families transformers  # cell vit")
+    record.write_text(record.read_text().replace('"name": "cpu"}', '"name": "cpu", "families": "cnn"}'))
     assert experiment_command(run) == (
         "lfid experiment exp1 --scale cpu --setups cross --folds 3  # cell vit")

@@ -229,11 +229,11 @@ def cmd_data_build(args: argparse.Namespace) -> None:
 
 
 def cmd_demo(args: argparse.Namespace) -> None:
-    from lfid.demo import run_demo
+    from lfid.demo import DEMO_SCALE, run_demo
 
     cache_dir = args.cache_dir or default_cache_dir()
     report = run_demo(args.home or cache_dir.parent, cache_dir, num_workers=args.workers,
-                      dry_run=args.dry_run)
+                      dry_run=args.dry_run, scale=_scale(DEMO_SCALE, args.families))
     if report is not None:
         print(report.read_text())
         print(f"report: {report}")
@@ -255,6 +255,21 @@ def _family_sources(items: Optional[Sequence[str]]) -> dict:
     return sources
 
 
+def _add_families_flag(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument("--families", choices=tuple(FAMILY_SETS),
+                        help="the model families trained for the ViT and TimeSformer cells: cnn "
+                             "(the pixel ResNet and the video CNN) or transformers (the models "
+                             "as named); default the scale's (cpu: " + SCALES["cpu"].families
+                             + ", paper: " + SCALES["paper"].families + "); the record goes to "
+                             "<name>-<preset>-<families> where models are replaced")
+
+
+def _scale(name: str, families: Optional[str]):
+    """The named scale, with its family set replaced where --families gives one."""
+    scale = SCALES[name]
+    return scale if families is None else replace(scale, families=families)
+
+
 def cmd_experiment(args: argparse.Namespace) -> None:
     from lfid.experiment import load_experiment, run_experiment
     from lfid.report.experiments import write_report
@@ -268,11 +283,8 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     pretrained = _family_sources(args.pretrained)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
-    scale = SCALES[args.scale]
-    if args.families is not None:
-        scale = replace(scale, families=args.families)
     with _open_pool(args) as pool:
-        folder, _ = run_experiment(experiment, scale, home, cache_dir, pool,
+        folder, _ = run_experiment(experiment, _scale(args.scale, args.families), home, cache_dir, pool,
                                    setups=_csv(args.setups), folds=folds,
                                    progress=not args.quiet, dry_run=args.dry_run,
                                    pretrained=pretrained, compile=args.compile,
@@ -606,6 +618,7 @@ def build_parser() -> argparse.ArgumentParser:
     demo = commands.add_parser("demo", help="the CPU demo: cache, data, ViT and GD, evaluation, report")
     demo.add_argument("--home", type=Path, default=None,
                       help="where the store and experiments live (default $LFID_HOME)")
+    _add_families_flag(demo)
     demo.add_argument("--dry-run", action="store_true",
                       help="check the demo's configuration and list what would run")
     demo.add_argument("--workers", type=_positive_int, default=None,
@@ -645,13 +658,7 @@ def build_parser() -> argparse.ArgumentParser:
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",
                             help="validate the file and list the stages that would run")
-    experiment.add_argument("--families", choices=tuple(FAMILY_SETS),
-                            help="the model families trained for the file's ViT and TimeSformer "
-                                 "cells: cnn (the pixel ResNet and the video CNN) or "
-                                 "transformers (the models as named); default the scale's "
-                                 "(cpu: " + SCALES["cpu"].families + ", paper: "
-                                 + SCALES["paper"].families + "); the record goes to "
-                                 "<name>-<preset>-<families> where models are replaced")
+    _add_families_flag(experiment)
     experiment.add_argument("--tune", action="store_true",
                             help="tune a recipe without touching the test tasks: train on the "
                                  "fold's train split, test on its dev split; the record goes to "

@@ -17,7 +17,7 @@ from pathlib import Path
 from typing import Optional
 
 from lfid.data.show import write_sample_grid
-from lfid.experiment import RECORD, SCALES, load_experiment, run_experiment
+from lfid.experiment import RECORD, SCALES, Scale, load_experiment, run_experiment
 from lfid.files import write_json_atomic
 from lfid.report.experiments import ExperimentRecord, experiment_section, ordering_lines
 from lfid.sim.pool import SimulatorPool
@@ -26,10 +26,11 @@ DEMO_EXPERIMENT, DEMO_SCALE = "demo", "cpu"
 
 
 def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = False,
-             progress: bool = True, log=print) -> Optional[Path]:
-    """Run (or finish) the demo; returns the report's path (None in a dry run)."""
+             progress: bool = True, log=print, scale: Optional[Scale] = None) -> Optional[Path]:
+    """Run (or finish) the demo; returns the report's path (None in a dry run).
+    scale: the demo's (``DEMO_SCALE``) unless given, e.g. with another family set."""
     started = time.perf_counter()
-    experiment, scale = load_experiment(DEMO_EXPERIMENT), SCALES[DEMO_SCALE]
+    experiment, scale = load_experiment(DEMO_EXPERIMENT), scale or SCALES[DEMO_SCALE]
     with SimulatorPool(num_workers=num_workers) as pool:
         folder, stages = run_experiment(experiment, scale, Path(home), Path(cache_dir), pool,
                                         log=log, progress=progress, dry_run=dry_run)

@@ -196,8 +196,18 @@ def experiment_command(run: Path) -> Optional[str]:
                 tune = " --tune" if record.get("tested_on") == "dev" else ""
                 return (f"lfid experiment {record['experiment']['name']} --scale "
                         f"{record['scale']['name']} --setups {setup} --folds {row['fold']}{tune}"
-                        f"  # cell {row['cell']}")
+                        f"{_families_flag(record)}  # cell {row['cell']}")
     return None
+
+
+def _families_flag(record: dict) -> str:
+    """`--families X` where the record's family set is not its scale's default
+    (records made before family sets trained the models as named)."""
+    from lfid.experiment.spec import SCALES
+
+    families = record["scale"].get("families", "transformers")
+    scale = SCALES.get(record["scale"]["name"])
+    return "" if scale is None or scale.families == families else f" --families {families}"
 
 
 def _train_command(train: dict) -> str:

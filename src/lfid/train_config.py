@@ -165,7 +165,10 @@ MODEL_TRAIN_DEFAULTS = {
     "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
               "ad": dict(grad_checkpointing=True, micro_batch=32),
               "dqn": PHYRE_DQN_RECIPE},
-    "cpu": {},
+    # One video-CNN step costs about twice a tiny TimeSformer's
+    # (benchmarks/bench_models.py), so it trains half the steps: the equal
+    # training time it was measured at on dev (tune-video.yaml).
+    "cpu": {"video-resnet": dict(max_steps=1500)},
 }
 # The model sizes every family builds (its ``preset`` config): the paper's
 # base models at 224 px, or the CPU miniature's tiny ones at 64 px.

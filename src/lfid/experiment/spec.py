@@ -113,9 +113,13 @@ SCALES = {
     # train and 50 test tasks (within: 10 and 2 of each template); LfI cells
     # read every simulated action's first frame (cpu-lfi), LfD cells clips
     # of every solved action and a sample of the rest (cpu-lfd).
+    # Its ViT and TimeSformer cells train the pixel ResNet and the video CNN
+    # (families "cnn"): on fold 0's dev split they put LfI and GD-8 about 10
+    # points apart where the tiny transformers' gap is within their seed
+    # spread (docs/cpu-miniature.md); --families transformers trains them.
     "cpu": Scale("cpu", train_tasks=250, test_tasks=50, candidates=1000,
                  image_data="cpu-lfi", clip_data="cpu-lfd", test_samples=20, model_preset="cpu",
-                 train_preset="cpu"),
+                 train_preset="cpu", families="cnn"),
     # The paper's scale: every task of the fold, 224 px, pretrained models,
     # 10,000 candidates, the authors' data presets (100k-action cache), all
     # ten folds.
