@@ -720,7 +720,8 @@ def build_parser() -> argparse.ArgumentParser:
     compare_cmd.add_argument("evaluations", type=Path, nargs="+",
                              help="side A: evaluation folders (or results.json), one per seed "
                                   "and fold, or RECORD:CELL (every seed of an experiment "
-                                  "record's cell, e.g. .lfid/experiments/demo-cpu/record.json:vit)")
+                                  "record's cell, e.g. "
+                                  ".lfid/experiments/demo-cpu-cnn/record.json:vit)")
     compare_cmd.add_argument("--against", type=Path, nargs="+", required=True,
                              help="side B: evaluation folders of the same tasks, or RECORD:CELL")
     compare_cmd.add_argument("--name", default=None, help="side A's name in the verdict")
