@@ -14,8 +14,10 @@ from lfid.experiment import RECORD, SCALES, experiment_from_dict, run_experiment
 from lfid.paths import default_cache_dir
 from lfid.sim.pool import SimulatorPool
 
+# The tiny ViT as named (the drivers' test reads its run folder by family).
 SCALE = replace(SCALES["cpu"], name="cpu", templates=("00000", "00002"), train_tasks=4,
-                test_tasks=2, candidates=60, num_actions=200, test_samples=4)
+                test_tasks=2, candidates=60, num_actions=200, test_samples=4,
+                families="transformers")
 
 
 def experiment(steps: int, checkpoint_every: int):
