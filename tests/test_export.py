@@ -162,3 +162,7 @@ def test_the_card_names_the_experiment_that_made_a_run(tmp_path):
     record.write_text(record.read_text().replace('"name": "cpu"}', '"name": "cpu", "families": "cnn"}'))
     assert experiment_command(run) == (
         "lfid experiment exp1 --scale cpu --setups cross --folds 3  # cell vit")
+    # A two-ball setup by the name --setups takes.
+    record.write_text(record.read_text().replace("ball_cross_template", "two_balls_cross_template"))
+    assert experiment_command(run) == (
+        "lfid experiment exp1 --scale cpu --setups 2b-cross --folds 3  # cell vit")

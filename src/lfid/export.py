@@ -187,12 +187,14 @@ def model_card(state: dict, data: dict, evaluations: list, manifest: dict,
 def experiment_command(run: Path) -> Optional[str]:
     """`lfid experiment ...` that made ``run``, where an experiment record of
     its home (``<home>/experiments/*/record.json``) lists it; else None."""
+    from lfid.experiment.spec import SHORT  # the runner's names, read only here
+
     home = Path(run).resolve().parent.parent.parent
     for path in sorted((home / "experiments").glob("*/record.json")):
         record = read_json(path) or {}
         for row in record.get("records", []):
             if row.get("run") and Path(row["run"]).resolve() == Path(run).resolve():
-                setup = row["eval_setup"].replace("ball_", "").replace("_template", "")
+                setup = SHORT.get(row["eval_setup"], row["eval_setup"])  # within, 2b-cross, ...
                 tune = " --tune" if record.get("tested_on") == "dev" else ""
                 return (f"lfid experiment {record['experiment']['name']} --scale "
                         f"{record['scale']['name']} --setups {setup} --folds {row['fold']}{tune}"
