@@ -205,9 +205,11 @@ def experiment_command(run: Path) -> Optional[str]:
 def _families_flag(record: dict) -> str:
     """`--families X` where the record's family set is not its scale's default
     (records made before family sets trained the models as named)."""
-    from lfid.experiment.spec import SCALES
+    from lfid.experiment.spec import SCALES, recorded_families
 
-    families = record["scale"].get("families", "transformers")
+    if record["experiment"].get("keep_models"):  # its models ran as named under any set
+        return ""
+    families = recorded_families(record)
     scale = SCALES.get(record["scale"]["name"])
     return "" if scale is None or scale.families == families else f" --families {families}"
 

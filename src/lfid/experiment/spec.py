@@ -291,9 +291,21 @@ class Experiment:
                                 f"{', '.join(FIGURES)}.")
 
 
+def recorded_families(record: dict) -> str:
+    """The family set of a stored record (its ``scale``); records written
+    before family sets trained the models as named."""
+    return record["scale"].get("families", "transformers")
+
+
+def replaces_models(families: str, keep_models: bool) -> bool:
+    """Whether a family set changes the models of an experiment (one with
+    ``keep_models`` keeps them)."""
+    return bool(FAMILY_SETS[families]["models"]) and not keep_models
+
+
 def applies_families(experiment: Experiment, scale: Scale) -> bool:
     """Whether the scale's family set changes this experiment's models."""
-    return bool(FAMILY_SETS[scale.families]["models"]) and not experiment.keep_models
+    return replaces_models(scale.families, experiment.keep_models)
 
 
 def with_families(experiment: Experiment, scale: Scale) -> Experiment:

@@ -24,7 +24,8 @@ from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
 from lfid.statistics import RESAMPLES, Side, compare, mean_std_text, side_from_results
 from lfid.tasks import BALL, tier_of_setup
 from lfid.train_config import VIDEO_CLASSIFIERS
-from lfid.experiment.spec import FAMILY_SETS, SHORT as SETUP_NAMES  # within, cross, 2b-within, 2b-cross
+from lfid.experiment.spec import FAMILY_SETS, recorded_families, replaces_models
+from lfid.experiment.spec import SHORT as SETUP_NAMES  # within, cross, 2b-within, 2b-cross
 
 
 ALL_FOLDS = 10  # the papers average over folds 0-9
@@ -124,11 +125,10 @@ def _scale_lines(record: ExperimentRecord) -> list:
 def families_line(record: ExperimentRecord) -> Optional[str]:
     """The one line that says which families replaced the file's models, or
     None where the models ran as named."""
-    name = record.scale.get("families", "transformers")  # records before family sets: as named
-    models = FAMILY_SETS.get(name, {}).get("models", {})
-    if not models or record.experiment.get("keep_models"):
+    name = recorded_families({"scale": record.scale})
+    if not replaces_models(name, record.experiment.get("keep_models", False)):
         return None
-    pairs = ", ".join(f"{old} -> {new}" for old, new in models.items())
+    pairs = ", ".join(f"{old} -> {new}" for old, new in FAMILY_SETS[name]["models"].items())
     return (f"Model families: the `{name}` set ({pairs}, AD's classifier too); "
             f"`--families transformers` trains the models as named.")
 
