@@ -474,6 +474,10 @@ def test_an_archived_record_keeps_its_intervals_once_the_store_is_gone(tmp_path,
     assert {r["eval"]["folder"].split("/")[0] for r in stored["records"]} == {"evaluations"}
     assert ordering_lines(ExperimentRecord(kept)) == live  # the same intervals, from the archive
     assert load_side("ViT", [f"{kept}:vit"]).auccess() == 60.0
+    # The archive's folder names its record wherever a record is read.
+    folder = tmp_path / "kept"
+    assert ordering_lines(ExperimentRecord(folder)) == live
+    assert load_side("ViT", [f"{folder}:vit"]).auccess() == 60.0
     for cell in ("vit", "vit-s1"):
         kept_map = next(r for r in stored["records"] if r["cell"] == cell)["heatmaps"]
         assert (tmp_path / "kept" / kept_map).read_bytes() == f"the map of {cell}".encode()
@@ -484,7 +488,7 @@ def test_an_archived_record_keeps_its_intervals_once_the_store_is_gone(tmp_path,
     assert ordering_lines(ExperimentRecord(tmp_path / "moved" / "record.json")) == live
     # An archive can be archived again (its paths are relative); one whose
     # evaluations are gone cannot.
-    assert lfid.cli.main(["archive", str(tmp_path / "moved" / "record.json"), str(tmp_path / "x")]) == 0
+    assert lfid.cli.main(["archive", str(tmp_path / "moved"), str(tmp_path / "x")]) == 0
     assert ordering_lines(ExperimentRecord(tmp_path / "x" / "record.json")) == live
     shutil.rmtree(tmp_path / "moved" / "evaluations")
     capsys.readouterr()

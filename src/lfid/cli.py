@@ -669,7 +669,8 @@ def build_parser() -> argparse.ArgumentParser:
 
     report = commands.add_parser("report", help="Markdown + PNG report from stored experiment records")
     report.add_argument("records", type=Path, nargs="*",
-                        help="record.json files (default: every experiment under $LFID_HOME)")
+                        help="record.json files or their folders (default: every experiment under "
+                             "$LFID_HOME)")
     report.add_argument("--home", type=Path, default=None,
                         help="whose experiments/ to report (default $LFID_HOME)")
     report.add_argument("--out", type=Path, default=None,
@@ -711,7 +712,8 @@ def build_parser() -> argparse.ArgumentParser:
         "archive", help="copy an experiment's record with its per-task results and heat maps "
                         "to a folder of its own (a few KiB per evaluation, to keep or commit)")
     archive.add_argument("record", type=Path,
-                         help="a record.json of `lfid experiment` ($LFID_HOME/experiments/NAME/)")
+                         help="a record.json of `lfid experiment`, or its folder "
+                              "($LFID_HOME/experiments/NAME/)")
     archive.add_argument("out", type=Path, help="the folder to write (its archive is replaced)")
     archive.set_defaults(handler=cmd_archive)
 
@@ -720,7 +722,7 @@ def build_parser() -> argparse.ArgumentParser:
     compare_cmd.add_argument("evaluations", type=Path, nargs="+",
                              help="side A: evaluation folders (or results.json), one per seed "
                                   "and fold, or RECORD:CELL (every seed of an experiment "
-                                  "record's cell, e.g. "
+                                  "record's cell; RECORD a record.json or its folder, e.g. "
                                   ".lfid/experiments/demo-cpu-cnn/record.json:vit)")
     compare_cmd.add_argument("--against", type=Path, nargs="+", required=True,
                              help="side B: evaluation folders of the same tasks, or RECORD:CELL")

@@ -81,10 +81,13 @@ def _record_cell(spec: str) -> Optional[list]:
     """The evaluation files of ``RECORD:CELL`` (a record.json of `lfid
     experiment` and a cell id: every seed of its group, every setup and fold
     it ran), or None when ``spec`` is no such pair."""
+    from lfid.experiment.records import record_file  # here: it imports the runner's spec
+
     path, _, cell = str(spec).rpartition(":")
-    if not cell or not path.endswith(".json") or not Path(path).is_file():
+    path = record_file(path) if path else Path()
+    if not cell or path.suffix != ".json" or not path.is_file():
         return None
-    record = read_json(Path(path)) or {}
+    record = read_json(path) or {}
     members = {c["id"] for c in record.get("experiment", {}).get("cells", [])
                if cell in (c["id"], c.get("group"))}
     rows = [r for r in record.get("records", []) if r["cell"] in members and r.get("eval")]

@@ -26,7 +26,7 @@ from pathlib import Path
 
 from lfid.errors import LfidError
 from lfid.evaluate import RESULTS_NAME
-from lfid.experiment.records import RECORD
+from lfid.experiment.records import RECORD, record_file
 from lfid.files import read_json, stored_path, write_json_atomic
 
 EVALUATIONS = "evaluations"
@@ -37,7 +37,7 @@ def archive_record(record_path: Path, out: Path) -> Path:
     """Copy the record at ``record_path`` with every evaluation's results and
     heat map into ``out`` (created; an existing archive there is replaced);
     returns the archived record's path."""
-    record_path = Path(record_path)
+    record_path = record_file(record_path)
     record = read_json(record_path)
     if record is None or "records" not in record:
         raise LfidError(f"{record_path} is not an experiment record; pass the record.json that "

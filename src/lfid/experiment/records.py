@@ -22,6 +22,13 @@ from lfid.version import code_version
 RECORD = "record.json"
 
 
+def record_file(path) -> Path:
+    """The record at ``path``: the path itself, or the record.json inside it
+    where it is a record's folder (an experiment's, or an `lfid archive`)."""
+    path = Path(path)
+    return path / RECORD if path.is_dir() and (path / RECORD).is_file() else path
+
+
 @dataclass(frozen=True)
 class CellRecord:
     """What one cell gave on one setup and fold.

@@ -17,7 +17,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import LfidError
-from lfid.experiment.records import CellRecord
+from lfid.experiment.records import CellRecord, record_file
 from lfid.files import read_json, stored_path
 from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
@@ -56,10 +56,11 @@ class ExperimentRecord:
     """One experiment's stored record: its CellRecords, indexed by (cell, setup)."""
 
     def __init__(self, path: Path):
-        data = read_json(Path(path))
+        path = record_file(path)
+        data = read_json(path)
         if data is None or "records" not in data:
             raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first.")
-        self.path = Path(path)
+        self.path = path
         self.experiment, self.scale = data["experiment"], data["scale"]
         self.records = [CellRecord.from_json(r) for r in data["records"]]
         self.tested_on = data.get("tested_on", "test")  # "dev": a tuning run (--tune)
