@@ -1,9 +1,10 @@
 # The CPU demo (`make demo`): LfI and GD against random on within fold 0, at
 # the cpu scale (the CPU miniature: 10 train and 2 test tasks of each of the
-# 25 templates). Its cells are exp1's ViT and exp2's 4-frame TimeSformer, so
-# the experiments reuse what the demo trained. The ViT runs 3 seeds; the
-# TimeSformer one, since each of its seeds costs about 9 of the demo's 19
-# minutes on 2 cores (docs/cpu-miniature.md).
+# 25 templates). Its cells are exp1's ViT and exp2's 4-frame TimeSformer (at
+# the cpu scale, whose families are the CNN set, the pixel ResNet and the
+# video CNN), so the experiments reuse what the demo trained. The LfI cell
+# runs 3 seeds; the GD cell one, since a video-CNN GD-4 seed costs about 17
+# of the demo's 42 minutes on 2 cores (results/demo-cpu-cnn).
 name: demo
 title: "lfid CPU demo: LfI (ViT) and GD (TimeSformer, 4 frames) against random"
 question: >-
