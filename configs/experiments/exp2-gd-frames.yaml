@@ -31,9 +31,10 @@ cells:
     published: TimeSformer, 4 simulator frames
     num_frames: 4
   # The 8-frame cell runs 3 seeds: it is the one above LfI at the cpu scale,
-  # and its gap belongs beside its own spread (seeds 34.22, 24.51, 26.70 on
-  # within fold 0). 3 seeds of every cell would take about 112 min on 2 cores;
-  # this file takes about 77 min fresh (summed from measured cells).
+  # and its gap belongs beside its own spread (the CNN set: 50.00 and 53.97
+  # for seeds 0 and 1 on within fold 0, results/exp2-cpu-cnn; the tiny
+  # transformers: 34.22, 24.51, 26.70). A video-CNN GD-8 seed costs about
+  # 40 min of training and scoring on 2 cores.
   - <<: *gd
     id: gd-nf8
     label: TimeSformer, 8 simulator frames
