@@ -209,7 +209,7 @@ def _families_flag(record: dict) -> str:
 
     if record["experiment"].get("keep_models"):  # its models ran as named under any set
         return ""
-    families = recorded_families(record)
+    families = recorded_families(record["scale"])
     scale = SCALES.get(record["scale"]["name"])
     return "" if scale is None or scale.families == families else f" --families {families}"
 

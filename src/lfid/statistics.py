@@ -84,8 +84,10 @@ def _record_cell(spec: str) -> Optional[list]:
     from lfid.experiment.records import record_file  # here: it imports the runner's spec
 
     path, _, cell = str(spec).rpartition(":")
-    path = record_file(path) if path else Path()
-    if not cell or path.suffix != ".json" or not path.is_file():
+    if not path or not cell:
+        return None
+    path = record_file(path)
+    if path.suffix != ".json" or not path.is_file():
         return None
     record = read_json(path) or {}
     members = {c["id"] for c in record.get("experiment", {}).get("cells", [])

@@ -291,10 +291,10 @@ class Experiment:
                                 f"{', '.join(FIGURES)}.")
 
 
-def recorded_families(record: dict) -> str:
-    """The family set of a stored record (its ``scale``); records written
-    before family sets trained the models as named."""
-    return record["scale"].get("families", "transformers")
+def recorded_families(scale: dict) -> str:
+    """The family set of a stored record's ``scale``; records written before
+    family sets trained the models as named."""
+    return scale.get("families", "transformers")
 
 
 def replaces_models(families: str, keep_models: bool) -> bool:

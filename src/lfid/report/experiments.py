@@ -126,7 +126,7 @@ def _scale_lines(record: ExperimentRecord) -> list:
 def families_line(record: ExperimentRecord) -> Optional[str]:
     """The one line that says which families replaced the file's models, or
     None where the models ran as named."""
-    name = recorded_families({"scale": record.scale})
+    name = recorded_families(record.scale)
     if not replaces_models(name, record.experiment.get("keep_models", False)):
         return None
     pairs = ", ".join(f"{old} -> {new}" for old, new in FAMILY_SETS[name]["models"].items())
