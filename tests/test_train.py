@@ -127,6 +127,28 @@ def test_a_moving_average_run_is_scored_and_resumed_with_its_averaged_weights(ti
         _config(tiny_data, ema=1.0)
 
 
+def test_init_seed_and_data_seed_each_set_their_own_randomness(tiny_data, tmp_path):
+    """init_seed fixes the weights and data_seed the batch order and mirroring,
+    apart from each other: with both set, ``seed`` changes nothing, and
+    changing either one alone changes the run."""
+    def weights(name, **seeds):
+        train(_config(tiny_data, epochs=1, augment=True, **seeds), tmp_path / name, progress=False)
+        return load_checkpoint(tmp_path / name / "checkpoints" / "last.pt")["model"]
+
+    plain = weights("plain", seed=0)
+    both_pinned = weights("pinned", seed=5, init_seed=0, data_seed=0)
+    assert all(torch.equal(plain[k], both_pinned[k]) for k in plain)
+    other_order = weights("order", seed=0, data_seed=1)
+    other_init = weights("init", seed=0, init_seed=1)
+    for other in (other_order, other_init):
+        assert any(not torch.equal(plain[k], other[k]) for k in plain)
+    # A seed equal to ``seed`` trains the same run, so it keeps its identity.
+    assert _config(tiny_data, seed=2, data_seed=2).identity() == _config(tiny_data, seed=2).identity()
+    assert _config(tiny_data, seed=2, init_seed=0).identity()["init_seed"] == 0
+    with pytest.raises(LfidError, match="data_seed must be a non-negative integer"):
+        _config(tiny_data, data_seed=-1)
+
+
 def test_runs_stored_before_the_ema_field_keep_their_identity(tiny_data):
     """A field added later is left out of config.json and the run id while at
     its default, so the runs stored before it are reused, not retrained."""
@@ -134,7 +156,10 @@ def test_runs_stored_before_the_ema_field_keep_their_identity(tiny_data):
     assert "ema" not in plain.identity() and averaged.identity()["ema"] == 0.99
     from dataclasses import asdict
 
-    before = {k: v for k, v in json.loads(json.dumps(asdict(plain))).items() if k != "ema"}
+    from lfid.train_config import LATER_FIELDS
+
+    before = {k: v for k, v in json.loads(json.dumps(asdict(plain))).items()
+              if k not in LATER_FIELDS}
     assert plain.identity() == before
 
 

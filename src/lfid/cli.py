@@ -30,7 +30,7 @@ SCALE_NAMES = tuple(SCALES)
 TRAIN_FLAGS = ("dev_data", "test_data", "input", "num_frames", "epochs", "max_steps",
                "batch_size", "lr", "lr_min", "warmup", "weight_decay", "grad_clip", "ema",
                "micro_batch", "grad_checkpointing", "balanced", "augment", "precision",
-               "compile", "seed", "log_every", "checkpoint_every", "tensorboard")
+               "compile", "seed", "init_seed", "data_seed", "log_every", "checkpoint_every", "tensorboard")
 DATA_FLAGS = ("num_actions", "positives", "negatives", "near_solved", "near_sigma",
               "resolution", "frames", "seed")
 
@@ -632,7 +632,7 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("experiment",
                             help="a YAML file, or a name in configs/experiments (exp1 .. exp5, "
                                  "demo, tiers, action-input, tune-cpu, tune-resnets, tune-video, "
-                                 "check-fold1)")
+                                 "tune-video-levers, check-fold1)")
     experiment.add_argument("--scale", default="cpu", choices=SCALE_NAMES,
                             help="the scale: cpu (the CPU miniature: tiny models, a task subset) "
                                  "or paper (the paper's models, data and folds); default cpu")

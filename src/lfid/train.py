@@ -351,16 +351,19 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
         raise LfidError(f"{out_dir} already holds a checkpoint; pass --resume auto to continue it "
                         f"or choose another --out.")
 
-    torch.manual_seed(config.seed)
-    np.random.seed(config.seed)
-    random.seed(config.seed)
+    # The weights (and dropout) draw from torch's generator, the batch order
+    # and the mirroring from their own seeded generators: init_seed and
+    # data_seed can vary one while the other stays fixed.
+    torch.manual_seed(config.weights_seed)
+    np.random.seed(config.order_seed)
+    random.seed(config.order_seed)
     frames = config.num_frames if config.input == "clip" else 1
     train_data = PhyreSamples(config.train_data, mode=config.input, num_frames=frames,
-                              augment=config.augment, seed=config.seed)
+                              augment=config.augment, seed=config.order_seed)
     dev_data, test_data = (PhyreSamples(path, mode=config.input, num_frames=frames)
                            if path else None for path in (config.dev_data, config.test_data))
-    sampler = (BalancedSampler(train_data.labels, seed=config.seed) if config.balanced
-               else _ShuffleSampler(len(train_data), config.seed))
+    sampler = (BalancedSampler(train_data.labels, seed=config.order_seed) if config.balanced
+               else _ShuffleSampler(len(train_data), config.order_seed))
     if config.batch_size % dist_info.world_size:
         raise LfidError(f"The batch of {config.batch_size} does not split evenly over "
                         f"{dist_info.world_size} processes; pass a --batch-size that is a "

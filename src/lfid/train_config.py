@@ -56,6 +56,10 @@ class TrainConfig:
     precision: auto (bf16 on GPUs that have it), bf16 or fp32.
     compile: torch.compile the model.
     seed: seeds the weights, the batch order and the augmentation.
+    init_seed: seeds the weights (and dropout) alone, apart from ``seed``;
+        None = ``seed``. With ``data_seed`` it tells whether seeds diverge
+        through the initial weights or through the order of the data.
+    data_seed: seeds the batch order and the augmentation alone; None = ``seed``.
     log_every: write a metrics row every this many steps.
     checkpoint_every: save a checkpoint every this many steps (a run resumes from it).
     tensorboard: also log to TensorBoard (needs the tensorboard extra).
@@ -84,6 +88,8 @@ class TrainConfig:
     precision: str = "auto"
     compile: bool = False
     seed: int = 0
+    init_seed: Optional[int] = None
+    data_seed: Optional[int] = None
     log_every: int = 10
     checkpoint_every: int = 100
     tensorboard: bool = False
@@ -115,26 +121,45 @@ class TrainConfig:
             raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
         if self.ema is not None and (isinstance(self.ema, bool) or not 0 < self.ema < 1):
             raise LfidError(f"ema is a decay in (0, 1), e.g. 0.999, or None, got {self.ema!r}.")
+        for name in ("seed", "init_seed", "data_seed"):
+            value = getattr(self, name)
+            if value is not None and (isinstance(value, bool) or not isinstance(value, int)
+                                      or value < 0):
+                raise LfidError(f"{name} must be a non-negative integer, got {value!r}.")
         if self.micro_batch is not None and (
                 isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
                 or not 1 <= self.micro_batch <= self.batch_size):
             raise LfidError(f"micro_batch must be an integer from 1 to batch_size "
                             f"({self.batch_size}), got {self.micro_batch!r}.")
 
+    @property
+    def weights_seed(self) -> int:
+        """The seed of the initial weights (``init_seed``, else ``seed``)."""
+        return self.seed if self.init_seed is None else self.init_seed
+
+    @property
+    def order_seed(self) -> int:
+        """The seed of the batch order and augmentation (``data_seed``, else ``seed``)."""
+        return self.seed if self.data_seed is None else self.data_seed
+
     def identity(self) -> dict:
         """The config as plain JSON data, as a run folder's config.json holds it
         and its run id digests it. Fields added after runs were stored
         (``LATER_FIELDS``) are left out while at their default, so those runs
-        keep their ids and are reused."""
+        keep their ids and are reused; so are ``init_seed`` and ``data_seed``
+        where they equal ``seed``, since such a run trains the same."""
         data = json.loads(json.dumps(asdict(self)))
         for name, default in LATER_FIELDS.items():
             if data.get(name) == default:
+                del data[name]
+        for name in ("init_seed", "data_seed"):
+            if data.get(name) == self.seed:
                 del data[name]
         return data
 
 
 # TrainConfig fields added after runs were stored, with their defaults.
-LATER_FIELDS = {"ema": None}
+LATER_FIELDS = {"ema": None, "init_seed": None, "data_seed": None}
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
 # batches, no gradient clipping) and the CPU miniature's for tiny models,
