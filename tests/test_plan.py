@@ -16,6 +16,23 @@ def _plan(name, tmp_path, **kwargs):
                            tmp_path / "status", **kwargs)
 
 
+def test_experiment_names_resolve_to_one_file_or_fail_with_one_sentence():
+    """A file's full stem wins over a longer file it begins (tune-video, not
+    tune-video-levers); a prefix of one stem names that file; a prefix of
+    several, or of none, is refused with one sentence."""
+    from lfid.errors import LfidError
+    from lfid.experiment.spec import experiment_file
+
+    assert experiment_file("tune-video").name == "tune-video.yaml"
+    assert experiment_file("tune-video-lev").name == "tune-video-levers.yaml"
+    assert load_experiment("exp2").name == "exp2"
+    with pytest.raises(LfidError, match=r"begins \d+ files \(tune-cpu, tune-resnets, "
+                                        r"tune-video, tune-video-levers\); pass one"):
+        experiment_file("tune")
+    with pytest.raises(LfidError, match="No experiment file 'exp9'"):
+        load_experiment("exp9")
+
+
 def test_serial_ad_trains_after_its_predictor(tmp_path):
     plan = _plan("exp3", tmp_path)
     cells = {c.cell.id: c for c in plan.cells}

@@ -453,18 +453,30 @@ def experiments_folder() -> Path:
     return Path(__file__).resolve().parents[3] / "configs" / "experiments"
 
 
+def experiment_file(name: str) -> Path:
+    """The file in configs/experiments that ``name`` names: its stem
+    ("tune-video"), or a prefix of one stem only ("exp2" -> exp2-gd-frames)."""
+    folder = experiments_folder()
+    exact = folder / f"{name}.yaml"
+    if exact.exists():
+        return exact
+    candidates = sorted(folder.glob(f"{name}*.yaml"), key=lambda p: p.stem)
+    if len(candidates) == 1:
+        return candidates[0]
+    if candidates:
+        raise LfidError(f"Experiment name {name!r} begins {len(candidates)} files "
+                        f"({', '.join(p.stem for p in candidates)}); pass one of them in full.")
+    names = ", ".join(sorted(p.stem for p in folder.glob("*.yaml")))
+    raise LfidError(f"No experiment file {name!r}; pass a YAML path or one of: {names}.")
+
+
 def load_experiment(path_or_name: str) -> Experiment:
     """An experiment from a YAML path, or a name in configs/experiments (exp1 ... exp4, demo)."""
     import yaml
 
     path = Path(path_or_name)
     if not path.exists():
-        candidates = sorted(experiments_folder().glob(f"{path_or_name}*.yaml"))
-        if len(candidates) != 1:
-            names = ", ".join(p.stem for p in sorted(experiments_folder().glob("*.yaml")))
-            raise LfidError(f"No experiment file {path_or_name!r}; pass a YAML path or one of: "
-                            f"{names}.")
-        path = candidates[0]
+        path = experiment_file(path_or_name)
     try:
         data = yaml.safe_load(path.read_text())
     except yaml.YAMLError as error:
