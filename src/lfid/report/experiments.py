@@ -39,13 +39,18 @@ RAND_NOTE = ("RAND is PHYRE's RandomAgent (the standard action order, the same f
 def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1, folds: int = 1) -> str:
     """'m ± s (k of 10 folds)' over folds, s the sample std (n - 1); one fold
     gives the value and says so, all ten give 'm ± s'. With several seeds
-    (``values`` then holds every seed of each of ``folds`` folds) the
-    spread is over all of them and the text says how many seeds."""
+    planned (``values`` then holds every evaluated seed of each of ``folds``
+    folds) the spread is over all of them and the text says how many seeds
+    ran, and of how many where some have not yet."""
     if not values:
         return "not run"
     if seeds > 1:
+        ran = round(len(values) / max(folds, 1))
+        count = f"{ran} seeds" if ran >= seeds else f"{ran} of {seeds} seeds"
+        if len(values) == 1:
+            return f"{values[0]:.{digits}f} ({count}, 1 of {ALL_FOLDS} folds)"
         return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
-                f"({seeds} seeds, {folds} of {ALL_FOLDS} folds)")
+                f"({count}, {folds} of {ALL_FOLDS} folds)")
     if len(values) == 1:
         return f"{values[0]:.{digits}f} (1 of {ALL_FOLDS} folds)"
     text = f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}"
