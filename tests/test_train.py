@@ -142,7 +142,8 @@ def test_init_seed_and_data_seed_each_set_their_own_randomness(tiny_data, tmp_pa
     other_init = weights("init", seed=0, init_seed=1)
     for other in (other_order, other_init):
         assert any(not torch.equal(plain[k], other[k]) for k in plain)
-    # A seed equal to ``seed`` trains the same run, so it keeps its identity.
+    # A seed pinned to ``seed`` is the same run: the same config and identity.
+    assert _config(tiny_data, seed=2, data_seed=2, init_seed=2) == _config(tiny_data, seed=2)
     assert _config(tiny_data, seed=2, data_seed=2).identity() == _config(tiny_data, seed=2).identity()
     assert _config(tiny_data, seed=2, init_seed=0).identity()["init_seed"] == 0
     with pytest.raises(LfidError, match="data_seed must be a non-negative integer"):

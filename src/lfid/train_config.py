@@ -60,6 +60,7 @@ class TrainConfig:
         None = ``seed``. With ``data_seed`` it tells whether seeds diverge
         through the initial weights or through the order of the data.
     data_seed: seeds the batch order and the augmentation alone; None = ``seed``.
+        Either one equal to ``seed`` is stored as None: it is the same run.
     log_every: write a metrics row every this many steps.
     checkpoint_every: save a checkpoint every this many steps (a run resumes from it).
     tensorboard: also log to TensorBoard (needs the tensorboard extra).
@@ -126,6 +127,9 @@ class TrainConfig:
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                       or value < 0):
                 raise LfidError(f"{name} must be a non-negative integer, got {value!r}.")
+        for name in ("init_seed", "data_seed"):  # pinned to ``seed`` is the same run
+            if getattr(self, name) == self.seed:
+                object.__setattr__(self, name, None)
         if self.micro_batch is not None and (
                 isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
                 or not 1 <= self.micro_batch <= self.batch_size):
@@ -146,14 +150,11 @@ class TrainConfig:
         """The config as plain JSON data, as a run folder's config.json holds it
         and its run id digests it. Fields added after runs were stored
         (``LATER_FIELDS``) are left out while at their default, so those runs
-        keep their ids and are reused; so are ``init_seed`` and ``data_seed``
-        where they equal ``seed``, since such a run trains the same."""
+        keep their ids and are reused (an ``init_seed`` or ``data_seed`` equal
+        to ``seed`` is None from creation, so it keeps the run's id too)."""
         data = json.loads(json.dumps(asdict(self)))
         for name, default in LATER_FIELDS.items():
             if data.get(name) == default:
-                del data[name]
-        for name in ("init_seed", "data_seed"):
-            if data.get(name) == self.seed:
                 del data[name]
         return data
 

@@ -44,16 +44,14 @@ def mean_std(values: Sequence[float], digits: int = 2, seeds: int = 1, folds: in
     ran, and of how many where some have not yet."""
     if not values:
         return "not run"
+    text = (f"{values[0]:.{digits}f}" if len(values) == 1 else
+            f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}")
     if seeds > 1:
-        ran = round(len(values) / max(folds, 1))
+        ran = round(len(values) / folds)
         count = f"{ran} seeds" if ran >= seeds else f"{ran} of {seeds} seeds"
-        if len(values) == 1:
-            return f"{values[0]:.{digits}f} ({count}, 1 of {ALL_FOLDS} folds)"
-        return (f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f} "
-                f"({count}, {folds} of {ALL_FOLDS} folds)")
+        return f"{text} ({count}, {folds} of {ALL_FOLDS} folds)"
     if len(values) == 1:
-        return f"{values[0]:.{digits}f} (1 of {ALL_FOLDS} folds)"
-    text = f"{np.mean(values):.{digits}f} ± {np.std(values, ddof=1):.{digits}f}"
+        return f"{text} (1 of {ALL_FOLDS} folds)"
     return text if len(values) == ALL_FOLDS else f"{text} ({len(values)} of {ALL_FOLDS} folds)"
 
 
