@@ -165,13 +165,16 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
 
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
-                     config: TrainConfig, averaged: Optional[nn.Module] = None) -> None:
+                     config: TrainConfig, averaged: Optional[nn.Module] = None,
+                     seconds: float = 0.0) -> None:
     """"model" holds the trained weights (a resumed run continues from them),
     "ema" their moving average where the run keeps one (what it is scored
-    with: ``scored_weights``)."""
+    with: ``scored_weights``); "seconds" the training time it took to reach
+    "step", summed over every call that trained it."""
     state = {
         "model": model.state_dict(), "optimizer": optimizer.state_dict(),
         "scheduler": scheduler.state_dict(), "step": step, "rng": rng_states(),
+        "seconds": seconds,
         "model_config": model.lfid_config, "train_config": asdict(config),
         "code_version": code_version()}
     if averaged is not None:
@@ -398,7 +401,7 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
         from timm.utils import ModelEmaV3  # timm loads slowly; only runs that average need it
 
         averaged = ModelEmaV3(model, decay=config.ema, use_warmup=True)
-    step = 0
+    step, seconds_before = 0, 0.0
     if last.exists():
         state = load_checkpoint(last, map_location=device)
         model.load_state_dict(state["model"])
@@ -407,6 +410,9 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
         optimizer.load_state_dict(state["optimizer"])
         scheduler.load_state_dict(state["scheduler"])
         step = int(state["step"])
+        # A resumed run reports the time of every call that trained it, so
+        # an interrupted run's recorded cost is not just its last piece's.
+        seconds_before = float(state.get("seconds", 0.0))
         restore_rng_states(state["rng"])
     if dist_info.main:
         out_dir.mkdir(parents=True, exist_ok=True)
@@ -450,7 +456,8 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
 
     def save() -> None:
         if dist_info.main:
-            _save_checkpoint(last, model, optimizer, scheduler, step, config, averaged)
+            _save_checkpoint(last, model, optimizer, scheduler, step, config, averaged,
+                             seconds_before + time.perf_counter() - started)
 
     started, interrupted = time.perf_counter(), False
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
@@ -525,7 +532,8 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
     if writer is not None:
         writer.close()
     summary = {"steps": step, "total_steps": total_steps, "interrupted": interrupted,
-               "seconds": round(time.perf_counter() - started, 2), "device": str(device),
+               "seconds": round(seconds_before + time.perf_counter() - started, 2),
+               "device": str(device),
                "world_size": dist_info.world_size,
                "parameters": sum(p.numel() for p in model.parameters()),
                "checkpoint": str(last), "test": test_metrics}
