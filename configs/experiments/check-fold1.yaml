@@ -2,7 +2,8 @@
 # tuned on fold 0's train split against its dev split): LfI against GD on 8
 # simulator frames, 3 seeds each, on within fold 1. Not a paper experiment.
 # The ViT cells are the demo's (`lfid experiment demo --folds 1` reuses or
-# makes them); about 70 min fresh on 2 cores, 21 min per GD-8 seed.
+# makes them). With the cpu scale's CNN set, a GD-8 seed took 29-33 min of
+# training and scoring on 2 cores (5,657 s for the three with their data).
 name: check-fold1
 title: "The cpu recipe on another fold: LfI against GD on 8 frames"
 question: >-
