@@ -103,15 +103,16 @@ def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
 def test_a_resumed_run_reports_the_training_time_of_every_call(tiny_data, tmp_path):
     """The recorded cost of an interrupted run (summary["seconds"], the
     record's train_seconds) covers the steps before the interruption too, not
-    only the last call's: stopped one step short, the resumed call's total is
-    at least the first call's."""
+    only the last call's: a run trained in three calls, the last one step, reports
+    more than the two before it."""
     config = _config(tiny_data)
-    total = train(config, tmp_path / "straight", progress=False)["total_steps"]
-    first = train(config, tmp_path / "resumed", progress=False, stop_after_steps=total - 1)
-    assert first["interrupted"] and first["steps"] == total - 1
-    second = train(config, tmp_path / "resumed", progress=False)
-    assert not second["interrupted"]
-    assert second["seconds"] > first["seconds"] > 0
+    first = train(config, tmp_path, progress=False, stop_after_steps=1)
+    total = first["total_steps"]
+    second = train(config, tmp_path, progress=False, stop_after_steps=total - 1)
+    assert second["interrupted"] and second["steps"] == total - 1
+    third = train(config, tmp_path, progress=False)
+    assert not third["interrupted"]
+    assert third["seconds"] > second["seconds"] > first["seconds"] > 0
 
 
 def test_a_moving_average_run_is_scored_and_resumed_with_its_averaged_weights(tiny_data, tmp_path):

@@ -165,8 +165,8 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
 
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,
-                     config: TrainConfig, averaged: Optional[nn.Module] = None,
-                     seconds: float = 0.0) -> None:
+                     config: TrainConfig, averaged: Optional[nn.Module],
+                     seconds: float) -> None:
     """"model" holds the trained weights (a resumed run continues from them),
     "ema" their moving average where the run keeps one (what it is scored
     with: ``scored_weights``); "seconds" the training time it took to reach
