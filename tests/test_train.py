@@ -101,18 +101,32 @@ def test_an_interrupted_run_resumes_to_the_same_weights(tiny_data, tmp_path):
 
 
 def test_a_resumed_run_reports_the_training_time_of_every_call(tiny_data, tmp_path):
-    """The recorded cost of an interrupted run (summary["seconds"], the
-    record's train_seconds) covers the steps before the interruption too, not
-    only the last call's: a run trained in three calls, the last one step, reports
-    more than the two before it."""
+    """The recorded cost of an interrupted run (the checkpoint's "seconds",
+    summary["seconds"], the record's train_seconds) covers the steps before the
+    interruption too, not only the last call's.
+
+    A run trained in three calls: each call's checkpoint adds its own time to
+    what the checkpoint before it held, and the finished run's summary reports
+    no less than the last interrupted checkpoint. The comparisons are against the
+    checkpoints, not between summaries: a summary is read after its save, a
+    checkpoint's figure before it, so two summaries differ by how long two saves
+    took and one step's call may not outlast another call's save."""
     config = _config(tiny_data)
+
+    def recorded_seconds() -> float:
+        return load_checkpoint(tmp_path / "checkpoints" / "last.pt")["seconds"]
+
     first = train(config, tmp_path, progress=False, stop_after_steps=1)
+    after_first = recorded_seconds()
     total = first["total_steps"]
     second = train(config, tmp_path, progress=False, stop_after_steps=total - 1)
     assert second["interrupted"] and second["steps"] == total - 1
+    after_second = recorded_seconds()
     third = train(config, tmp_path, progress=False)
     assert not third["interrupted"]
-    assert third["seconds"] > second["seconds"] > first["seconds"] > 0
+    assert 0 < after_first < after_second < recorded_seconds()
+    # The summary is rounded to 0.01 s; rounding never reverses an order.
+    assert third["seconds"] >= round(after_second, 2)
 
 
 def test_a_moving_average_run_is_scored_and_resumed_with_its_averaged_weights(tiny_data, tmp_path):
