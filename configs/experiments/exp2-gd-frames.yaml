@@ -25,11 +25,15 @@ cells:
     label: TimeSformer, 2 simulator frames
     published: TimeSformer, 2 simulator frames
     num_frames: 2
+  # The 4-frame cell runs 3 seeds too: the goals put it against LfI and
+  # against 8 frames, each with an interval over seeds and tasks. A
+  # video-CNN GD-4 seed costs about 17 min of training and scoring on 2 cores.
   - <<: *gd
     id: gd-nf4
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
     num_frames: 4
+    seeds: [0, 1, 2]
   # The 8-frame cell runs 3 seeds: it is the one above LfI at the cpu scale,
   # and its gap belongs beside its own spread (the CNN set: 50.00 and 53.97
   # for seeds 0 and 1 on within fold 0, results/exp2-cpu-cnn; the tiny
