@@ -73,3 +73,15 @@ cells:
     num_frames: 4
     train: {cpu: {max_steps: 750, batch_size: 64}}
     seeds: [0, 1, 2]
+  # A data lever, not a training one: cpu-lfd's 50 unsolved clips a task were
+  # tuned for the tiny TimeSformer (docs/cpu-miniature.md, row 11), and they
+  # leave the GD data with 17k unsolved samples against the LfI data's 188k
+  # (train + dev, fold 0). 400 a task is RPIN's count; the steps stay 1,500.
+  - id: negatives-400
+    label: video CNN, 4 frames, 400 unsolved clips a task (the recipe's 50)
+    model: video-resnet
+    input: clip
+    num_frames: 4
+    data: {cpu: {negatives: 400}}
+    train: {cpu: {max_steps: 1500}}
+    seeds: [0, 1, 2]
