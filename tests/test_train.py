@@ -7,6 +7,7 @@ import json
 import os
 import subprocess
 import sys
+from dataclasses import replace
 
 import numpy as np
 import pytest
@@ -171,10 +172,19 @@ def test_init_seed_and_data_seed_each_set_their_own_randomness(tiny_data, tmp_pa
     other_init = weights("init", seed=0, init_seed=1)
     for other in (other_order, other_init):
         assert any(not torch.equal(plain[k], other[k]) for k in plain)
-    # A seed pinned to ``seed`` is the same run: the same config and identity.
-    assert _config(tiny_data, seed=2, data_seed=2, init_seed=2) == _config(tiny_data, seed=2)
+
+
+def test_a_seed_pinned_to_the_seed_is_the_same_run_and_stays_pinned(tiny_data):
+    """An init_seed or data_seed equal to ``seed`` trains the same run as
+    none, so it leaves the identity (the run id) as it was; the config keeps
+    it, so replacing the seed does not silently unpin it."""
+    assert (_config(tiny_data, seed=2, data_seed=2, init_seed=2).identity()
+            == _config(tiny_data, seed=2).identity())
     assert _config(tiny_data, seed=2, data_seed=2).identity() == _config(tiny_data, seed=2).identity()
     assert _config(tiny_data, seed=2, init_seed=0).identity()["init_seed"] == 0
+    repinned = replace(_config(tiny_data, seed=2, init_seed=2), seed=3)
+    assert repinned.weights_seed == 2 and repinned.order_seed == 3
+    assert repinned.identity()["init_seed"] == 2
     with pytest.raises(LfidError, match="data_seed must be a non-negative integer"):
         _config(tiny_data, data_seed=-1)
 

@@ -454,12 +454,13 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
                 if isinstance(value, float):
                     writer.add_scalar(f"{row.get('split', 'train')}/{key}", value, row["step"])
 
+    started, interrupted = time.perf_counter(), False
+
     def save() -> None:
         if dist_info.main:
             _save_checkpoint(last, model, optimizer, scheduler, step, config, averaged,
                              seconds_before + time.perf_counter() - started)
 
-    started, interrupted = time.perf_counter(), False
     window_start, window_samples, window_loss = time.perf_counter(), 0, 0.0
     window_parts: dict = {}
     objective.train()

@@ -127,9 +127,6 @@ class TrainConfig:
             if value is not None and (isinstance(value, bool) or not isinstance(value, int)
                                       or value < 0):
                 raise LfidError(f"{name} must be a non-negative integer, got {value!r}.")
-        for name in ("init_seed", "data_seed"):  # pinned to ``seed`` is the same run
-            if getattr(self, name) == self.seed:
-                object.__setattr__(self, name, None)
         if self.micro_batch is not None and (
                 isinstance(self.micro_batch, bool) or not isinstance(self.micro_batch, int)
                 or not 1 <= self.micro_batch <= self.batch_size):
@@ -150,9 +147,14 @@ class TrainConfig:
         """The config as plain JSON data, as a run folder's config.json holds it
         and its run id digests it. Fields added after runs were stored
         (``LATER_FIELDS``) are left out while at their default, so those runs
-        keep their ids and are reused (an ``init_seed`` or ``data_seed`` equal
-        to ``seed`` is None from creation, so it keeps the run's id too)."""
+        keep their ids and are reused. An ``init_seed`` or ``data_seed`` equal
+        to ``seed`` trains the same run as none, so it is left out too; it is
+        kept on the config itself, so a ``replace(config, seed=other)`` still
+        pins it."""
         data = json.loads(json.dumps(asdict(self)))
+        for name in ("init_seed", "data_seed"):
+            if data[name] == self.seed:
+                data[name] = None
         for name, default in LATER_FIELDS.items():
             if data.get(name) == default:
                 del data[name]
