@@ -38,9 +38,12 @@ cells:
     model: ad
     input: clip
     num_frames: 4
+  # GD-4 is the line AD is measured against: 3 seeds, exp2's runs (the same
+  # cell there, so at the cpu scale they are reused, not trained again).
   - id: gd-nf4
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
     model: timesformer
     input: clip
     num_frames: 4
+    seeds: [0, 1, 2]
