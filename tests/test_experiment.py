@@ -371,8 +371,10 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     # A published row's headline is the paper's printed number, other sources labelled.
     assert ("| RPIN (LfD (object, AD)) | – | 85.49 (paper Tables 1, 4); RPIN model zoo: "
             "85.20 ± 0.70 (folds 0-9) |") in text
-    # exp2's 8-frame cell runs 3 seeds (cells 4-6): 24-26 and 34-36 over the folds, one row.
-    assert ("| TimeSformer, 8 simulator frames | 30.00 ± 5.55 (3 seeds, 2 of 10 folds) | 96.64 ("
+    # exp2's 4- and 8-frame cells run 3 seeds each (cells 3-5 and 6-8): 23-25 and
+    # 33-35, 26-28 and 36-38 over the folds, one row each.
+    assert "| TimeSformer, 4 simulator frames | 29.00 ± 5.55 (3 seeds, 2 of 10 folds) |" in text
+    assert ("| TimeSformer, 8 simulator frames | 32.00 ± 5.55 (3 seeds, 2 of 10 folds) | 96.64 ("
             "paper text" in text)
     # A seeded cell stopped part-way says how many of its seeds ran, and
     # gives one seed's value without a spread.
@@ -382,12 +384,12 @@ def test_report_tables_from_stored_records_alone(tmp_path):
             del row["eval"]
     paths[1].write_text(json.dumps(exp2))
     partial = write_report([paths[1]], tmp_path / "partial" / "report.md").read_text()
-    assert "| TimeSformer, 8 simulator frames | 29.00 ± 7.07 (1 of 3 seeds, 2 of 10 folds) |" \
+    assert "| TimeSformer, 8 simulator frames | 31.00 ± 7.07 (1 of 3 seeds, 2 of 10 folds) |" \
         in partial
     next(r for r in exp2["records"] if r["cell"] == "gd-nf8" and r["fold"] == 1).pop("eval")
     paths[1].write_text(json.dumps(exp2))
     one = write_report([paths[1]], tmp_path / "one" / "report.md").read_text()
-    assert "| TimeSformer, 8 simulator frames | 24.00 (1 of 3 seeds, 1 of 10 folds) |" in one
+    assert "| TimeSformer, 8 simulator frames | 26.00 (1 of 3 seeds, 1 of 10 folds) |" in one
     assert (tmp_path / "out" / "exp2-frames.png").stat().st_size > 0
     # exp3's Table 3: the serial row's BCE over the two folds is 0.55 ± 0.0707.
     assert ("| PredRNN + TimeSformer, serial | within | 0.5500 ± 0.0707 (2 of 10 folds) | 0.1285 | "
