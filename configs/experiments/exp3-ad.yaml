@@ -38,8 +38,9 @@ cells:
     model: ad
     input: clip
     num_frames: 4
-  # GD-4 is the line AD is measured against: 3 seeds, exp2's runs (the same
-  # cell there, so at the cpu scale they are reused, not trained again).
+  # GD-4 is the line AD is measured against: 3 seeds. They are the same runs
+  # as exp2's GD-4 cell, so whichever experiment runs first in a home trains
+  # them and the other reuses them.
   - id: gd-nf4
     label: TimeSformer, 4 simulator frames
     published: TimeSformer, 4 simulator frames
