@@ -78,5 +78,7 @@ def load_checkpoint(path: Path, map_location="cpu") -> dict:
         raise LfidError(f"Checkpoint {path} holds objects other than tensors and plain data, so "
                         f"it was not loaded (loading it could run code: {first}); use a "
                         f"checkpoint written by lfid.") from None
-    except (OSError, RuntimeError, EOFError) as error:
-        raise LfidError(f"Checkpoint {path} is unreadable ({error}).") from None
+    except (OSError, RuntimeError, EOFError, ValueError) as error:  # truncated, garbled, not ours
+        first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
+        raise LfidError(f"Checkpoint {path} is unreadable ({first}); use a checkpoint written "
+                        f"by lfid.") from None

@@ -7,6 +7,7 @@ sentence (no traceback) and exits with status 2.
 from __future__ import annotations
 
 import argparse
+import os
 import sys
 import time
 from dataclasses import replace
@@ -407,9 +408,14 @@ def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, ca
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
+    from lfid.export import record_evaluation
+    from lfid.hub import is_export
     from lfid.tasks import get_fold
 
     cache_dir = args.cache_dir or default_cache_dir()
+    # A run is loaded (and checked) before the simulator starts: a bad
+    # folder is refused in a second, not after the pool's start-up.
+    model_scorer = _make_scorer(args, cache_dir, None, None, 0) if args.run is not None else None
     with _open_pool(args) as pool:
         fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
@@ -419,13 +425,17 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                             **config_values(args, ("candidates", "lookahead")),
                             tasks=tuple(_select_tasks(args, pool)) if narrowed else None,
                             shard=parse_shard(args.shard))
-        scorer = _make_scorer(args, cache_dir, fold, config.tasks or split, config.candidates)
+        scorer = model_scorer or _make_scorer(args, cache_dir, fold, config.tasks or split,
+                                              config.candidates)
         index, count = config.shard
         name = (f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
                 + (f"-{len(config.tasks)}tasks" if config.tasks else "")
                 + (f"-shard{index}of{count}" if count > 1 else ""))
         out = args.out or default_cache_dir().parent / "evaluations" / name
         results = evaluate(scorer, config, pool, out, progress=not args.quiet)
+    if model_scorer is not None and not is_export(model_scorer.run) \
+            and model_scorer.hub is None and Path(model_scorer.run).is_dir():
+        record_evaluation(model_scorer.run, Path(out) / "results.json")  # for `lfid export`
     print(summary_table(results))
     print(f"results: {Path(out) / 'results.json'}")
 
@@ -449,10 +459,17 @@ def cmd_archive(args: argparse.Namespace) -> None:
 
 
 def cmd_export(args: argparse.Namespace) -> None:
-    from lfid.export import export_run
+    from lfid.export import export_run, push_export
+    from lfid.hub import upload_command
 
-    out = export_run(args.run, args.out, evaluations=args.evaluations or ())
-    print(f"exported {args.run} -> {out} (upload: huggingface-cli upload OWNER/NAME {out})")
+    out = export_run(args.run, args.out, evaluations=args.evaluations or (),
+                     overwrite=args.overwrite)
+    if args.push is None:
+        print(f"exported {args.run} -> {out} (publish: lfid export ... --push OWNER/NAME, or "
+              f"{upload_command('OWNER/NAME', out)})")
+        return
+    url = push_export(out, args.push, private=args.private)
+    print(f"exported {args.run} -> {out}, pushed to {args.push}: {url}")
 
 
 def cmd_compare(args: argparse.Namespace) -> None:
@@ -464,8 +481,17 @@ def cmd_compare(args: argparse.Namespace) -> None:
     print("\n".join(summary_lines((a, b), comparison)))
 
 
+class OneLineParser(argparse.ArgumentParser):
+    """argparse, with a bad flag answered in one line (the problem and where
+    to look), not the usage block; subcommands' parsers are of this class too."""
+
+    def error(self, message: str):
+        print(f"{self.prog}: error: {message} (see `{self.prog} --help`)", file=sys.stderr)
+        sys.exit(2)
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="lfid", description=__doc__.splitlines()[0])
+    parser = OneLineParser(prog="lfid", description=__doc__.splitlines()[0])
     commands = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
 
     setup = commands.add_parser("setup", help="create and verify the Python 3.9 simulator venv")
@@ -703,7 +729,16 @@ def build_parser() -> argparse.ArgumentParser:
     export = commands.add_parser(
         "export", help="write a run as a self-contained Hugging Face model folder (safetensors)")
     export.add_argument("run", type=Path, help="a run folder from `lfid train` or `lfid experiment`")
-    export.add_argument("out", type=Path, help="the folder to write (replaced if it exists)")
+    export.add_argument("out", type=Path,
+                        help="the folder to write: a new or empty folder, or an earlier export "
+                             "with --overwrite")
+    export.add_argument("--overwrite", action="store_true",
+                        help="replace an earlier lfid export at OUT (atomically; a folder with "
+                             "other files is never replaced)")
+    export.add_argument("--push", default=None, metavar="OWNER/NAME",
+                        help="then upload the folder to this Hub model repo (created if missing; "
+                             "log in first with `hf auth login`)")
+    export.add_argument("--private", action="store_true", help="with --push: a private repo")
     export.add_argument("--evaluations", type=Path, nargs="+", default=None,
                         help="evaluation folders of the run to include (default: every "
                              "evaluation of it in its store)")
@@ -754,7 +789,32 @@ def main(argv: Optional[Sequence[str]] = None) -> int:
     except BrokenPipeError:  # output piped into `head` and the like
         sys.stderr.close()
         return 0
+    except Exception as error:  # a bug, not bad input: one line here, the traceback in a log
+        log = _crash_log()
+        first = (str(error).strip().splitlines() or [""])[0][:160]
+        print(f"lfid: internal error ({type(error).__name__}: {first}); the traceback is in "
+              f"{log}; please report it with that file.", file=sys.stderr)
+        return 1
     return 0
+
+
+def _crash_log() -> Path:
+    """Write the current exception's traceback to $LFID_HOME/logs (else the
+    temporary folder); the file's path."""
+    import tempfile
+    import traceback
+
+    text = traceback.format_exc()
+    stamp = time.strftime("%Y%m%d-%H%M%S")
+    for folder in (default_cache_dir().parent / "logs", Path(tempfile.gettempdir())):
+        try:
+            folder.mkdir(parents=True, exist_ok=True)
+            path = folder / f"lfid-crash-{stamp}-{os.getpid()}.log"
+            path.write_text(text)
+            return path
+        except OSError:
+            continue
+    return Path("(no writable folder for the log)")
 
 
 if __name__ == "__main__":

@@ -40,9 +40,13 @@ class ModelScorer:
 
     def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32",
                  mirror: bool = False):
-        from lfid.hub import resolve_run
+        from lfid.hub import hub_spec, resolve_run
 
+        hub = hub_spec(run)
         run = resolve_run(run)  # hf:OWNER/NAME -> its snapshot in the local cache
+        # A Hub run is named by its repo and the snapshot's commit, not by
+        # the cache folder it sits in.
+        self.hub = None if hub is None else {"repo": hub[0], "revision": Path(run).name}
         self.device = pick_device()
         self.model, self.config = load_model(run, device=self.device)
         # Test-time mirroring: the mean logit of the input and its left-right
@@ -50,7 +54,8 @@ class ModelScorer:
         # obey the same physics and keep their labels.
         self.mirror = bool(mirror)
         self.run = Path(run)
-        self.name = f"{self.config.model}:{self.run.name}"
+        self.name = f"{self.config.model}:{self.run.name}" if self.hub is None else (
+            f"{self.config.model}:hf:{self.hub['repo']}")
         # What the model reads when it scores: AD models predict their own
         # frames from the first one; GD models read simulated rollouts.
         self.scoring_input = scoring_input(self.config.model, self.config.input)
@@ -65,6 +70,8 @@ class ModelScorer:
                      "precision": self.precision}
         if self.mirror:  # only where set, so earlier evaluations keep their fingerprints
             described["mirror"] = True
+        if self.hub is not None:
+            described["hub"] = dict(self.hub)
         return described
 
     def _colour_frames(self, inputs) -> np.ndarray:

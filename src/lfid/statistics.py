@@ -26,6 +26,7 @@ import numpy as np
 from lfid.errors import LfidError
 from lfid.files import read_json, stored_path
 from lfid.metrics import TaskRecord, task_credit
+from lfid.results_file import read_results
 
 RESAMPLES = 4000
 LEVEL = 0.95
@@ -89,10 +90,18 @@ def _record_cell(spec: str) -> Optional[list]:
     path = record_file(path)
     if path.suffix != ".json" or not path.is_file():
         return None
-    record = read_json(path) or {}
-    members = {c["id"] for c in record.get("experiment", {}).get("cells", [])
-               if cell in (c["id"], c.get("group"))}
-    rows = [r for r in record.get("records", []) if r["cell"] in members and r.get("eval")]
+    record = read_json(path)
+    experiment = record.get("experiment") if isinstance(record, dict) else None
+    cells = experiment.get("cells") if isinstance(experiment, dict) else None
+    rows = record.get("records") if isinstance(record, dict) else None
+    if not (isinstance(cells, list) and isinstance(rows, list)
+            and all(isinstance(c, dict) and isinstance(c.get("id"), str) for c in cells)
+            and all(isinstance(r, dict) for r in rows)):
+        raise LfidError(f"{path} is not an experiment record; pass a record.json written by "
+                        f"`lfid experiment` or `lfid archive`.")
+    members = {c["id"] for c in cells if cell in (c["id"], c.get("group"))}
+    rows = [r for r in rows if r.get("cell") in members and isinstance(r.get("eval"), dict)
+            and isinstance(r["eval"].get("folder"), str)]
     if not rows:
         raise LfidError(f"{path} has no evaluated cell {cell!r}; name a cell id of its "
                         f"experiment file.")
@@ -110,14 +119,7 @@ def load_side(label: str, paths: Sequence) -> Side:
             continue
         path = Path(path)
         files.append(path / "results.json" if path.is_dir() else path)
-    results = []
-    for file in files:
-        data = read_json(file)
-        if data is None or "tasks" not in data:
-            raise LfidError(f"{file} holds no evaluation (results.json); pass an evaluation "
-                            f"folder from `lfid evaluate` or `lfid experiment`, or RECORD:CELL.")
-        results.append(data)
-    return side_from_results(label, results)
+    return side_from_results(label, [read_results(file) for file in files])
 
 
 @dataclass(frozen=True)

@@ -148,20 +148,31 @@ def load_model(path: Path, device: str = "cpu") -> tuple:
     """(model in eval mode, TrainConfig) from a run folder, a checkpoint file,
     an exported folder (``lfid export``) or ``hf:OWNER/NAME`` in the local
     Hugging Face cache, with no command line: each holds the construction config."""
-    from lfid.export import load_export
+    from lfid.export import check_run_matches, load_export
     from lfid.hub import is_export, resolve_run
+    from lfid.validate import dataclass_from_json
 
     path = resolve_run(path)
     if is_export(path):
         model, config = load_export(path)
         return model.to(device), config
     path = checkpoint_path(Path(path))
-    if not path.exists():
+    if not path.is_file():
         raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
     state = load_checkpoint(path)
-    model = rebuild(state["model_config"])
-    model.load_state_dict(scored_weights(state))
-    return model.to(device).eval(), TrainConfig(**state["train_config"])
+    if not isinstance(state, dict) or "model" not in state:
+        raise LfidError(f"{path} is not an lfid checkpoint; pass a run folder of `lfid train`.")
+    config = dataclass_from_json(TrainConfig, state.get("train_config"),
+                                 f"the training config of {path}")
+    model = rebuild(state.get("model_config"), f"the model config of {path}")
+    check_run_matches(model, config, str(path))
+    try:
+        model.load_state_dict(scored_weights(state))
+    except (RuntimeError, KeyError, TypeError) as error:
+        first = (str(error).strip().splitlines() or [""])[0][:160]
+        raise LfidError(f"The weights in {path} do not fit the model its config describes "
+                        f"({first}).") from None
+    return model.to(device).eval(), config
 
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,

@@ -23,6 +23,8 @@ import torch.nn as nn
 from lfid.errors import LfidError
 from lfid.models.normalize import normalizer, resolve_upright, upright_config
 from lfid.models.registry import register_model, register_prefix
+from lfid.models.schema import (IMAGE_SIZE, INT, INTS, PRESET, Option, flag, integer, integers,
+                                number, weights_source)
 
 PAPER_TIMM_NAMES = {
     "vit": "vit_base_patch16_224.augreg_in21k_ft_in1k",
@@ -38,6 +40,17 @@ CPU_ARCHITECTURES = {
     "beit": dict(img_size=64, patch_size=8, embed_dim=64, depth=2, num_heads=2),
 }
 PRESETS = ("paper", "cpu")
+# The timm architecture options a config may set (CPU_ARCHITECTURES' and a
+# few more of the same families), with bounds past the paper's base models.
+# num_heads: one count (ViT, BEiT) or one per stage (Swin).
+HEADS = Option((INT, INTS), 1, 64, lengths=(1, 8))
+TIMM_SCHEMA = {
+    "preset": PRESET, "image_size": IMAGE_SIZE, "pretrained": weights_source(),
+    "upright": flag(nullable=True), "img_size": IMAGE_SIZE,
+    "patch_size": integer(1, 64), "embed_dim": integer(4, 4096), "depth": integer(1, 64),
+    "num_heads": HEADS, "window_size": integer(1, 64),
+    "depths": integers(1, 64, lengths=(1, 8)), "mlp_ratio": number(0.25, 16),
+}
 
 
 class LogitClassifier(nn.Module):
@@ -116,7 +129,7 @@ def _create(timm_name: str, pretrained: Optional[str], architecture: dict) -> nn
     return model
 
 
-@register_prefix("timm:")
+@register_prefix("timm:", schema=TIMM_SCHEMA)
 def build_timm_classifier(timm_name: str, preset: str = "cpu", image_size: Optional[int] = None,
                           pretrained: Optional[str] = "default", upright: Optional[bool] = None,
                           **architecture) -> nn.Module:
@@ -174,4 +187,4 @@ def _family_builder(family: str):
 
 
 for _family in PAPER_TIMM_NAMES:
-    register_model(_family)(_family_builder(_family))
+    register_model(_family, schema=TIMM_SCHEMA)(_family_builder(_family))

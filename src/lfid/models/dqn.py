@@ -37,6 +37,8 @@ import torch.nn.functional as F
 
 from lfid.errors import LfidError
 from lfid.models.registry import register_model
+from lfid.models.schema import (IMAGE_SIZE, PRESET, RESNET_CHANNELS, choice, integer,
+                                weights_source)
 from lfid.models.resnet_trunk import resnet18_architecture, resnet18_trunk, with_resolved_config
 from lfid.sim.frames import PALETTE
 
@@ -121,7 +123,13 @@ class PixelResNet(nn.Module):
         return self.reason(F.adaptive_max_pool2d(features, 1).flatten(1)).squeeze(-1)
 
 
-@register_model("dqn")
+PIXEL_SCHEMA = {"preset": PRESET, "image_size": IMAGE_SIZE, "channels": RESNET_CHANNELS,
+                "pretrained": weights_source()}
+DQN_SCHEMA = {**PIXEL_SCHEMA, "action_hidden": integer(1, 4096), "action_layers": integer(0, 16),
+              "action_dims": choice(3, 6)}
+
+
+@register_model("dqn", schema=DQN_SCHEMA)
 def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
               channels: Optional[tuple] = None, action_hidden: int = 256,
               action_layers: int = 1, pretrained: Optional[str] = None,
@@ -139,7 +147,7 @@ def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
     return with_resolved_config(network, chosen)
 
 
-@register_model("pixel-resnet")
+@register_model("pixel-resnet", schema=PIXEL_SCHEMA)
 def build_pixel_resnet(preset: str = "cpu", image_size: Optional[int] = None,
                        channels: Optional[tuple] = None,
                        pretrained: Optional[str] = None) -> nn.Module:

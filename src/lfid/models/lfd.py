@@ -33,6 +33,8 @@ from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.models.predrnn import PredRNN, SamplingSchedule, build_predrnn
 from lfid.models.registry import build_model, register_model
+from lfid.models.schema import (IMAGE_SIZE, PRESET, choice, flag, integer, nested, number,
+                                weights_source)
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS
 
 DECOUPLING_WEIGHT = 0.01  # PredRNN-v2's weight of the decoupling loss
@@ -159,12 +161,28 @@ def _predictor_state(run: str) -> dict:
                             f"`lfid train --model predrnn --input clip --num-frames 4`.")
         state = load_checkpoint(path)
         config, weights = state["model_config"], scored_weights(state)
-    if config["name"] != "predrnn":
-        raise LfidError(f"{path} is a {config['name']} run, not a predrnn run.")
+    if not isinstance(config, dict) or config.get("name") != "predrnn":
+        found = config.get("name") if isinstance(config, dict) else None
+        raise LfidError(f"{path} is a {found!r:.40} run, not a predrnn run.")
     return {k[len("predictor."):]: v for k, v in weights.items() if k.startswith("predictor.")}
 
 
-@register_model("predrnn")
+FRACTION = number(0.0, 1.0)
+# PredRNN-v2's sizes (predrnn.PRESETS), bounded past the paper's predictor.
+PREDICTOR_SIZES = {"num_layers": integer(1, 16), "hidden": integer(1, 1024),
+                   "filter_size": integer(1, 15), "patch": integer(1, 64),
+                   "image_size": IMAGE_SIZE, "input_frames": integer(1, 16),
+                   "predict_frames": integer(1, 16), "channels": integer(1, 16)}
+PREDICTOR_SCHEMA = {"preset": PRESET, "pretrained": weights_source(),
+                    "schedule_start": FRACTION, "schedule_stop": FRACTION, **PREDICTOR_SIZES}
+AD_SCHEMA = {"preset": PRESET, "pretrained": weights_source(), "freeze_predictor": flag(),
+             "alpha": number(0.0, 1e6), "beta": number(0.0, 1e6),
+             "classifier_pretrained": weights_source(), "predict_frames": integer(1, 16),
+             "schedule_start": FRACTION, "schedule_stop": FRACTION,
+             "classifier_config": nested("classifier", AD_CLASSIFIER), "classifier": choice(*VIDEO_CLASSIFIERS)}
+
+
+@register_model("predrnn", schema=PREDICTOR_SCHEMA)
 def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: float = 25 / 80,
                         schedule_stop: float = 50 / 80, **overrides) -> nn.Module:
     """predrnn: PredRNN-v2 (written here) trained alone on rollouts (serial AD,
@@ -174,7 +192,7 @@ def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: fl
     return PredictorRun(predictor, SamplingSchedule(start=schedule_start, stop=schedule_stop))
 
 
-@register_model("ad", scores_from="image")
+@register_model("ad", scores_from="image", schema=AD_SCHEMA)
 def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
              freeze_predictor: bool = False, alpha: float = 1.0, beta: float = 1.0,
              classifier_pretrained: Optional[str] = "default", predict_frames: int = 3,
@@ -193,7 +211,12 @@ def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
                         f"{classifier!r}.")
     predictor = build_predrnn(preset=preset, predict_frames=predict_frames)
     if pretrained not in (None, "default"):
-        predictor.load_state_dict(_predictor_state(pretrained))
+        try:
+            predictor.load_state_dict(_predictor_state(pretrained))
+        except RuntimeError as error:
+            raise LfidError(f"The predictor of {pretrained} does not fit this AD's PredRNN "
+                            f"({str(error).splitlines()[0][:120]}); pass a predrnn run of the "
+                            f"same preset.") from None
     options = {"preset": preset, "num_frames": 1 + predict_frames,
                "image_size": predictor.image_size, "pretrained": classifier_pretrained,
                **(classifier_config or {})}

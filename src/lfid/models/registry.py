@@ -12,31 +12,41 @@ built from, plus what the builder resolved from its weights (a model's
 ``resolved_config``, such as TimeSformer's sequence length and architecture),
 which checkpoints store so that a run can be rebuilt without a command line
 and without the network: ``rebuild`` clears every source of pretrained
-weights, since the checkpoint's state dict replaces them.
+weights at every depth, since the checkpoint's state dict replaces them,
+checks the config against the family's schema (``lfid.models.schema``) and
+counts its parameters on the meta device before it allocates anything.
 """
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Callable, Mapping, Optional
 
+import torch
 import torch.nn as nn
 
 from lfid.errors import LfidError
+from lfid.models.schema import MAX_PARAMETERS, check_config, clear_weights_sources
 
 _BUILDERS: dict = {}
 _PREFIXES: dict = {}  # "timm:" -> builder(name after the prefix, **config)
+_SCHEMAS: dict = {}  # family name or prefix -> {key: Option}
 # What a family's models read when they score candidates, where it is not
 # what they train on: AD trains on clips and scores from first frames.
 _SCORES_FROM: dict = {}
 
 
-def register_model(name: str, scores_from: Optional[str] = None) -> Callable:
+def register_model(name: str, scores_from: Optional[str] = None,
+                   schema: Optional[Mapping] = None) -> Callable:
     """Register a family's builder. scores_from: the input ("image") its
-    models score candidates from where it differs from their training input."""
+    models score candidates from where it differs from their training input;
+    schema: {key: lfid.models.schema.Option} of every config key the builder
+    takes (a family without one builds, but its stored runs do not load)."""
     def decorate(builder: Callable) -> Callable:
         if name in _BUILDERS:
             raise ValueError(f"model {name!r} is registered twice")
         _BUILDERS[name] = builder
+        if schema is not None:
+            _SCHEMAS[name] = dict(schema)
         if scores_from is not None:
             _SCORES_FROM[name] = scores_from
         return builder
@@ -50,12 +60,14 @@ def scoring_input(name: str, trained_on: str) -> str:
     return _SCORES_FROM.get(name, trained_on)
 
 
-def register_prefix(prefix: str) -> Callable:
+def register_prefix(prefix: str, schema: Optional[Mapping] = None) -> Callable:
     """Register ``builder(suffix, **config)`` for every name ``prefix + suffix``."""
     def decorate(builder: Callable) -> Callable:
         if prefix in _PREFIXES:
             raise ValueError(f"model prefix {prefix!r} is registered twice")
         _PREFIXES[prefix] = builder
+        if schema is not None:
+            _SCHEMAS[prefix] = dict(schema)
         return builder
 
     return decorate
@@ -70,8 +82,20 @@ def list_prefixes() -> list:
     return sorted(_PREFIXES)
 
 
+def schema_of(name) -> Optional[dict]:
+    """The config schema of family ``name`` (or of its prefix); None if it declares none."""
+    if not isinstance(name, str):
+        return None
+    prefix = next((p for p in _PREFIXES if name.startswith(p)), None)
+    return _SCHEMAS.get(prefix if prefix is not None else name)
+
+
 def build_model(name: str, **config) -> nn.Module:
-    """Build a registered model, or one named by a registered prefix."""
+    """Build a registered model, or one named by a registered prefix; its
+    config is checked against the family's schema first."""
+    schema = schema_of(name)
+    if schema is not None:
+        check_config(name, config, schema, "model config", schema_of)
     prefix = next((p for p in _PREFIXES if name.startswith(p)), None)
     if prefix is not None:
         model = _PREFIXES[prefix](name[len(prefix):], **config)
@@ -90,8 +114,43 @@ def is_weights_source(key: str) -> bool:
     return key == "pretrained" or key.endswith("_pretrained")
 
 
-def rebuild(lfid_config: dict) -> nn.Module:
+def checked_config(lfid_config, where: str = "the stored model config") -> dict:
+    """A stored ``lfid_config`` with every weights source cleared (at any
+    depth), checked against its family's schema and its parameter count
+    (counted on the meta device, nothing allocated); refused in one sentence
+    naming ``where`` otherwise."""
+    if not isinstance(lfid_config, Mapping):
+        raise LfidError(f"{where} is not a mapping of model options; export or train the run "
+                        f"again.")
+    name = lfid_config.get("name")
+    if not isinstance(name, str) or (schema_of(name) is None and name not in _BUILDERS):
+        raise LfidError(f"{where} names no registered model ({name!r:.60}); choose one of "
+                        f"{', '.join(list_models())}.")
+    schema = schema_of(name)
+    if schema is None:
+        raise LfidError(f"{where}: model family {name!r} declares no config schema, so its "
+                        f"stored config cannot be checked; register it with schema=...")
+    config = clear_weights_sources(dict(lfid_config), is_weights_source)
+    del config["name"]
+    check_config(name, config, schema, where, schema_of)
+    try:
+        with torch.device("meta"):  # shapes only: no memory is allocated
+            shapes = build_model(name, **config)
+    except LfidError as error:
+        raise LfidError(f"{where}: {error}") from None
+    except Exception as error:  # the builder's own refusal of a combination of sizes
+        first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
+        raise LfidError(f"{where}: {name} cannot be built with these options ({first}).") from None
+    count = sum(p.numel() for p in shapes.parameters())
+    if count > MAX_PARAMETERS:
+        raise LfidError(f"{where}: this {name} would have {count:,} parameters, above lfid's "
+                        f"bound of {MAX_PARAMETERS:,}; refused before allocating it.")
+    return {"name": name, **config}
+
+
+def rebuild(lfid_config: dict, where: str = "the stored model config") -> nn.Module:
     """A model from its stored ``lfid_config`` (random weights; load a state
-    dict next). Never reads a hub or a file: every weights source is cleared."""
-    config = {k: (None if is_weights_source(k) else v) for k, v in lfid_config.items()}
+    dict next). Never reads a hub or a file: every weights source is cleared,
+    and the config is checked (``checked_config``) before anything is built."""
+    config = checked_config(lfid_config, where)
     return build_model(config.pop("name"), **config)

@@ -32,6 +32,7 @@ import torch.nn as nn
 from lfid.errors import LfidError
 from lfid.models.normalize import normalizer, resolve_upright, upright_config
 from lfid.models.registry import register_model
+from lfid.models.schema import IMAGE_SIZE, PRESET, choice, flag, integer, weights_source
 
 KINETICS_600 = "facebook/timesformer-base-finetuned-k600"
 # image_mean / image_std of that checkpoint's preprocessor_config.json
@@ -124,7 +125,18 @@ def _load_pretrained(source: str) -> tuple:
     return network, stats
 
 
-@register_model("timesformer")
+# Every option a config may set: the builder's and the TimesformerConfig sizes
+# that CPU_ARCHITECTURE sets, bounded past the paper's base model.
+SCHEMA = {
+    "preset": PRESET, "num_frames": choice(*FRAME_COUNTS), "image_size": IMAGE_SIZE,
+    "pretrained": weights_source(), "sequence_frames": integer(1, 64, nullable=True),
+    "upright": flag(nullable=True), "patch_size": integer(1, 64),
+    "hidden_size": integer(4, 4096), "num_hidden_layers": integer(1, 64),
+    "num_attention_heads": integer(1, 64), "intermediate_size": integer(4, 16384),
+}
+
+
+@register_model("timesformer", schema=SCHEMA)
 def build_timesformer(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                       pretrained: Optional[str] = "default", sequence_frames: Optional[int] = None,
                       upright: Optional[bool] = None, **overrides) -> nn.Module:

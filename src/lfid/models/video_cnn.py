@@ -33,6 +33,7 @@ import torch.nn.functional as F
 
 from lfid.errors import LfidError
 from lfid.models.registry import register_model
+from lfid.models.schema import IMAGE_SIZE, PRESET, RESNET_CHANNELS, integer, weights_source
 from lfid.models.resnet_trunk import resnet18_architecture, resnet18_trunk, with_resolved_config
 
 PRESETS = {
@@ -77,7 +78,12 @@ class VideoResNet(nn.Module):
         return self.reason(mixed.amax(dim=1)).squeeze(-1)
 
 
-@register_model("video-resnet")
+SCHEMA = {"preset": PRESET, "num_frames": integer(1, 64), "image_size": IMAGE_SIZE,
+          "channels": RESNET_CHANNELS, "temporal_kernel": integer(1, 15),
+          "pretrained": weights_source()}
+
+
+@register_model("video-resnet", schema=SCHEMA)
 def build_video_resnet(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                        channels: Optional[tuple] = None, temporal_kernel: int = 3,
                        pretrained: Optional[str] = None) -> nn.Module:

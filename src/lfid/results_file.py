@@ -1,0 +1,67 @@
+"""Reading an evaluation's ``results.json`` that may come from anywhere (a
+colleague's archive, an exported folder, a hand-edited file): its shape is
+checked before any figure is computed from it, and a file that is not an
+evaluation is refused in one sentence naming it.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Mapping
+
+from lfid.errors import LfidError
+from lfid.metrics import MAX_ATTEMPTS
+
+RESULTS_NAME = "results.json"
+# The keys every figure lfid computes from an evaluation reads.
+_REQUIRED = {"eval_setup": str, "fold": int, "split": str, "candidates": int, "scorer": dict,
+             "tasks": dict, "auccess": (int, float)}
+
+
+def check_results(data, where: str) -> dict:
+    """``data`` (a results.json's content) if it is an evaluation: the keys
+    above of their types, a known setup, and one well-formed record per task
+    (attempts 0-100, solved true or false, a solved task attempted);
+    refused in one sentence naming ``where`` otherwise."""
+    from lfid.tasks import EVAL_SETUPS
+
+    fix = "pass a results.json written by `lfid evaluate` or `lfid experiment`"
+    if not isinstance(data, Mapping):
+        raise LfidError(f"{where} is not an evaluation (it holds no JSON object); {fix}.")
+    for key, kind in _REQUIRED.items():
+        value = data.get(key)
+        if value is None or isinstance(value, bool) or not isinstance(value, kind):
+            raise LfidError(f"{where} is not an evaluation: its {key!r} is missing or of the "
+                            f"wrong type; {fix}.")
+    if data["eval_setup"] not in EVAL_SETUPS:
+        raise LfidError(f"{where}: eval_setup {data['eval_setup']!r:.60} is none of PHYRE's "
+                        f"({', '.join(EVAL_SETUPS)}); {fix}.")
+    if not isinstance(data["scorer"].get("name"), str):
+        raise LfidError(f"{where}: its scorer has no name; {fix}.")
+    if not data["tasks"]:
+        raise LfidError(f"{where} evaluated no task, so it has no AUCCESS to compare; "
+                        f"evaluate at least one task.")
+    for task, record in data["tasks"].items():
+        attempts = record.get("attempts") if isinstance(record, Mapping) else None
+        solved = record.get("solved") if isinstance(record, Mapping) else None
+        if (isinstance(attempts, bool) or not isinstance(attempts, int)
+                or not 0 <= attempts <= MAX_ATTEMPTS or not isinstance(solved, bool)
+                or (solved and attempts < 1)):
+            raise LfidError(f"{where}: task {task!r:.40} has no valid record (attempts 0-"
+                            f"{MAX_ATTEMPTS}, solved true or false); {fix}.")
+    return dict(data)
+
+
+def read_results(path) -> dict:
+    """The checked evaluation in ``path`` (a results.json, or a folder holding one)."""
+    path = Path(path)
+    file = path / RESULTS_NAME if path.is_dir() else path
+    if not file.is_file():
+        raise LfidError(f"{file} does not exist; pass an evaluation folder or its results.json.")
+    try:
+        data = json.loads(file.read_text())
+    except (OSError, UnicodeDecodeError, ValueError) as error:
+        raise LfidError(f"{file} is not readable JSON ({type(error).__name__}); pass a "
+                        f"results.json written by `lfid evaluate` or `lfid experiment`.") from None
+    return check_results(data, str(file))
