@@ -575,7 +575,9 @@ def build_results(config: EvalConfig, scorer: dict, rows: dict, seconds: float,
 
 def merge_results(paths: Sequence[Path]) -> dict:
     """Join shard results of one evaluation into one results dict."""
-    shards = [json.loads(Path(p).read_text()) for p in paths]
+    from lfid.results_file import read_results
+
+    shards = [read_results(p) for p in paths]
     if not shards:
         raise LfidError("Nothing to merge; pass the shards' results.json files.")
     first = shards[0]
@@ -584,6 +586,10 @@ def merge_results(paths: Sequence[Path]) -> dict:
         if any(shard[k] != first[k] for k in keys):
             raise LfidError(f"{path} is from another evaluation than {paths[0]} "
                             f"(differs in {[k for k in keys if shard[k] != first[k]]}).")
+    if not all(isinstance(s.get("config"), dict) and isinstance(s["config"].get("shard"), list)
+               and len(s["config"]["shard"]) == 2 for s in shards):
+        raise LfidError("A shard's results.json records no shard (i/N); merge the results.json "
+                        "files of one `lfid evaluate --shard` run.")
     counts = {tuple(s["config"]["shard"])[1] for s in shards}
     indices = sorted(tuple(s["config"]["shard"])[0] for s in shards)
     if len(counts) != 1 or indices != list(range(counts.pop())):

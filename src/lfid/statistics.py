@@ -82,7 +82,7 @@ def _record_cell(spec: str) -> Optional[list]:
     """The evaluation files of ``RECORD:CELL`` (a record.json of `lfid
     experiment` and a cell id: every seed of its group, every setup and fold
     it ran), or None when ``spec`` is no such pair."""
-    from lfid.experiment.records import record_file  # here: it imports the runner's spec
+    from lfid.experiment.records import read_record, record_file  # here: it imports the runner's spec
 
     path, _, cell = str(spec).rpartition(":")
     if not path or not cell:
@@ -90,17 +90,9 @@ def _record_cell(spec: str) -> Optional[list]:
     path = record_file(path)
     if path.suffix != ".json" or not path.is_file():
         return None
-    record = read_json(path)
-    experiment = record.get("experiment") if isinstance(record, dict) else None
-    cells = experiment.get("cells") if isinstance(experiment, dict) else None
-    rows = record.get("records") if isinstance(record, dict) else None
-    if not (isinstance(cells, list) and isinstance(rows, list)
-            and all(isinstance(c, dict) and isinstance(c.get("id"), str) for c in cells)
-            and all(isinstance(r, dict) for r in rows)):
-        raise LfidError(f"{path} is not an experiment record; pass a record.json written by "
-                        f"`lfid experiment` or `lfid archive`.")
-    members = {c["id"] for c in cells if cell in (c["id"], c.get("group"))}
-    rows = [r for r in rows if r.get("cell") in members and isinstance(r.get("eval"), dict)
+    record = read_record(path)
+    members = {c["id"] for c in record["experiment"]["cells"] if cell in (c["id"], c.get("group"))}
+    rows = [r for r in record["records"] if r["cell"] in members and r.get("eval")
             and isinstance(r["eval"].get("folder"), str)]
     if not rows:
         raise LfidError(f"{path} has no evaluated cell {cell!r}; name a cell id of its "

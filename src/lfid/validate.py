@@ -77,5 +77,7 @@ def dataclass_from_json(cls, data, where: str):
         return cls(**values)
     except LfidError as error:
         raise LfidError(f"{where}: {error}") from None
-    except (TypeError, ValueError) as error:  # a check the class makes with plain Python
-        raise LfidError(f"{where}: {str(error).splitlines()[0][:160]}.") from None
+    except (TypeError, ValueError, KeyError, AttributeError, IndexError) as error:
+        # A check the class makes with plain Python, meeting data of another shape.
+        first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
+        raise LfidError(f"{where} is malformed ({first}).") from None

@@ -73,6 +73,65 @@ class CellRecord:
         return cls(**row)
 
 
+NUMBER = (int, float)
+# What a row's evaluation and test losses hold, by type (a key may be absent).
+_EVAL_FIELDS = {"folder": str, "auccess": NUMBER, "num_tasks": int, "solved": int,
+                "candidates": int, "simulations_per_task": NUMBER, "seconds": NUMBER,
+                "per_template": dict}
+_EVAL_REQUIRED = tuple(_EVAL_FIELDS)  # every archived row has them all
+_TEST_FIELDS = {"loss": NUMBER, "bce": NUMBER, "dynamics": NUMBER, "decoupling": NUMBER,
+                "accuracy": NUMBER, "samples": int}
+
+
+def _typed(mapping: dict, table: dict, required=()) -> bool:
+    """Every key of ``table`` present in ``mapping`` is of its type, and the required ones are there."""
+    return all(k in mapping for k in required) and all(
+        mapping[k] is None if k == "folder" and mapping.get(k) is None else
+        (isinstance(mapping[k], kind) and not isinstance(mapping[k], bool))
+        for k, kind in table.items() if k in mapping)
+
+
+def read_record(path: Path) -> dict:
+    """The record at ``path`` (a record.json, or a folder holding one) as
+    stored, after checking it holds what ``lfid report`` and ``lfid compare``
+    read: the experiment and its cells, the scale and every row, each of its
+    fields' types (``lfid.validate``); refused in one sentence otherwise."""
+    from lfid.experiment.spec import Cell
+    from lfid.validate import dataclass_from_json
+
+    path = record_file(path)
+    fix = "pass a record.json written by `lfid experiment` or `lfid archive`"
+    try:
+        data = json.loads(Path(path).read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        raise LfidError(f"{path} is not a readable experiment record; {fix}.") from None
+    if not isinstance(data, dict) or not isinstance(data.get("records"), list) \
+            or not isinstance(data.get("experiment"), dict):
+        raise LfidError(f"{path} is not an experiment record; {fix}.")
+    experiment = dict(data["experiment"])
+    cells = experiment.get("cells")
+    if not isinstance(cells, list):
+        raise LfidError(f"{path}: the experiment lists no cells; {fix}.")
+    experiment["cells"] = [dataclass_from_json(Cell, c, f"{path} (a cell)") for c in cells]
+    dataclass_from_json(Experiment, experiment, f"{path} (its experiment)")
+    dataclass_from_json(Scale, data.get("scale"), f"{path} (its scale)")
+    if data.get("tested_on", "test") not in ("test", "dev"):
+        raise LfidError(f"{path}: tested_on must be test or dev; {fix}.")
+    for row in data["records"]:
+        record = dataclass_from_json(CellRecord, row, f"{path} (a row)")
+        evaluation, test = record.eval or {}, record.test or {}
+        if not _typed(evaluation, _EVAL_FIELDS, _EVAL_REQUIRED if record.eval else ()) or not all(
+                isinstance(v, NUMBER) and not isinstance(v, bool)
+                for v in evaluation.get("per_template", {}).values()):
+            raise LfidError(f"{path}: the evaluation of cell {record.cell!r:.40} lacks one of its "
+                            f"figures ({', '.join(_EVAL_FIELDS)}) or holds one of the wrong type; "
+                            f"{fix}.")
+        if not _typed(test, _TEST_FIELDS):
+            raise LfidError(f"{path}: the test losses of cell {record.cell!r:.40} hold a value "
+                            f"of the wrong type; {fix}.")
+    return data
+
+
 def experiment_folder(home: Path, experiment: Experiment, scale: Scale,
                       holdout: str = "test") -> Path:
     """Where an experiment's record and report live; a tuning run (holdout

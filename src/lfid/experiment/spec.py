@@ -416,36 +416,57 @@ def expand_seeds(cells: list) -> list:
     return out
 
 
+_LISTS_OF = {"setups": str, "folds": int, "published_rows": str, "figures": str}
+
+
 def experiment_from_dict(data: dict, source: str) -> Experiment:
-    """An Experiment from a parsed YAML mapping; errors name ``source``."""
+    """An Experiment from a parsed YAML mapping; errors name ``source``.
+    Every key is checked against the Experiment and Cell fields' types
+    (``lfid.validate``) before a cell is made."""
+    from lfid.validate import dataclass_from_json
+
     if not isinstance(data, dict):
         raise LfidError(f"{source} must hold a mapping with name, title and cells.")
     known = {f.name for f in fields(Experiment)}
-    unknown = sorted(set(data) - known)
+    unknown = sorted(str(k) for k in set(data) - known)
     if unknown:
         raise LfidError(f"{source}: unknown key {unknown[0]!r}; the keys are {', '.join(sorted(known))}.")
     missing = [k for k in ("name", "title", "cells") if k not in data]
     if missing:
         raise LfidError(f"{source} lacks the key {missing[0]!r}.")
-    cell_keys = {f.name for f in fields(Cell)}
+    if not isinstance(data["cells"], list) or not data["cells"]:
+        raise LfidError(f"{source}: cells must be a list of cells, each with an id and a label.")
+    for key, kind in _LISTS_OF.items():
+        value = data.get(key, [])
+        if not isinstance(value, list) or not all(
+                isinstance(v, kind) and not isinstance(v, bool) for v in value):
+            raise LfidError(f"{source}: {key} must be a list of "
+                            f"{'names' if kind is str else 'integers'}, got {value!r:.60}.")
+    for key in ("name", "title", "question"):
+        if key in data and not isinstance(data[key], str):
+            raise LfidError(f"{source}: {key} must be text, got {data[key]!r:.60}.")
+    if data.get("ladder") is not None and not isinstance(data["ladder"], dict):
+        raise LfidError(f"{source}: ladder must be a mapping, got {data['ladder']!r:.60}.")
     cells = []
     for item in data["cells"]:
-        if not isinstance(item, dict) or "id" not in item or "label" not in item:
-            raise LfidError(f"{source}: every cell needs an id and a label.")
-        bad = sorted(set(item) - cell_keys)
-        if bad:
-            raise LfidError(f"{source}: cell {item['id']!r} has unknown key {bad[0]!r}.")
-        cells.append(Cell(**item))
+        if not isinstance(item, dict) or not isinstance(item.get("id"), str) \
+                or not isinstance(item.get("label"), str):
+            raise LfidError(f"{source}: every cell needs an id and a label (text).")
+        cells.append(dataclass_from_json(Cell, item, f"{source}: cell {item['id']!r:.40}"))
     cells = expand_seeds(cells)
     if data.get("ladder") is not None:
-        cells += expand_ladder(data["ladder"], cells, source)
-    return Experiment(name=str(data["name"]), title=str(data["title"]),
-                      question=str(data.get("question", "")),
-                      setups=setup_names(data.get("setups", ["within"])),
-                      folds=tuple(data.get("folds", [0])), cells=tuple(cells),
-                      published_rows=tuple(data.get("published_rows", ())),
-                      figures=tuple(data.get("figures", ())), ladder=data.get("ladder"),
-                      keep_models=data.get("keep_models", False))
+        try:
+            cells += expand_ladder(data["ladder"], cells, source)
+        except (TypeError, ValueError, KeyError, AttributeError) as error:
+            raise LfidError(f"{source}: the ladder is malformed ({str(error)[:120]}).") from None
+    experiment = {"name": data["name"], "title": data["title"],
+                  "question": data.get("question", ""),
+                  "setups": setup_names(data.get("setups", ["within"])),
+                  "folds": data.get("folds", [0]), "cells": cells,
+                  "published_rows": data.get("published_rows", []),
+                  "figures": data.get("figures", []), "ladder": data.get("ladder"),
+                  "keep_models": data.get("keep_models", False)}
+    return dataclass_from_json(Experiment, experiment, source)
 
 
 def experiments_folder() -> Path:

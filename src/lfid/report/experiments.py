@@ -17,7 +17,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import LfidError
-from lfid.experiment.records import CellRecord, record_file
+from lfid.experiment.records import CellRecord, read_record, record_file
 from lfid.files import read_json, stored_path
 from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
@@ -60,9 +60,10 @@ class ExperimentRecord:
 
     def __init__(self, path: Path):
         path = record_file(path)
-        data = read_json(path)
-        if data is None or "records" not in data:
-            raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first.")
+        if not path.is_file():
+            raise LfidError(f"{path} is not an experiment record; run `lfid experiment` first, "
+                            f"or pass a record.json it wrote.")
+        data = read_record(path)
         self.path = path
         self.experiment, self.scale = data["experiment"], data["scale"]
         self.records = [CellRecord.from_json(r) for r in data["records"]]
