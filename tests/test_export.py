@@ -267,7 +267,7 @@ def test_export_never_destroys_what_it_did_not_write(trained, tmp_path):
     stored = json.loads((trained["eval"] / "results.json").read_text())
     (other / "results.json").write_text(json.dumps(dict(stored, scorer={"name": "random"})))
     refused(export(tmp_path / "x", "--evaluations", other),
-            "is an evaluation of random, not of the run vit-tiny")
+            "is an evaluation of 'random', not of the run vit-tiny")
     # Nothing was left behind by any refusal: no partial folder, no OUT.
     assert sorted(p.name for p in tmp_path.iterdir()) == ["afile", "users"]
 
@@ -418,3 +418,19 @@ def test_push_uploads_the_folder_with_hfapi_and_fails_in_one_sentence(trained, t
     assert done.returncode == 2 and len(done.stderr.strip().splitlines()) == 1, done.stderr
     assert "Could not upload" in done.stderr and "hf auth login" in done.stderr
     assert f"hf upload lab/lfid-vit-tiny {tmp_path / 'again'}" in done.stderr
+
+
+def test_an_evaluation_is_the_runs_own_whatever_weights_source_it_was_trained_from():
+    """A serial AD run trained from a predictor run (pretrained: a path) is
+    scored rebuilt with that source cleared: its evaluations are still its
+    own; RAND's and another run's are not."""
+    from lfid.export import is_evaluation_of
+
+    trained = {"name": "ad", "preset": "cpu", "pretrained": "/store/runs/predrnn-x",
+               "freeze_predictor": True}
+    scored = {"name": "ad", "preset": "cpu", "pretrained": None, "freeze_predictor": True}
+    results = {"scorer": {"name": "ad:ad-serial", "run": "/else/ad-serial", "model": scored}}
+    assert is_evaluation_of(results, "store/runs/ad-serial", trained)
+    assert not is_evaluation_of(results, "store/runs/ad-other", trained)
+    assert not is_evaluation_of({"scorer": {"name": "random"}}, "store/runs/ad-serial", trained)
+    assert not is_evaluation_of(results, "store/runs/ad-serial", {**trained, "alpha": 2.0})

@@ -42,7 +42,7 @@ from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, HASHED, MANIFEST, TRAINING, WEIGHTS,
                       export_weights, is_export, read_manifest, upload_command, verified_json)
-from lfid.results_file import RESULTS_NAME, check_results, read_results
+from lfid.results_file import EXPORTED, RESULTS_NAME, check_results, read_results
 from lfid.version import code_version
 
 # Where `lfid evaluate --run RUN` notes each evaluation it wrote of RUN, so
@@ -89,9 +89,16 @@ def _noted_evaluations(run: Path) -> list:
 
 def is_evaluation_of(results: dict, run: Path, model_config: dict) -> bool:
     """Whether ``results`` scored this run's model (not RAND, MEM or another run)."""
+    from lfid.models.registry import is_weights_source
+    from lfid.models.schema import clear_weights_sources
+
     scorer = results.get("scorer") or {}
-    return (scorer.get("model") == json.loads(json.dumps(model_config))
-            and isinstance(scorer.get("run"), str) and Path(scorer["run"]).name == Path(run).name)
+    # A scored model was rebuilt with its weights sources cleared (an AD's
+    # predictor run, a "hub" TimeSformer): compare the configs without them.
+    trained = clear_weights_sources(json.loads(json.dumps(model_config)), is_weights_source)
+    scored = clear_weights_sources(scorer.get("model"), is_weights_source)
+    return (scored == trained and isinstance(scorer.get("run"), str)
+            and Path(scorer["run"]).name == Path(run).name)
 
 
 def run_evaluations(run: Path, model_config: dict) -> list:
@@ -104,7 +111,7 @@ def run_evaluations(run: Path, model_config: dict) -> list:
         results = read_json(path)
         if isinstance(results, dict) and is_evaluation_of(results, run, model_config):
             try:
-                check_results(results, str(path))
+                check_results(results, str(path), EXPORTED)
             except LfidError:
                 continue  # a broken evaluation in the store is not this export's
             found.append(path)
@@ -205,10 +212,10 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
     run, out = Path(run), Path(out)
     state = _read_run(run)
     files = [Path(e) for e in evaluations] or run_evaluations(run, state["model_config"])
-    results = [read_results(f) for f in files]
+    results = [read_results(f, EXPORTED) for f in files]
     for file, one in zip(files, results):
         if not is_evaluation_of(one, run, state["model_config"]):
-            raise LfidError(f"{file} is an evaluation of {one['scorer']['name']}, not of the run "
+            raise LfidError(f"{file} is an evaluation of {one['scorer']['name']!r:.60}, not of the run "
                             f"{run.name}; pass evaluations made with `lfid evaluate --run {run}`.")
     replace = _check_out(run, out, overwrite)
     made = _made_parents(out.parent)

@@ -14,30 +14,35 @@ from lfid.errors import LfidError
 from lfid.metrics import MAX_ATTEMPTS
 
 RESULTS_NAME = "results.json"
-# The keys every figure lfid computes from an evaluation reads.
-_REQUIRED = {"eval_setup": str, "fold": int, "split": str, "candidates": int, "scorer": dict,
-             "tasks": dict, "auccess": (int, float)}
+# The keys of an evaluation with their types: what a comparison reads
+# (COMPARED), and what an export and its model card read besides (EXPORTED).
+TYPES = {"eval_setup": str, "fold": int, "split": str, "tasks": dict, "candidates": int,
+         "scorer": dict, "auccess": (int, float), "num_tasks": int}
+COMPARED = ("eval_setup", "fold", "tasks")
+EXPORTED = ("eval_setup", "fold", "split", "tasks", "candidates", "scorer", "auccess", "num_tasks")
 
 
-def check_results(data, where: str) -> dict:
-    """``data`` (a results.json's content) if it is an evaluation: the keys
-    above of their types, a known setup, and one well-formed record per task
-    (attempts 0-100, solved true or false, a solved task attempted);
-    refused in one sentence naming ``where`` otherwise."""
+def check_results(data, where: str, required=COMPARED) -> dict:
+    """``data`` (a results.json's content) if it is an evaluation: the
+    ``required`` keys present, every key of TYPES of its type, a known
+    setup, a named scorer, and one well-formed record per task (attempts
+    0-100, solved true or false, a solved task attempted); refused in one
+    sentence naming ``where`` otherwise."""
     from lfid.tasks import EVAL_SETUPS
 
     fix = "pass a results.json written by `lfid evaluate` or `lfid experiment`"
     if not isinstance(data, Mapping):
         raise LfidError(f"{where} is not an evaluation (it holds no JSON object); {fix}.")
-    for key, kind in _REQUIRED.items():
+    for key, kind in TYPES.items():
         value = data.get(key)
-        if value is None or isinstance(value, bool) or not isinstance(value, kind):
+        if (key in required and value is None) or (value is not None and (
+                isinstance(value, bool) or not isinstance(value, kind))):
             raise LfidError(f"{where} is not an evaluation: its {key!r} is missing or of the "
                             f"wrong type; {fix}.")
     if data["eval_setup"] not in EVAL_SETUPS:
         raise LfidError(f"{where}: eval_setup {data['eval_setup']!r:.60} is none of PHYRE's "
                         f"({', '.join(EVAL_SETUPS)}); {fix}.")
-    if not isinstance(data["scorer"].get("name"), str):
+    if "scorer" in data and not isinstance(data["scorer"].get("name"), str):
         raise LfidError(f"{where}: its scorer has no name; {fix}.")
     if not data["tasks"]:
         raise LfidError(f"{where} evaluated no task, so it has no AUCCESS to compare; "
@@ -53,7 +58,7 @@ def check_results(data, where: str) -> dict:
     return dict(data)
 
 
-def read_results(path) -> dict:
+def read_results(path, required=COMPARED) -> dict:
     """The checked evaluation in ``path`` (a results.json, or a folder holding one)."""
     path = Path(path)
     file = path / RESULTS_NAME if path.is_dir() else path
@@ -64,4 +69,4 @@ def read_results(path) -> dict:
     except (OSError, UnicodeDecodeError, ValueError) as error:
         raise LfidError(f"{file} is not readable JSON ({type(error).__name__}); pass a "
                         f"results.json written by `lfid evaluate` or `lfid experiment`.") from None
-    return check_results(data, str(file))
+    return check_results(data, str(file), required)

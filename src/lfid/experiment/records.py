@@ -78,7 +78,7 @@ NUMBER = (int, float)
 _EVAL_FIELDS = {"folder": str, "auccess": NUMBER, "num_tasks": int, "solved": int,
                 "candidates": int, "simulations_per_task": NUMBER, "seconds": NUMBER,
                 "per_template": dict}
-_EVAL_REQUIRED = tuple(_EVAL_FIELDS)  # every archived row has them all
+_EVAL_REQUIRED = ("auccess", "num_tasks", "candidates", "seconds", "per_template")  # the report reads them
 _TEST_FIELDS = {"loss": NUMBER, "bce": NUMBER, "dynamics": NUMBER, "decoupling": NUMBER,
                 "accuracy": NUMBER, "samples": int}
 

@@ -32,7 +32,7 @@ import torch.nn as nn
 from lfid.errors import LfidError
 from lfid.models.normalize import normalizer, resolve_upright, upright_config
 from lfid.models.registry import register_model
-from lfid.models.schema import IMAGE_SIZE, PRESET, choice, flag, integer, weights_source
+from lfid.models.schema import IMAGE_SIZE, PRESET, flag, integer, weights_source
 
 KINETICS_600 = "facebook/timesformer-base-finetuned-k600"
 # image_mean / image_std of that checkpoint's preprocessor_config.json
@@ -128,7 +128,7 @@ def _load_pretrained(source: str) -> tuple:
 # Every option a config may set: the builder's and the TimesformerConfig sizes
 # that CPU_ARCHITECTURE sets, bounded past the paper's base model.
 SCHEMA = {
-    "preset": PRESET, "num_frames": choice(*FRAME_COUNTS), "image_size": IMAGE_SIZE,
+    "preset": PRESET, "num_frames": integer(1, 8), "image_size": IMAGE_SIZE,
     "pretrained": weights_source(), "sequence_frames": integer(1, 64, nullable=True),
     "upright": flag(nullable=True), "patch_size": integer(1, 64),
     "hidden_size": integer(4, 4096), "num_hidden_layers": integer(1, 64),
