@@ -407,13 +407,16 @@ def test_report_tables_from_stored_records_alone(tmp_path):
 
 def _results_with(tmp_path: Path, name: str, solved: int, tasks: int = 50) -> str:
     """An evaluation folder whose results.json has ``solved`` of ``tasks``
-    test tasks solved at the first attempt (a credit of 100 each)."""
+    test tasks solved at the first attempt (a credit of 100 each); the
+    scorer is PHYRE's RAND (no seed) for ``name`` random, else the run ``name``."""
     folder = tmp_path / "eval" / name
     folder.mkdir(parents=True)
     per_task = {f"{i:05d}:000": {"attempts": 1 if i < solved else 100, "solved": i < solved}
                 for i in range(tasks)}
+    scorer = {"name": "random"} if name == "random" else {"name": f"model:{name}", "run": name}
     (folder / "results.json").write_text(json.dumps(
-        {"eval_setup": "ball_within_template", "fold": 0, "split": "test", "tasks": per_task}))
+        {"eval_setup": "ball_within_template", "fold": 0, "split": "test", "scorer": scorer,
+         "tasks": per_task}))
     return str(folder)
 
 
@@ -448,7 +451,7 @@ def test_the_ordering_line_gives_each_neighbouring_pair_its_interval(tmp_path):
     assert lines[0] == ("- within (1 fold; ± is the std over seeds of the fold mean): ViT (LfI) "
                         "60.00 ± 2.00 (3 seeds) > random 10.00 (1 seed)")
     assert lines[1].startswith("  - ViT (LfI) above random by 50.00 [")
-    assert "(50 tasks, 1 fold, 3 vs 1 seeds)" in lines[1]
+    assert "(50 tasks, 1 fold, 3 vs 1 seeds; 95 % over new seeds and new tasks" in lines[1]
     # `lfid compare` reads a record's cell (every seed) as a side.
     from lfid.statistics import load_side
 

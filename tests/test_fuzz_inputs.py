@@ -187,7 +187,7 @@ def test_a_mutated_results_json_given_to_compare_gives_a_figure_or_one_sentence(
         mutated = Path(scratch) / "results.json"
         mutated.write_text(json.dumps(changed))
         before = _files(Path(scratch))
-        code, stderr = _run_cli(["compare", mutated, "--against", second, "--resamples", "200"])
+        code, stderr = _run_cli(["compare", mutated, "--against", second])
         _one_sentence_or_success(code, stderr, how)
         assert _files(Path(scratch)) == before, how
 
@@ -208,7 +208,7 @@ def test_a_mutated_record_given_to_report_and_compare_gives_output_or_one_senten
         code, stderr = _run_cli(["report", folder / "record.json", "--out", out / "report.md"])
         _one_sentence_or_success(code, stderr, how)
         code, stderr = _run_cli(["compare", f"{folder / 'record.json'}:vit", "--against",
-                                 f"{folder / 'record.json'}:random", "--resamples", "200"])
+                                 f"{folder / 'record.json'}:random"])
         _one_sentence_or_success(code, stderr, how)
         assert _files(folder) == before, how  # only OUT was written
 

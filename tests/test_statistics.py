@@ -1,6 +1,8 @@
-"""Comparisons with intervals (lfid.statistics): the bootstrap covers a
-known difference at about its nominal rate, agrees with scipy's where both
-apply, and two seeds of one random agent come out not distinguishable."""
+"""Comparisons with intervals (lfid.statistics): the interval covers a known
+difference at about its nominal rate, holds its 95 % under null simulations
+fitted to an archived cell (or refuses a seed claim), agrees with scipy's
+paired t interval where both apply, and refuses what would mislead: an
+evaluation given twice, folds one side lacks, a record without its cell."""
 
 from __future__ import annotations
 
@@ -38,25 +40,36 @@ def test_a_known_difference_is_covered_at_about_the_nominal_rate():
             seed_a, seed_b = rng.normal(0, 6, size=(8, 1)), rng.normal(0, 6, size=(8, 1))
             folds_a[fold] = difficulty + gain + seed_a + rng.normal(0, 3, size=(8, 80))
             folds_b[fold] = difficulty + seed_b + rng.normal(0, 3, size=(8, 80))
-        result = compare(_side("A", folds_a), _side("B", folds_b), resamples=1000,
-                         seed=int(rng.integers(1 << 30)))
+        result = compare(_side("A", folds_a), _side("B", folds_b))
         covered += result.low <= 4 <= result.high
     assert 0.88 <= covered / trials <= 0.99, covered
 
 
-def test_it_agrees_with_scipys_paired_bootstrap_on_one_fold_and_seed():
-    from scipy.stats import bootstrap
+def test_it_is_scipys_paired_t_interval_on_one_fold_and_seed():
+    """One seed a side, one fold: the task term alone, which is the paired t
+    interval of the per-task differences."""
+    from scipy.stats import ttest_rel
 
     rng = np.random.default_rng(3)
     a = rng.uniform(0, 100, size=(1, 200))
     b = a - 5 + rng.normal(0, 20, size=(1, 200))
-    ours = compare(_side("A", {0: a}), _side("B", {0: b}), resamples=8000)
-    theirs = bootstrap((a[0], b[0]), lambda x, y, axis: x.mean(axis) - y.mean(axis),
-                       paired=True, vectorized=True, n_resamples=8000, method="percentile",
-                       random_state=0).confidence_interval
-    assert ours.difference == pytest.approx(5.0 + (a - b - 5).mean())
-    assert ours.low == pytest.approx(theirs.low, abs=0.3)
-    assert ours.high == pytest.approx(theirs.high, abs=0.3)
+    ours = compare(_side("A", {0: a}), _side("B", {0: b}))
+    theirs = ttest_rel(a[0], b[0]).confidence_interval(0.95)
+    assert ours.difference == pytest.approx(float((a - b).mean()))
+    assert (ours.low, ours.high) == (pytest.approx(theirs.low), pytest.approx(theirs.high))
+    assert ours.covers == "tasks only" and not ours.distinguishable
+
+
+def test_the_seed_term_is_the_two_way_anova_estimate():
+    """A seed effect shared by a run's tasks: the interval widens by it, and
+    the estimate recovers a known seed variance on many tasks."""
+    from lfid.statistics import seed_variance
+
+    rng = np.random.default_rng(4)
+    effect = rng.normal(0, 3, size=(4000, 5, 1))
+    credits = 40 + rng.normal(0, 10, size=(1, 1, 400)) + effect + rng.normal(0, 5, (4000, 5, 400))
+    assert seed_variance(credits).mean() == pytest.approx(9.0, rel=0.05)
+    assert seed_variance(np.ones((3, 50))) == 0.0
 
 
 @pytest.mark.parametrize("d, low, high, words", [
@@ -65,9 +78,15 @@ def test_it_agrees_with_scipys_paired_bootstrap_on_one_fold_and_seed():
     (2.0, -1.0, 5.0, "A and B are not distinguishable at this size: difference 2.00 [-1.00, 5.00]"),
 ])
 def test_the_verdict_in_words(d, low, high, words):
-    comparison = Comparison("A", "B", d, low, high, 0.95, 1, 50, (3, 1))
+    comparison = Comparison("A", "B", d, low, high, 0.95, 1, 50, (3, 3))
     assert comparison.verdict().startswith(words)
-    assert comparison.verdict().endswith("(50 tasks, 1 fold, 3 vs 1 seeds)")
+    assert comparison.verdict().endswith(
+        "(50 tasks, 1 fold, 3 vs 3 seeds; 95 % over new seeds and new tasks of these templates)")
+    tasks_only = Comparison("A", "B", d, low, high, 0.95, 1, 50, (3, 1), covers="tasks only")
+    assert tasks_only.verdict() == (
+        f"A minus B is {d:.2f} [{low:.2f}, {high:.2f}] on these seeds (50 tasks, 1 fold, 3 vs 1 "
+        f"seeds; 1 seed: the interval covers tasks only, so no claim about seeds)")
+    assert not tasks_only.distinguishable
 
 
 def test_two_seeds_of_one_random_agent_are_not_distinguishable(pool, fold0, tmp_path):
@@ -83,7 +102,8 @@ def test_two_seeds_of_one_random_agent_are_not_distinguishable(pool, fold0, tmp_
                            "--against", str(folders[1]), "--name", "seed 0",
                            "--against-name", "seed 1"], capture_output=True, text=True,
                           check=True)
-    assert "seed 0 and seed 1 are not distinguishable at this size" in done.stdout
+    # One seed a side of a seeded scorer: a difference on these tasks, no claim about seeds.
+    assert "seed 0 minus seed 1 is" in done.stdout and "covers tasks only" in done.stdout
     results = json.loads((folders[0] / "results.json").read_text())
     assert done.stdout.startswith(f"seed 0: AUCCESS {results['auccess']:.2f} (1 seed)")
 
@@ -104,7 +124,7 @@ def test_phyre_random_agent_is_below_a_shuffled_one_on_average_on_a_full_fold(po
         evaluate(ShuffledRandomScorer(seed=seed), config, pool, tmp_path / f"s{seed}",
                  progress=False)
     shuffled = load_side("shuffled", [tmp_path / f"s{seed}" for seed in seeds])
-    result = compare(shuffled, load_side("RAND", [tmp_path / "rand"]))
+    result = compare(shuffled, load_side("RAND", [tmp_path / "rand"]))  # RAND has no seed
     print(f"phyre alone: RAND {100 * truth[0]:.2f}, shuffled seeds 0, 1: "
           f"{100 * truth[1]:.2f}, {100 * truth[2]:.2f}; lfid: {result.verdict()}")
     rand = json.loads((tmp_path / "rand" / "results.json").read_text())["auccess"]
@@ -123,3 +143,168 @@ def test_sides_of_other_tasks_are_refused(tmp_path):
              {k: tuple(f"u{i}" for i in range(5)) for k in a.credits})
     with pytest.raises(LfidError, match="different tasks"):
         compare(a, b)
+
+
+# -- calibration: null simulations fitted to an archived cell ----------------------------------
+
+ARCHIVED_CELL = "results/exp2-cpu-cnn/record.json:gd-nf4"  # the video CNN on 4 frames, 3 seeds
+
+
+def _fitted_truth():
+    """(per-task mean credits (T,), per-task residual sd (T,), fitted seed sd)
+    of the archived cell: what a null simulation draws around."""
+    from pathlib import Path
+
+    from lfid.statistics import seed_variance
+
+    root = Path(__file__).resolve().parents[1]
+    side = load_side("GD-4", [str(root / ARCHIVED_CELL)])
+    credits = next(iter(side.credits.values()))  # (3, 50)
+    residual = credits - credits.mean(axis=0) - credits.mean(axis=1, keepdims=True) + credits.mean()
+    spread = np.sqrt((residual ** 2).sum(axis=0) / (credits.shape[0] - 1))
+    return credits.mean(axis=0), spread, float(np.sqrt(seed_variance(credits)))
+
+
+def _simulate(rng, trials, seeds, truth, seed_sd, shift=0.0):
+    """float (trials, seeds, tasks): a side's credits under the fitted truth,
+    a seed effect of sd ``seed_sd`` shared by each run's tasks, clipped to [0, 100]."""
+    means, spread, _ = truth
+    effect = rng.normal(0, seed_sd, size=(trials, seeds, 1))
+    noise = rng.normal(0, 1, size=(trials, seeds, means.size)) * spread
+    return np.clip(means + shift + effect + noise, 0, 100)
+
+
+def _rejections(a, b, borrowed=None, deterministic_b=False):
+    """Per trial: the interval excludes 0 (vectorised ``compare``)."""
+    from lfid.statistics import fold_terms, t_interval
+
+    one = (0.0, np.inf) if deterministic_b else borrowed
+    difference, terms = fold_terms(a, b, a_seed=borrowed, b_seed=one)
+    low, high, _ = t_interval(difference, terms)
+    return (low > 0) | (high < 0)
+
+
+@pytest.mark.parametrize("seed_sd", [0.0, 2.5])
+@pytest.mark.parametrize("design", [(3, 3), (5, 5), (3, 1), (1, 1)])
+def test_the_interval_holds_its_95_percent_under_the_null(design, seed_sd):
+    """No true difference: both sides drawn from the same fitted truth. Where
+    every side has 2+ seeds, or a one-seed side borrows the seed variance of
+    a 3-seed cell of the same kind, 2-8 % of the intervals exclude 0; a
+    one-seed side with nothing to borrow is refused a seed claim."""
+    rng = np.random.default_rng(11 + int(10 * seed_sd) + 7 * design[1])
+    truth, trials = _fitted_truth(), 2000
+    a = _simulate(rng, trials, design[0], truth, seed_sd)
+    b = _simulate(rng, trials, design[1], truth, seed_sd)
+    borrowed = None
+    if 1 in design:
+        from lfid.statistics import seed_variance
+
+        # Pooled from the record's two 3-seed cells of the family (4 degrees of freedom).
+        lenders = [_simulate(rng, trials, 3, truth, seed_sd) for _ in range(2)]
+        borrowed = (sum(seed_variance(x) for x in lenders) / 2, 4)
+    rate = _rejections(a, b, borrowed).mean()
+    assert 0.02 <= rate <= 0.08, (design, seed_sd, rate)
+    if 1 in design:  # without a variance to borrow, the verdict claims nothing about seeds
+        sides = [Side(n, {("ball_within_template", 0, "test"): x[0]},
+                      {("ball_within_template", 0, "test"): tuple(f"t{i}" for i in range(50))})
+                 for n, x in (("A", a), ("B", b))]
+        result = compare(*sides)
+        assert result.covers == "tasks only" and not result.distinguishable
+        assert "covers tasks only, so no claim about seeds" in result.verdict()
+
+
+def test_a_seedless_baseline_needs_no_borrowed_variance(design=(3, 1)):
+    """RAND against a 3-seed model: RAND's seed term is 0, known, not missing."""
+    rng = np.random.default_rng(5)
+    truth = _fitted_truth()
+    a = _simulate(rng, 2000, 3, truth, 2.5)
+    b = np.broadcast_to(_simulate(rng, 1, 1, truth, 0.0), (2000, 1, 50))
+    assert 0.0 <= _rejections(a, b, deterministic_b=True).mean() <= 0.08
+
+
+def test_the_smallest_difference_three_seeds_a_side_detect_80_percent_of_the_time():
+    """The power figure docs/statistics.md gives: 3 vs 3 seeds on the 50 tasks
+    of the fitted truth, its seed spread included."""
+    rng = np.random.default_rng(2)
+    truth = _fitted_truth()
+    detected = {}
+    for shift in (4.0, 6.0, 8.0, 10.0):
+        a = _simulate(rng, 1000, 3, truth, truth[2], shift)
+        b = _simulate(rng, 1000, 3, truth, truth[2])
+        detected[shift] = _rejections(a, b).mean()
+    assert detected[4.0] < 0.8 <= detected[10.0], detected
+    print("power at 3 vs 3 seeds, 50 tasks:", detected)
+
+
+def _results(tasks, solved_at, scorer="vit:run", fold=0):
+    return {"eval_setup": "ball_within_template", "fold": fold, "split": "test",
+            "candidates": 100, "scorer": {"name": scorer},
+            "tasks": {t: {"attempts": a, "solved": a > 0} for t, a in zip(tasks, solved_at)}}
+
+
+def test_what_would_mislead_is_refused_or_said(tmp_path):
+    """An evaluation given twice, folds one side lacks, a path that does not
+    exist, a record given without its cell, borrowing too little."""
+    from lfid.cli import main
+    from lfid.errors import LfidError
+    from lfid.statistics import side_from_results, summary_lines
+
+    tasks = [f"0000{i}:00{j}" for i in range(5) for j in range(2)]
+    one = _results(tasks, [1, 0, 2, 0, 3, 0, 1, 1, 0, 4])
+    with pytest.raises(LfidError, match="is the same evaluation as evaluation 1, so it would "
+                                        "count as a second seed"):
+        side_from_results("A", [one, json.loads(json.dumps(one))])
+    (tmp_path / "a.json").write_text(json.dumps(one))
+    with pytest.raises(LfidError, match="an evaluation is given twice"):
+        load_side("A", [tmp_path / "a.json", tmp_path / "a.json"])
+    with pytest.raises(LfidError, match="does not exist"):
+        load_side("A", [tmp_path / "missing"])
+    record = tmp_path / "rec"
+    record.mkdir()
+    import shutil
+    from pathlib import Path
+
+    shutil.copy(Path(__file__).resolve().parents[1] / "results" / "demo-cpu-cnn" / "record.json",
+                record / "record.json")
+    with pytest.raises(LfidError, match="name one of its cells as .*record.json:CELL, one of: "
+                                        "random, vit, gd-nf4"):
+        load_side("A", [record])
+    # Folds one side lacks are named, and the summary is on the shared ones.
+    a = side_from_results("A", [one, _results(tasks, [0] * 10, fold=1)])
+    b = side_from_results("B", [_results(tasks, [2] * 10, scorer="random")])
+    result = compare(a, b)
+    assert result.dropped == (("ball_within_template", 1, "test"),) and result.folds == 1
+    lines = summary_lines((a, b), result)
+    assert lines[0] == f"A: AUCCESS {a.on([('ball_within_template', 0, 'test')]).auccess():.2f} (1 seed)"
+    assert lines[2] == "(left out, run by one side only: ball_within_template fold 1 (test))"
+    with pytest.raises(LfidError, match="share no evaluated fold .A ran ball_within_template "
+                                        "fold 1 .test.; B ran ball_within_template fold 0"):
+        compare(side_from_results("A", [_results(tasks, [0] * 10, fold=1)]), b)
+    with pytest.raises(LfidError, match="give 0 degrees of freedom; borrow from at least 4"):
+        compare(a, b, borrow=[b])
+    # The CLI says the bootstrap's flags are gone and still answers.
+    code = main(["compare", str(tmp_path / "a.json"), "--against", str(tmp_path / "a.json"),
+                 "--resamples", "10"])
+    assert code == 0
+
+
+def test_paired_seeds_and_templates_as_the_unit():
+    """Seed i of a lever and of its baseline share the data order: paired, the
+    shared seed effect cancels. Clustered, the verdict is about new templates."""
+    rng = np.random.default_rng(9)
+    shared = rng.normal(0, 6, size=(3, 1))
+    base = 30 + rng.normal(0, 15, size=(1, 50))
+    a = {0: base + shared + 1 + rng.normal(0, 1, size=(3, 50))}
+    b = {0: base + shared + rng.normal(0, 1, size=(3, 50))}
+    apart, paired = compare(_side("A", a), _side("B", b)), compare(_side("A", a), _side("B", b),
+                                                                   pair_seeds=True)
+    assert paired.high - paired.low < (apart.high - apart.low) / 3
+    assert paired.distinguishable and "3 vs 3 seeds, paired" in paired.verdict()
+    tasks = tuple(f"{i // 2:05d}:{i % 2:03d}" for i in range(50))
+    key = ("ball_within_template", 0, "test")
+    side_a = Side("A", {key: a[0]}, {key: tasks})
+    side_b = Side("B", {key: b[0]}, {key: tasks})
+    clustered = compare(side_a, side_b, clustered=True, pair_seeds=True)
+    assert clustered.verdict().endswith("95 % over new seeds and new templates)")
+    # 25 templates are fewer units than 50 tasks.
+    assert clustered.df < compare(side_a, side_b, pair_seeds=True).df

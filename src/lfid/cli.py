@@ -475,9 +475,14 @@ def cmd_export(args: argparse.Namespace) -> None:
 def cmd_compare(args: argparse.Namespace) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
+    if args.resamples is not None or args.seed is not None:
+        print("lfid: note: --resamples and --seed are no longer used (the interval is a closed "
+              "form, the same every run); they go after this release.", file=sys.stderr)
     a = load_side(args.name or "A", args.evaluations)
     b = load_side(args.against_name or "B", args.against)
-    comparison = compare(a, b, resamples=args.resamples, seed=args.seed)
+    lenders = [load_side(str(spec), [spec]) for spec in args.borrow_seed_variance or ()]
+    comparison = compare(a, b, pair_seeds=args.pair_seeds, clustered=args.clustered,
+                         borrow=lenders)
     print("\n".join(summary_lines((a, b), comparison)))
 
 
@@ -764,9 +769,21 @@ def build_parser() -> argparse.ArgumentParser:
                              help="side B: evaluation folders of the same tasks, or RECORD:CELL")
     compare_cmd.add_argument("--name", default=None, help="side A's name in the verdict")
     compare_cmd.add_argument("--against-name", default=None, help="side B's name in the verdict")
-    compare_cmd.add_argument("--resamples", type=_positive_int, default=4000,
-                             help="bootstrap resamples (default 4000)")
-    compare_cmd.add_argument("--seed", type=int, default=0, help="seeds the bootstrap")
+    compare_cmd.add_argument("--pair-seeds", action="store_true",
+                             help="seed i of A and seed i of B belong together (the same data "
+                                  "order or initial weights: a lever against its baseline)")
+    compare_cmd.add_argument("--clustered", action="store_true",
+                             help="templates, not tasks, are the sampled unit: the interval is "
+                                  "about new templates")
+    compare_cmd.add_argument("--borrow-seed-variance", nargs="+", default=None,
+                             metavar="RECORD:CELL",
+                             help="multi-seed cells (of the same model family) whose pooled seed "
+                                  "variance a one-seed side borrows (at least 4 degrees of "
+                                  "freedom); without it a one-seed side's interval covers tasks "
+                                  "only")
+    compare_cmd.add_argument("--resamples", type=_positive_int, default=None,
+                             help=argparse.SUPPRESS)  # the bootstrap's; no longer used
+    compare_cmd.add_argument("--seed", type=int, default=None, help=argparse.SUPPRESS)
     compare_cmd.set_defaults(handler=cmd_compare)
 
     merge = commands.add_parser("merge", help="join sharded evaluations into one results.json")

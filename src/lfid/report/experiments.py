@@ -21,7 +21,7 @@ from lfid.experiment.records import CellRecord, read_record, record_file
 from lfid.files import read_json, stored_path
 from lfid.report.figures import save_figure
 from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
-from lfid.statistics import RESAMPLES, Side, compare, mean_std_text, side_from_results
+from lfid.statistics import Side, compare, lenders, mean_std_text, side_from_results
 from lfid.tasks import BALL, tier_of_setup
 from lfid.train_config import VIDEO_CLASSIFIERS
 from lfid.experiment.spec import FAMILY_SETS, recorded_families, replaces_models
@@ -280,13 +280,16 @@ def ordering_lines(record: ExperimentRecord) -> list:
             continue
         folds = len(sides[0].credits)
         text = " > ".join(f"{side.label} {mean_std_text(side.seed_values())}" for side in sides)
-        verdicts = [compare(a, b).verdict() for a, b in zip(sides, sides[1:])]
+        verdicts = [compare(a, b, borrow=lenders(a, sides) or lenders(b, sides)).verdict()
+                    for a, b in zip(sides, sides[1:])]
         lines.append(f"- {SETUP_NAMES[setup]} ({folds} fold{'s' if folds > 1 else ''}; ± is the "
                      f"std over seeds of the fold mean): {text}")
         lines += [f"  - {verdict}" for verdict in verdicts]
     if lines:
-        lines.append(f"  (95 % intervals from {RESAMPLES:,} bootstrap resamples of the test "
-                     f"tasks, paired, and of each side's seeds, within each fold.)")
+        lines.append("  (95 % t intervals over seeds and test tasks, the two-way model of "
+                     "lfid.statistics; a one-seed cell borrows the seed variance of its "
+                     "family's multi-seed cells where they give 4 degrees of freedom, else its "
+                     "interval covers tasks only.)")
     return lines
 
 

@@ -7,9 +7,10 @@ rung is scored with, or trained like, seed i of the GD cell). Its crossing
 is the error at which the seed-mean curve, linearly interpolated between
 rungs, first falls below the seed-mean of the ``lfi`` cell: the same
 TimeSformer on the first frame alone, trained on the same clips. The
-crossing's 95 % interval comes from ``lfid.statistics.bootstrap_means``:
-every point and the line redrawn together, the test tasks paired within each
-fold, the seeds paired across points, over every fold run.
+crossing's 95 % interval comes from ``lfid.statistics.simulated_means``:
+every point and the line drawn together from the two-way model of seeds and
+tasks that ``compare`` uses (the tasks shared by all, the seeds paired
+across points), over every fold run.
 """
 
 from __future__ import annotations
@@ -20,7 +21,7 @@ from typing import Optional
 import numpy as np
 
 from lfid.report.figures import save_figure
-from lfid.statistics import LEVEL, RESAMPLES, Side, bootstrap_means, compare, mean_std_text
+from lfid.statistics import LEVEL, RESAMPLES, Side, compare, mean_std_text, simulated_means
 
 KIND_COLOURS = {"perturb": "#1f77b4", "blur": "#ff7f0e", "displace": "#2ca02c",
                 "still": "#9467bd"}
@@ -110,7 +111,7 @@ class Ladder:
             return None
         errors = [p[1] for p in points]
         value = crossing(errors, [p[2].auccess() for p in points], line.auccess())
-        means = bootstrap_means([p[2] for p in points] + [line], RESAMPLES, pair_seeds=True)
+        means = simulated_means([p[2] for p in points] + [line], RESAMPLES, pair_seeds=True)
         found = np.array([crossing(errors, means[:-1, b], means[-1, b])
                           for b in range(means.shape[1])])
         alpha = (1.0 - LEVEL) / 2.0
@@ -164,8 +165,8 @@ def ladder_section(record, out_dir: Path) -> list:
                   + (f" (of the {ladder.planned} planned: the rest have not run yet)"
                      if ladder.seeds < ladder.planned else "") + "; "
                   f"'never' = still above at the largest error; 95 % interval from "
-                  f"{RESAMPLES:,} bootstrap resamples of the seeds and of the test tasks within "
-                  f"each fold):", "",
+                  f"{RESAMPLES:,} draws of the curve and the line from the two-way model of "
+                  f"seeds and tasks, seeds paired across the ladder):", "",
                   "| kind | regime | crossing (pixel MSE) | 95 % interval |", "|---|---|---|---|"]
         for key in sorted(ladder.curves):
             found = ladder.crossing(key)
