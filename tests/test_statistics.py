@@ -282,8 +282,13 @@ def test_what_would_mislead_is_refused_or_said(tmp_path):
         compare(side_from_results("A", [_results(tasks, [0] * 10, fold=1)]), b)
     with pytest.raises(LfidError, match="give 0 degrees of freedom; borrow from at least 4"):
         compare(a, b, borrow=[b])
+    # One run on both sides (a cell two records share) is refused unless the seeds are paired.
+    c = side_from_results("C", [one, _results(tasks, [5] * 10, scorer="vit:other")])
+    with pytest.raises(LfidError, match="share an evaluation"):
+        compare(a, c)
     # The CLI says the bootstrap's flags are gone and still answers.
-    code = main(["compare", str(tmp_path / "a.json"), "--against", str(tmp_path / "a.json"),
+    (tmp_path / "b.json").write_text(json.dumps(_results(tasks, [2] * 10, scorer="random")))
+    code = main(["compare", str(tmp_path / "a.json"), "--against", str(tmp_path / "b.json"),
                  "--resamples", "10"])
     assert code == 0
 

@@ -93,6 +93,7 @@ class Side:
     tasks: dict
     deterministic: bool = False
     family: Optional[str] = None  # the model family its evaluations scored, where one
+    evaluations: frozenset = frozenset()  # fingerprints of its evaluations (none shared)
 
     @property
     def seeds(self) -> int:
@@ -101,7 +102,8 @@ class Side:
     def on(self, folds: Sequence) -> "Side":
         """The side restricted to ``folds``."""
         return Side(self.label, {k: self.credits[k] for k in folds},
-                    {k: self.tasks[k] for k in folds}, self.deterministic, self.family)
+                    {k: self.tasks[k] for k in folds}, self.deterministic, self.family,
+                    self.evaluations)
 
     def auccess(self) -> float:
         """Mean over folds of the seed-mean AUCCESS."""
@@ -147,7 +149,8 @@ def side_from_results(label: str, results: Sequence[dict],
     families = {(s.get("model") or {}).get("name") if isinstance(s.get("model"), dict) else None
                 for s in scorers}
     family = families.pop() if len(families) == 1 else None
-    return Side(label, credits, tasks, deterministic, family if isinstance(family, str) else None)
+    return Side(label, credits, tasks, deterministic, family if isinstance(family, str) else None,
+                frozenset(seen))
 
 
 def lenders(side: Side, others: Sequence[Side]) -> tuple:
@@ -388,6 +391,11 @@ def compare(a: Side, b: Side, level: float = LEVEL, pair_seeds: bool = False,
     clustered: templates are the sampled unit. borrow: sides whose pooled
     seed variance stands in for a one-seed trained side's."""
     folds = shared_folds([a, b])
+    if a.evaluations & b.evaluations and not pair_seeds:
+        # Unpaired, a run on both sides would count its luck as noise of neither.
+        raise LfidError(f"{a.label} and {b.label} share an evaluation (the same run scored on the "
+                        f"same tasks, e.g. a cell reused by two records); compare other runs, or "
+                        f"pass --pair-seeds where seed i of both sides belong together.")
     dropped = tuple(sorted(set(a.credits) ^ set(b.credits)))
     counts = (min(a.credits[k].shape[0] for k in folds), min(b.credits[k].shape[0] for k in folds))
     if pair_seeds and counts[0] != counts[1]:
@@ -413,7 +421,7 @@ def compare(a: Side, b: Side, level: float = LEVEL, pair_seeds: bool = False,
     low, high, df = t_interval(difference, terms, level)
     borrowed = None
     if pooled is not None and any(n == 1 and not s.deterministic for n, s in zip(counts, (a, b))):
-        borrowed = f"{', '.join(s.label for s in borrow)} ({pooled[1]:.0f} df)"
+        borrowed = f"{' + '.join(s.label for s in borrow)} ({pooled[1]:.0f} df)"
     return Comparison(a.label, b.label, float(difference), float(low), float(high), level,
                       len(folds), sum(len(a.tasks[k]) for k in folds), counts,
                       covers="seeds and tasks" if covered else "tasks only",
