@@ -14,7 +14,7 @@ PYTEST_ARGS ?=
 # one process.
 PYTEST_WORKERS ?= 2
 
-.PHONY: setup demo test test-slow bench clean
+.PHONY: setup demo test test-slow bench mutants clean
 setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 
 $(VENV)/.installed: pyproject.toml
@@ -37,6 +37,12 @@ test-slow: setup
 
 bench: setup
 	$(BIN)/python benchmarks/bench_simulator.py
+
+# Deliberate breakages, each against the quick-suite tests that cover it
+# (tools/mutants.py); opt-in, not part of CI. ONLY=resume runs a subset.
+ONLY ?=
+mutants: setup
+	$(BIN)/python tools/mutants.py --only "$(ONLY)"
 
 clean:
 	rm -rf $(VENV) $(LFID_SIM_VENV) $(LFID_HOME)

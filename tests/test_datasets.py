@@ -166,6 +166,10 @@ def test_the_store_is_compact_and_reads_back_exactly(native, tmp_path):
     for clip in everything[:5]:
         np.testing.assert_array_equal(codec.decode(codec.encode(clip, reference), reference, 4),
                                       clip)
+    # The first frame is stored against the task's reference: a clip that
+    # stands still on it costs less than against a blank (277 against 581 bytes).
+    still = np.stack([reference] * 4)
+    assert len(codec.encode(still, reference)) < len(codec.encode(still, np.zeros_like(reference)))
 
 
 def test_corrupt_or_truncated_tasks_are_named(pool, cache_dir, status_cache, data_tasks, tmp_path):

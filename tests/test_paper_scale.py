@@ -4,7 +4,10 @@ TimeSformer) through status cache -> data -> 2 training steps -> evaluation
 of 2 tasks x 20 candidates, from local random-weight files standing in for
 the hub (these machines cannot download weights).
 
-Slow (minutes on 2 cores): ``make test-slow`` runs it, ``make test`` does not.
+Slow (minutes on 2 cores): ``make test-slow`` runs it, ``make test`` does not. The quick
+suite keeps every stage at the cpu preset (tests/test_experiment.py), the paper presets'
+configs and plans (tests/test_plan.py, tests/test_models.py) and the weights' loading code
+from local files (tests/test_models.py).
 """
 
 from __future__ import annotations

@@ -108,6 +108,9 @@ def test_two_seeds_of_one_random_agent_are_not_distinguishable(pool, fold0, tmp_
     assert done.stdout.startswith(f"seed 0: AUCCESS {results['auccess']:.2f} (1 seed)")
 
 
+# Slow (10,000 candidates on 500 tasks, 5 times): opt-in with `make test-slow`; the quick
+# suite keeps RAND equal to PHYRE's RandomAgent (tests/test_evaluate.py) and two seeds of
+# a shuffled order not distinguishable (above).
 @pytest.mark.slow
 def test_phyre_random_agent_is_below_a_shuffled_one_on_average_on_a_full_fold(pool, fold0, phyre_direct,
                                                                    tmp_path):

@@ -31,6 +31,8 @@ def test_shipped_folds_equal_phyre(phyre_direct, monkeypatch):
     _pinned_to_phyre(phyre_direct, [("ball_within_template", 0), ("two_balls_cross_template", 9)])
 
 
+# Slow (about 7 s a fold): opt-in with `make test-slow`; the quick suite pins two folds,
+# one of each tier (above), and the fold files' shape and counts (tests/test_tasks.py).
 @pytest.mark.slow
 def test_all_forty_shipped_folds_equal_phyre(phyre_direct):
     _pinned_to_phyre(phyre_direct, [(s, f) for s in EVAL_SETUPS for f in FOLDS])

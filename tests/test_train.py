@@ -259,12 +259,11 @@ def _rank_pids(parent: int) -> dict:
     return found
 
 
-# Slow (26 s): opt-in with `make test-slow`; the quick suite keeps DDP's equality with one process.
-@pytest.mark.slow
-def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
-    """SIGINT to rank 1 alone: both ranks agree to stop at the same step,
-    rank 0 saves, torchrun exits (no rank left blocking in an all-reduce),
-    and the same command resumes to the end."""
+def _interrupt_rank_one(tiny_data, out) -> tuple:
+    """Start 2 gloo ranks on a tiny ViT, SIGINT rank 1 alone once steps are
+    logged; (torchrun's exit code, stderr, the command). A rank that does not
+    agree to stop blocks its partner in an all-reduce: torchrun then does not
+    exit, and the test ends the tree and fails."""
     import signal
     import time
 
@@ -273,34 +272,54 @@ def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
     command = [sys.executable, "-m", "torch.distributed.run", "--nproc_per_node", "2",
                "--master_port", "29518", "-m", "lfid.cli", "train", "--model", "vit",
                "--train-data", str(tiny_data["train"]), "--max-steps", "150", "--batch-size", "16",
-               "--log-every", "1", "--out", str(tmp_path), "--quiet"]
+               "--log-every", "1", "--checkpoint-every", "1000", "--out", str(out), "--quiet"]
     env = dict(os.environ, OMP_NUM_THREADS="1")
     # Its own session: a hang is ended with the whole tree, ranks included
     # (ending torchrun alone once left both ranks blocked in an all-reduce).
     launcher = subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
                                 text=True, env=env, start_new_session=True)
-    metrics = tmp_path / "metrics.jsonl"
+    metrics = out / "metrics.jsonl"
     deadline = time.time() + 120
-    while time.time() < deadline and not (metrics.exists() and metrics.read_text().count("\n") >= 3):
-        time.sleep(0.2)
+    while time.time() < deadline and not (metrics.exists() and metrics.read_text().count("\n") >= 1):
+        time.sleep(0.1)
     ranks = _rank_pids(launcher.pid)
     assert 1 in ranks, f"no rank 1 among {ranks}"
     os.kill(ranks[1], signal.SIGINT)
     try:
-        out, err = launcher.communicate(timeout=120)
+        _, err = launcher.communicate(timeout=60)
     except subprocess.TimeoutExpired:
         kill_process_tree(launcher)
         pytest.fail("a rank hung after another was interrupted")
-    assert launcher.returncode == 0, err[-2000:]
+    return launcher.returncode, err, command, env
+
+
+def test_ddp_ranks_stop_together_when_one_is_interrupted(tiny_data, tmp_path):
+    """SIGINT to rank 1 alone: both ranks agree to stop at the same step,
+    rank 0 saves that step, and torchrun exits (no rank left blocking in an
+    all-reduce). In the quick suite: the train.agree all-reduce is what it
+    guards (once two ranks sat blocked for 30 minutes)."""
+    code, err, _, _ = _interrupt_rank_one(tiny_data, tmp_path)
+    assert code == 0, err[-2000:]
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["interrupted"] and 0 < summary["steps"] < 150
-    saved = load_checkpoint(tmp_path / "checkpoints" / "last.pt")["step"]
-    assert saved == summary["steps"]
+    assert load_checkpoint(tmp_path / "checkpoints" / "last.pt")["step"] == summary["steps"]
+
+
+# Slow (+15 s for the second launch): opt-in with `make test-slow`. The quick
+# suite keeps the stop itself (above) and, in one process, the resume to the
+# same weights (test_an_interrupted_run_resumes_to_the_same_weights).
+@pytest.mark.slow
+def test_an_interrupted_ddp_run_resumes_to_the_end(tiny_data, tmp_path):
+    """The same command resumes the interrupted 2-rank run to its last step,
+    each step logged once."""
+    code, err, command, env = _interrupt_rank_one(tiny_data, tmp_path)
+    assert code == 0, err[-2000:]
     done = subprocess.run(command, capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, done.stderr[-2000:]
     resumed = json.loads((tmp_path / "summary.json").read_text())
     assert not resumed["interrupted"] and resumed["steps"] == 150
-    steps = [json.loads(line)["step"] for line in metrics.read_text().splitlines()]
+    steps = [json.loads(line)["step"] for line in (tmp_path / "metrics.jsonl").read_text()
+             .splitlines()]
     assert steps == list(range(1, 151)), "the resumed run ran only the remaining steps, once each"
 
 

@@ -1,0 +1,156 @@
+"""Deliberate breakages of lfid, each run against the quick-suite tests that
+cover it: a test suite that lets one pass is missing a check.
+
+    make mutants              # every mutant
+    make mutants ONLY=resume  # the mutants whose name contains "resume"
+
+Each mutant is applied to a scratch copy of this checkout (the files git
+tracks or would track), never to the checkout itself, and its covering tests
+run there (``PYTHONPATH`` puts the copy's ``src`` before the editable
+install). A mutant whose code no longer matches is reported as stale, so the
+list cannot silently stop breaking anything. Opt-in: not part of CI.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+@dataclass(frozen=True)
+class Mutant:
+    """A named breakage: ``edits`` (file, text, replacement), each text found
+    once, and the quick-suite tests (pytest node ids) that must catch it."""
+
+    name: str
+    edits: tuple
+    tests: tuple
+
+
+MUTANTS = (
+    Mutant("resume off", (("src/lfid/train.py", "    if last.exists():\n        state = load_checkpoint(",
+                           "    if False:\n        state = load_checkpoint("),),
+           ("tests/test_train.py::test_an_interrupted_run_resumes_to_the_same_weights",)),
+    Mutant("progress file ignored",
+           (("src/lfid/evaluate.py", "    done = _read_progress(progress_path, fingerprint)",
+             "    done = {}"),),
+           ("tests/test_evaluate.py::test_an_interrupted_evaluation_resumes",)),
+    Mutant("invalid candidates cost an attempt",
+           (("src/lfid/evaluate.py", "        if status != 0:\n            self.attempts += 1",
+             "        if True:\n            self.attempts += 1"),),
+           ("tests/test_evaluate.py::test_invalid_candidates_cost_no_attempt_as_phyre_counts",)),
+    Mutant("RAND order reversed",
+           (("src/lfid/evaluate.py", "        return -np.asarray(candidate_indices, dtype=np.float64)",
+             "        return np.asarray(candidate_indices, dtype=np.float64)"),),
+           ("tests/test_evaluate.py::test_random_is_phyres_random_agent",)),
+    Mutant("DDP agreement off",
+           (("src/lfid/train.py", "    if dist_info.world_size == 1:\n        return tuple(bool(f) for f in flags)",
+             "    if True:\n        return tuple(bool(f) for f in flags)"),),
+           ("tests/test_train.py::test_ddp_ranks_stop_together_when_one_is_interrupted",)),
+    Mutant("codec without its reference",
+           (("src/lfid/data/codec.py", "    deltas[0] = frames[0] - reference", "    deltas[0] = frames[0]"),
+            ("src/lfid/data/codec.py", "    np.add(deltas[0], reference, out=out[0])",
+             "    np.copyto(out[0], deltas[0])")),
+           ("tests/test_datasets.py::test_the_store_is_compact_and_reads_back_exactly",)),
+    Mutant("stale temporary folders kept",
+           (("src/lfid/data/build.py", "    for stale in store.glob(f\"{folder.name}.tmp-*\"):\n"
+             "        shutil.rmtree(stale, ignore_errors=True)",
+             "    for stale in store.glob(f\"{folder.name}.tmp-*\"):\n        pass"),),
+           ("tests/test_kills_and_cli.py::test_a_killed_data_build_resumes_to_identical_bytes",)),
+    Mutant("export overwrites OUT",
+           (("src/lfid/export.py", "    if not out.exists() and not out.is_symlink():\n        return False",
+             "    return out.exists()"),),
+           ("tests/test_export.py::test_export_never_destroys_what_it_did_not_write",)),
+    Mutant("a hostile config key accepted",
+           (("src/lfid/models/registry.py", "    check_config(name, config, schema, where, schema_of)\n    try:",
+             "    try:"),
+            ("src/lfid/models/registry.py", "    if schema is not None:\n        check_config(name, config, schema, \"model config\", schema_of)",
+             "    pass")),
+           ("tests/test_export.py::test_a_tampered_or_mismatched_export_is_refused_in_one_sentence",)),
+    Mutant("the interval's seed term dropped",
+           (("src/lfid/statistics.py", "        if seeds > 1:\n            terms.append((seed_variance(side) / seeds, seeds - 1))",
+             "        if False:\n            terms.append((seed_variance(side) / seeds, seeds - 1))"),),
+           ("tests/test_statistics.py::test_the_interval_holds_its_95_percent_under_the_null",)),
+)
+
+
+def scratch_copy(into: Path) -> None:
+    """The files git tracks or would track (the working tree's versions)."""
+    listed = subprocess.run(["git", "-C", str(ROOT), "ls-files", "-co", "--exclude-standard", "-z"],
+                            capture_output=True, check=True).stdout.decode().split("\0")
+    for name in filter(None, listed):
+        source = ROOT / name
+        if source.is_file():
+            target = into / name
+            target.parent.mkdir(parents=True, exist_ok=True)
+            shutil.copy2(source, target)
+
+
+def apply(mutant: Mutant, copy: Path) -> bool:
+    """Apply the edits in ``copy``; False where a text is not found once (stale)."""
+    for name, text, replacement in mutant.edits:
+        path = copy / name
+        source = path.read_text()
+        if source.count(text) != 1:
+            return False
+        path.write_text(source.replace(text, replacement))
+    return True
+
+
+def run(mutant: Mutant) -> tuple:
+    """(verdict, seconds): caught, survived or stale."""
+    started = time.monotonic()
+    with tempfile.TemporaryDirectory(prefix="lfid-mutant-") as scratch:
+        copy = Path(scratch)
+        scratch_copy(copy)
+        if not apply(mutant, copy):
+            return "stale (its code changed: update the mutant)", time.monotonic() - started
+        code = _pytest(copy, mutant.tests)
+    verdict = "caught" if code == 1 else (
+        "survived" if code == 0 else f"error (pytest exit {code})")
+    return verdict, time.monotonic() - started
+
+
+def _pytest(copy: Path, tests) -> int:
+    env = dict(os.environ, PYTHONPATH=str(copy / "src"))
+    return subprocess.run([sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
+                           *tests], cwd=copy, env=env, capture_output=True, text=True).returncode
+
+
+def control(chosen) -> bool:
+    """The covering tests pass on an unbroken scratch copy (else a 'caught'
+    would mean nothing)."""
+    with tempfile.TemporaryDirectory(prefix="lfid-mutant-") as scratch:
+        scratch_copy(Path(scratch))
+        return _pytest(Path(scratch), sorted({t for m in chosen for t in m.tests})) == 0
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--only", default="", help="run the mutants whose name contains this")
+    args = parser.parse_args()
+    chosen = [m for m in MUTANTS if args.only in m.name]
+    if not control(chosen):
+        print("the covering tests fail on the unbroken copy; fix them first")
+        return 2
+    results = []
+    for mutant in chosen:
+        verdict, seconds = run(mutant)
+        results.append(verdict)
+        print(f"{mutant.name:40s} {verdict} ({seconds:.0f} s)", flush=True)
+    caught = sum(v == "caught" for v in results)
+    print(f"{caught} of {len(results)} mutants caught")
+    return 0 if caught == len(results) else 1
+
+
+if __name__ == "__main__":
+    sys.exit(main())
