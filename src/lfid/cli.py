@@ -472,6 +472,16 @@ def cmd_export(args: argparse.Namespace) -> None:
     print(f"exported {args.run} -> {out}, pushed to {args.push}: {url}")
 
 
+def cmd_models(args: argparse.Namespace) -> None:
+    from lfid.models.registry import describe_families
+
+    rows = describe_families()
+    width = max(len(r[0]) for r in rows)
+    for name, kind, source, options in rows:
+        print(f"{name:<{width}}  {kind:<5}  {source}\n{'':<{width}}  options: "
+              f"{', '.join(options) or '(none declared)'}")
+
+
 def cmd_compare(args: argparse.Namespace) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
@@ -757,6 +767,10 @@ def build_parser() -> argparse.ArgumentParser:
                               "($LFID_HOME/experiments/NAME/)")
     archive.add_argument("out", type=Path, help="the folder to write (its archive is replaced)")
     archive.set_defaults(handler=cmd_archive)
+
+    models = commands.add_parser(
+        "models", help="every model family lfid knows, its input and where it came from")
+    models.set_defaults(handler=cmd_models)
 
     compare_cmd = commands.add_parser(
         "compare", help="AUCCESS of A minus B with a 95 %% interval over seeds and test tasks")

@@ -23,8 +23,9 @@ The residual trunk is timm's ResNet with resnet18's topology
 (``lfid.models.resnet_trunk``, shared with the video CNN); the FiLM head is
 PHYRE's design, which no maintained library ships, so it is written here.
 Presets: ``paper`` is ResNet-18 at PHYRE's widths on the 256 px scene, from
-random init as PHYRE trained it; ``cpu`` the same topology at a quarter of
-the widths on 64 px scenes.
+random init as PHYRE trained it; ``cpu`` the same topology with its stages
+at a quarter of the widths (behind a 64-wide stem: ``lfid.models.resnet_trunk``)
+on 64 px scenes.
 """
 
 from __future__ import annotations

@@ -25,11 +25,15 @@ import torch
 import torch.nn as nn
 
 from lfid.errors import LfidError
+from lfid.models.contract import check_contract
 from lfid.models.schema import MAX_PARAMETERS, check_config, clear_weights_sources
 
 _BUILDERS: dict = {}
 _PREFIXES: dict = {}  # "timm:" -> builder(name after the prefix, **config)
 _SCHEMAS: dict = {}  # family name or prefix -> {key: Option}
+_SOURCES: dict = {}  # family name or prefix -> where it came from ("lfid", or a package)
+PLUGIN_GROUP = "lfid.models"  # the entry-point group outside packages register families in
+_plugin_source: Optional[str] = None  # set while an outside package's entry point loads
 # What a family's models read when they score candidates, where it is not
 # what they train on: AD trains on clips and scores from first frames.
 _SCORES_FROM: dict = {}
@@ -45,6 +49,7 @@ def register_model(name: str, scores_from: Optional[str] = None,
         if name in _BUILDERS:
             raise ValueError(f"model {name!r} is registered twice")
         _BUILDERS[name] = builder
+        _SOURCES[name] = _plugin_source or "lfid"
         if schema is not None:
             _SCHEMAS[name] = dict(schema)
         if scores_from is not None:
@@ -66,6 +71,7 @@ def register_prefix(prefix: str, schema: Optional[Mapping] = None) -> Callable:
         if prefix in _PREFIXES:
             raise ValueError(f"model prefix {prefix!r} is registered twice")
         _PREFIXES[prefix] = builder
+        _SOURCES[prefix] = _plugin_source or "lfid"
         if schema is not None:
             _SCHEMAS[prefix] = dict(schema)
         return builder
@@ -105,8 +111,42 @@ def build_model(name: str, **config) -> nn.Module:
         others = "".join(f" or {p}<name>" for p in list_prefixes())
         raise LfidError(f"Unknown model {name!r}; choose one of {', '.join(list_models())}"
                         f"{others}.")
+    check_contract(name, model)
     model.lfid_config = {"name": name, **config, **getattr(model, "resolved_config", {})}
     return model
+
+
+def source_of(name: str) -> str:
+    """Where family (or prefix) ``name`` came from: "lfid", or the package and entry point."""
+    return _SOURCES.get(name, "lfid")
+
+
+def load_plugins(log=None) -> list:
+    """Load every entry point of the group ``lfid.models`` (an outside
+    package's module that registers its families when imported, as pytest
+    and napari find plugins); [(entry point, error)] for those that failed,
+    which are reported in one line each and left out, so one broken package
+    does not stop lfid."""
+    import sys
+    from importlib.metadata import entry_points
+
+    global _plugin_source
+    failed = []
+    for point in entry_points(group=PLUGIN_GROUP):
+        dist = getattr(point, "dist", None)
+        _plugin_source = (f"{dist.name} {dist.version}" if dist is not None else "a package") \
+            + f" (entry point {point.name})"
+        try:
+            point.load()
+        except Exception as error:  # an outside package's bug: say so, keep lfid usable
+            first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
+            failed.append((point.name, first))
+            print(f"lfid: warning: the model plugin {point.name!r} ({point.value}) failed to load "
+                  f"({type(error).__name__}: {first}); its families are not registered.",
+                  file=log or sys.stderr)
+        finally:
+            _plugin_source = None
+    return failed
 
 
 def is_weights_source(key: str) -> bool:
@@ -154,3 +194,20 @@ def rebuild(lfid_config: dict, where: str = "the stored model config") -> nn.Mod
     and the config is checked (``checked_config``) before anything is built."""
     config = checked_config(lfid_config, where)
     return build_model(config.pop("name"), **config)
+
+
+def describe_families() -> list:
+    """[(name, input kind, source, option names)] of every registered family
+    and prefix, each built at its defaults on the meta device (nothing is
+    allocated) to read its input kind."""
+    rows = []
+    for name in list_models() + [p + "<name>" for p in list_prefixes()]:
+        family = name[:-len("<name>")] if name.endswith("<name>") else name
+        try:
+            with torch.device("meta"):
+                kind = build_model(family + ("resnet18" if family != name else "")).input_kind
+        except Exception:  # a family that needs options to build: its kind shows as "?"
+            kind = "?"
+        schema = schema_of(family + ("x" if family != name else ""))
+        rows.append((name, kind, source_of(family), sorted(schema) if schema else []))
+    return rows

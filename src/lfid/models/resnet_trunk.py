@@ -4,6 +4,12 @@ timm's ResNet with resnet18's topology (BasicBlock, 2-2-2-2) at any four
 stage widths, no head, initialised as torchvision's (no zero-initialised last
 norm), as PHYRE's DQN trunk was; and the checks of a family's preset (image
 size, widths) that those three families apply the same way.
+
+At the cpu preset's widths (16, 32, 64, 128) the stem stays 64 wide: timm's
+default stem ignores ``stem_width``, so the 7x7 stem convolution has 64
+channels and layer1's first block gains a 1x1 projection from 64 to 16. The
+runs archived in results/ were trained with this trunk, so it is described
+here rather than changed.
 """
 
 from __future__ import annotations

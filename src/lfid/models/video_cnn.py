@@ -18,7 +18,8 @@ temporal convolution (it is not symmetric in time). torchvision's video
 ResNets (R(2+1)D) fix their widths at 64-512, too heavy for 2 cores, and
 timm has no video model, so the temporal head is written here.
 
-Presets as the DQN's: ``cpu`` a quarter of ResNet-18's widths at 64 px,
+Presets as the DQN's: ``cpu`` ResNet-18's stages at a quarter of their widths
+(behind a 64-wide stem: ``lfid.models.resnet_trunk``) at 64 px,
 ``paper`` its full widths at 224 px; random init (the paper's LfD model is
 the pretrained TimeSformer, which this does not replace).
 """

@@ -1,0 +1,114 @@
+"""A model family from an outside package, found through the entry-point
+group ``lfid.models`` without touching lfid's source: a package (a module
+and its dist-info, as pip would install it) on the path, then `lfid models`,
+`lfid train` and `lfid evaluate` with it; a broken package is reported in
+one line and left out; a family whose models miss the contract is refused
+when first built."""
+
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+from lfid.errors import LfidError
+
+LFID = [sys.executable, "-m", "lfid.cli"]
+PLUGIN = '''
+"""A model family from outside lfid: a small MLP on first frames (LfI)."""
+import torch.nn as nn
+
+from lfid.models import choice, integer, register_model
+
+
+class TinyMLP(nn.Module):
+    input_kind = "image"
+
+    def __init__(self, image_size: int, hidden: int):
+        super().__init__()
+        self.image_size = image_size
+        self.net = nn.Sequential(nn.Flatten(), nn.Linear(3 * image_size ** 2, hidden), nn.ReLU(),
+                                 nn.Linear(hidden, 1))
+
+    def forward(self, images):  # (B, 3, H, W) in [0, 1] -> (B,) logits
+        return self.net(images).squeeze(-1)
+
+
+@register_model("tiny-mlp", schema={"preset": choice("paper", "cpu"),
+                                    "image_size": integer(8, 512, nullable=True),
+                                    "hidden": integer(1, 4096)})
+def build(preset="cpu", image_size=None, hidden=16):
+    return TinyMLP(image_size or 64, hidden)
+'''
+
+
+def _package(root, name, module_text, entry_name):
+    """A module and its dist-info under ``root``, as `pip install` leaves them."""
+    (root / f"{name}.py").write_text(module_text)
+    info = root / f"{name}-0.1.dist-info"
+    info.mkdir()
+    (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name.replace('_', '-')}\n"
+                                   f"Version: 0.1\n")
+    (info / "entry_points.txt").write_text(f"[lfid.models]\n{entry_name} = {name}\n")
+    (info / "RECORD").write_text("")
+
+
+@pytest.fixture(scope="module")
+def plugin_env(tmp_path_factory):
+    root = tmp_path_factory.mktemp("site")
+    _package(root, "lfid_tinyplug", PLUGIN, "tiny")
+    _package(root, "lfid_brokenplug", "raise RuntimeError('this package is broken')\n", "broken")
+    return dict(os.environ, PYTHONPATH=str(root))
+
+
+def test_an_outside_family_trains_and_evaluates_through_its_entry_point(plugin_env, tiny_data,
+                                                                        fold0, tmp_path):
+    listed = subprocess.run(LFID + ["models"], capture_output=True, text=True, env=plugin_env)
+    assert listed.returncode == 0, listed.stderr
+    row = next(line for line in listed.stdout.splitlines() if line.startswith("tiny-mlp"))
+    assert row.split() == ["tiny-mlp", "image", "lfid-tinyplug", "0.1", "(entry", "point",
+                           "tiny)"]
+    assert "vit" in listed.stdout  # lfid's own families stay
+    # The broken package: one line, the others still load.
+    warning = [l for l in listed.stderr.splitlines() if "lfid_brokenplug" in l]
+    assert len(warning) == 1 and warning[0].startswith("lfid: warning: the model plugin 'broken'")
+    assert "this package is broken" in warning[0]
+
+    run = tmp_path / "run"
+    trained = subprocess.run(LFID + ["train", "--model", "tiny-mlp", "--train-data",
+                                     str(tiny_data["train"]), "--max-steps", "3",
+                                     "--batch-size", "8", "--out", str(run), "--quiet"],
+                             capture_output=True, text=True, env=plugin_env)
+    assert trained.returncode == 0, trained.stderr
+    tasks = ",".join(fold0.test[:2])
+    scored = subprocess.run(LFID + ["evaluate", "--run", str(run), "--task-ids", tasks,
+                                    "--candidates", "20", "--out", str(tmp_path / "eval"),
+                                    "--quiet"], capture_output=True, text=True, env=plugin_env)
+    assert scored.returncode == 0, scored.stderr
+    assert "tiny-mlp:run on ball_within_template fold 0" in scored.stdout
+
+
+def test_a_family_whose_models_miss_the_contract_is_refused_when_built():
+    import torch.nn as nn
+
+    from lfid.models import build_model, register_model
+
+    class NoSize(nn.Module):
+        input_kind = "image"
+
+        def forward(self, images):
+            return images.mean((1, 2, 3))
+
+    class OtherKind(NoSize):
+        image_size = 64
+        input_kind = "audio"
+
+    register_model("test-contract-nosize")(lambda: NoSize())
+    register_model("test-contract-kind")(lambda: OtherKind())
+    with pytest.raises(LfidError, match="built a NoSize without image_size"):
+        build_model("test-contract-nosize")
+    with pytest.raises(LfidError, match="input_kind 'audio'; it must be one of image, clip, scene"):
+        build_model("test-contract-kind")
