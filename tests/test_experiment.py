@@ -359,6 +359,25 @@ def _stored_record(tmp_path: Path, experiment_name: str,
     return path
 
 
+def test_the_report_gives_each_rows_rank_size_beside_the_published_protocol(tmp_path):
+    """PHYRE's DQN ranked 1,000 candidates on cross: a row ranked otherwise
+    says so, and a published value of another protocol says so beside it."""
+    both = []
+    for cross_ranks in (1_000, 10_000):
+        path = _stored_record(tmp_path / str(cross_ranks), "exp1", "ball_cross_template")
+        data = json.loads(path.read_text())
+        for row in data["records"]:
+            if "eval" in row:
+                row["eval"]["candidates"] = cross_ranks if row["cell"] == "dqn" else 10_000
+        path.write_text(json.dumps(data))
+        text = write_report([path], path.parent / "report.md").read_text()
+        both.append(next(l for l in text.splitlines() if l.startswith("| DQN")))
+    assert "(ranks 1,000) | 36.80 ± 9.70 (PHYRE paper) |" in both[0]
+    assert "ranks" not in both[1].split("|")[2]
+    assert ("36.80 ± 9.70 (PHYRE paper) (ranked 1,000 candidates; ours 10,000: not the same "
+            "protocol)") in both[1]
+
+
 def test_report_tables_from_stored_records_alone(tmp_path):
     paths = [_stored_record(tmp_path, name) for name in ("exp1", "exp2", "exp3", "exp4")]
     report = write_report(paths, tmp_path / "out" / "report.md")

@@ -86,6 +86,36 @@ def test_the_paper_scale_plans_ten_folds_of_whole_splits(tmp_path):
     assert len(evaluation.tasks) == 500 and evaluation.config.candidates == 10_000
 
 
+def test_phyres_agents_rank_phyres_candidates_at_the_paper_scale(tmp_path):
+    """PHYRE's DQN ranks 10,000 candidates on ball within, 1,000 on ball cross
+    and 100,000 on both two-ball setups; its MEM re-ranks 1,000, 100,000 on
+    two-ball within (dqn_ranks, mem_ranks); every other cell the scale's
+    10,000, and the cpu scale ranks 1,000 for every cell."""
+    def ranked(name, scale, setups=None):
+        plan = plan_experiment(load_experiment(name), SCALES[scale], tmp_path, tmp_path,
+                               setups=setups, folds=(0,))
+        return {(c.cell.group or c.cell.id, c.eval_setup): plan.stages[c.evaluate].config.candidates
+                for c in plan.cells if c.evaluate}
+
+    exp1 = ranked("exp1", "paper")
+    assert exp1[("dqn", "ball_within_template")] == 10_000
+    assert exp1[("dqn", "ball_cross_template")] == 1_000
+    assert exp1[("vit", "ball_cross_template")] == exp1[("random", "ball_cross_template")] == 10_000
+    tiers = ranked("tiers", "paper", ("within", "2b-within"))
+    assert tiers[("dqn", "two_balls_within_template")] == 100_000
+    assert tiers[("mem", "two_balls_within_template")] == 100_000
+    assert tiers[("mem", "ball_within_template")] == 1_000
+    assert tiers[("gd-nf4", "two_balls_within_template")] == 10_000
+    assert set(ranked("tiers", "cpu").values()) == {1_000}
+    from lfid.errors import LfidError
+    from lfid.experiment import experiment_from_dict
+
+    with pytest.raises(LfidError, match="ranks maps a scale"):
+        experiment_from_dict({"name": "x", "title": "x", "cells": [
+            {"id": "dqn", "label": "DQN", "model": "dqn", "input": "scene",
+             "ranks": {"paper": {"within": 0}}}]}, "x.yaml")
+
+
 def test_heat_maps_are_planned_only_for_scorers_of_first_frames(tmp_path):
     from lfid.experiment import experiment_from_dict
     from lfid.experiment.plan import HEATMAPS

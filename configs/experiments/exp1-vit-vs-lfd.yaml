@@ -27,3 +27,6 @@ cells:
     model: dqn
     input: scene
     heatmaps: true
+    # PHYRE's final DQN runs rank 10,000 candidates on ball within and 1,000 on
+    # ball cross (agents/run_experiment.py, dqn_ranks; phyre issue 15).
+    ranks: {paper: {within: 10000, cross: 1000, 2b-within: 100000, 2b-cross: 100000}}

@@ -19,12 +19,18 @@ cells:
   - id: mem
     label: MEM
     scorer: mem
+    # PHYRE's MEM re-ranks 1,000 candidates, 100,000 on two-ball within
+    # (agents/run_experiment.py, mem_ranks).
+    ranks: {paper: {within: 1000, cross: 1000, 2b-within: 100000, 2b-cross: 1000}}
   - id: dqn
     label: DQN (ResNet-18 + FiLM action)
     published: DQN
     model: dqn
     input: scene
     seeds: [0, 1, 2]
+    # PHYRE's DQN ranks 10,000 on ball within, 1,000 on ball cross, 100,000 on
+    # both two-ball setups (agents/run_experiment.py, dqn_ranks).
+    ranks: {paper: {within: 10000, cross: 1000, 2b-within: 100000, 2b-cross: 100000}}
   - id: vit
     label: ViT (LfI)
     published: ViT

@@ -120,11 +120,12 @@ class DryRunExecutor:
                     f"({cost.simulations:,} simulations unless a larger cache or phyre's own "
                     f"holds them)")
         if stage.kind == EVALUATE:
+            ranks = f", ranking {stage.config.candidates:,} candidates a task"
             folder = eval_folder(stage, self.store)
             if folder is not None:
-                return folder.name
+                return folder.name + ranks
             return (f"{stage.output.name} once trained" if stage.output is not None
-                    else f"{stage.name} once its training tasks' statuses are cached")
+                    else f"{stage.name} once its training tasks' statuses are cached") + ranks
         return stage.name
 
     def run(self, plan: Plan, on_record: Optional[Callable] = None) -> None:

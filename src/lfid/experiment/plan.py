@@ -31,8 +31,8 @@ from typing import Optional
 from lfid.data.build import DataConfig, preset as data_preset
 from lfid.data.cache import cache_folder
 from lfid.evaluate import EvalConfig
-from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, fold_tasks,
-                                  folds_to_run, setup_names, with_families)
+from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, candidates_of,
+                                  fold_tasks, folds_to_run, setup_names, with_families)
 from lfid.tasks import BALL, get_fold, tier_of_setup
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig, preset_config
 
@@ -236,13 +236,16 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
             split = get_fold(eval_setup, fold)
             chosen_train = train_tasks or split.split(train_split)
             chosen_test = test_tasks or split.split(test_split)
-            evaluation = EvalConfig(eval_setup=eval_setup, fold=fold, split=test_split,
-                                    candidates=scale.candidates, tasks=test_tasks)
+            shared_evaluation = EvalConfig(eval_setup=eval_setup, fold=fold, split=test_split,
+                                           candidates=scale.candidates, tasks=test_tasks)
             runs: dict = {}
             for cell in experiment.cells:
+                # A cell may rank another number of candidates (PHYRE's agents' protocol).
+                ranked = candidates_of(cell, scale, eval_setup)
+                evaluation = replace(shared_evaluation, candidates=ranked)
                 if cell.scorer == "mem":  # learns from the training tasks' statuses
                     learned = DataConfig(eval_setup=eval_setup, fold=fold, split=train_split,
-                                         tasks=train_tasks, num_actions=scale.candidates)
+                                         tasks=train_tasks, num_actions=ranked)
                     cache = build.status_cache(learned, chosen_train)
                     name = build.add(Stage(EVALUATE, f"mem on {SHORT[eval_setup]}{fold} "
                                            f"{test_split}", None, (cache,), evaluation,

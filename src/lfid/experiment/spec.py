@@ -155,6 +155,11 @@ class Cell:
     seeds: train (or shuffle) the cell once per seed: the file's cell is
         expanded into copies (``expand_seeds``) whose ``group`` is its id,
         and the report gives their mean and spread.
+    ranks: per scale name, per setup (within, cross, 2b-within, 2b-cross),
+        the candidates a test task ranks where the cell's protocol differs
+        from the scale's (PHYRE's DQN ranks 1,000 on ball cross and 100,000
+        on both two-ball setups; its MEM re-ranks 1,000, 100,000 on two-ball
+        within: ``dqn_ranks`` and ``mem_ranks`` of its agents/run_experiment.py).
     """
 
     id: str
@@ -174,6 +179,7 @@ class Cell:
     degrade: Optional[dict] = None
     seeds: tuple = ()
     group: Optional[str] = None
+    ranks: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if (self.scorer is None) == (self.model is None):
@@ -210,6 +216,13 @@ class Cell:
                 or len(set(self.seeds)) != len(self.seeds)):
             raise LfidError(f"Cell {self.id!r}: seeds must be a list of distinct "
                             f"non-negative integers, got {self.seeds!r}.")
+        for scale, per_setup in self.ranks.items():
+            if scale not in TRAIN_PRESETS or not isinstance(per_setup, dict) or not all(
+                    setup in SETUP_ALIASES and isinstance(n, int) and not isinstance(n, bool)
+                    and 1 <= n <= 100_000 for setup, n in per_setup.items()):
+                raise LfidError(f"Cell {self.id!r}: ranks maps a scale ({' or '.join(TRAIN_PRESETS)}) "
+                                f"to {{setup: candidates from 1 to 100000}} for the setups "
+                                f"{', '.join(SETUP_ALIASES)}, got {self.ranks!r:.80}.")
         if self.seeds and self.scorer == "random":
             raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
                             f"random-shuffled for seeded random orders.")
@@ -524,6 +537,12 @@ def folds_to_run(experiment: Experiment, scale: Scale, folds: Optional[tuple] = 
     """The folds named on the command line, else the scale's (paper: 0-9),
     else the experiment file's (the CPU default)."""
     return tuple(folds) if folds else (scale.folds or experiment.folds)
+
+
+def candidates_of(cell: Cell, scale: Scale, eval_setup: str) -> int:
+    """The candidates a test task ranks for this cell on this setup: the
+    cell's own rank size at this scale where it sets one, else the scale's."""
+    return cell.ranks.get(scale.name, {}).get(SHORT[eval_setup], scale.candidates)
 
 
 def fold_tasks(scale: Scale, eval_setup: str, fold: int, holdout: str = "test") -> tuple:

@@ -106,6 +106,29 @@ def _published(row: Optional[str], setup: str) -> str:
     return PUBLISHED[row].text(setup) if row else "–"
 
 
+def _ranked(record: "ExperimentRecord", cell: str, setup: str) -> Optional[int]:
+    """The candidates a test task ranked in this cell's evaluations on a setup."""
+    counts = {r.eval["candidates"] for r in record.rows(cell, setup) if r.eval is not None}
+    return counts.pop() if len(counts) == 1 else None
+
+
+def _usual_ranks(record: "ExperimentRecord", setup: str) -> Optional[int]:
+    """The candidates most of the setup's evaluated cells ranked."""
+    counts = [r.eval["candidates"] for r in record.records
+              if r.eval_setup == setup and r.eval is not None]
+    return max(set(counts), key=counts.count) if counts else None
+
+
+def _published_beside(row: Optional[str], setup: str, ranked: Optional[int]) -> str:
+    """The published value, saying so where it ranked other candidates than ours."""
+    text = _published(row, setup)
+    value = PUBLISHED[row].value(setup) if row else None
+    if value is not None and value.ranks is not None and ranked is not None \
+            and value.ranks != ranked:
+        text += f" (ranked {value.ranks:,} candidates; ours {ranked:,}: not the same protocol)"
+    return text
+
+
 def _scale_lines(record: ExperimentRecord) -> list:
     scale = record.scale
     lines = []
@@ -153,7 +176,10 @@ def _main_table(record: ExperimentRecord) -> list:
                              folds=len(evaluated))
                     if cell.get("evaluate", True)
                     else "no classifier")  # PredRNN alone: trained, not ranked
-            values += [ours, _published(cell.get("published"), setup)]
+            ranked = _ranked(record, cell["id"], setup)
+            if ranked is not None and ranked != _usual_ranks(record, setup):
+                ours += f" (ranks {ranked:,})"
+            values += [ours, _published_beside(cell.get("published"), setup, ranked)]
         rows = [r for s in record.setups for r in record.rows(cell["id"], s)]
         values += [f"{sum((r.train_seconds or 0) for r in rows):.0f}" if any(
                        r.train_seconds is not None for r in rows) else "–",

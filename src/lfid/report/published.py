@@ -25,11 +25,13 @@ WITHIN, CROSS = "ball_within_template", "ball_cross_template"
 @dataclass(frozen=True)
 class Published:
     """One source's value: mean (± std), over ``folds`` (a text, e.g.
-    "folds 0-9" or "fold 0")."""
+    "folds 0-9" or "fold 0"); ``ranks``: the candidates a test task ranked
+    where the source's protocol is known to differ from 10,000."""
 
     mean: float
     std: Optional[float] = None
     folds: str = "folds 0-9"
+    ranks: Optional[int] = None
 
     def text(self) -> str:
         return f"{self.mean:.2f}" + (f" ± {self.std:.2f}" if self.std is not None else "")
@@ -80,7 +82,10 @@ class PublishedRow:
 _ROWS = (
     PublishedRow("RAND", "-", Source("PHYRE paper", Published(13.7, 0.5), Published(13.0, 5.0))),
     PublishedRow("DQN", "LfI (ResNet18 + FiLM action)",
-                 Source("PHYRE paper", Published(77.6, 1.1), Published(36.8, 9.7))),
+                 # PHYRE's final runs rank 10,000 candidates within, 1,000 cross
+                 # (agents/run_experiment.py dqn_ranks; phyre issue 15).
+                 Source("PHYRE paper", Published(77.6, 1.1, ranks=10_000),
+                        Published(36.8, 9.7, ranks=1_000))),
     PublishedRow("Dec [Joint]", "LfD (pixel, AD)",
                  Source("paper Table 4", Published(79.73, folds="fold 0"),
                         Published(52.64, folds="fold 0")),
