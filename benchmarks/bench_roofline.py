@@ -1,0 +1,131 @@
+"""How close the cpu families' training and scoring run to the hardware.
+
+Per cpu family (the pixel ResNet, the video CNN on 1, 4 and 8 frames,
+PredRNN-v2, PHYRE's DQN), on synthetic inputs of the cpu preset's shapes:
+
+- training steps/s (forward, backward and Adam on a batch of 32) and scored
+  candidates/s (no_grad forward, batches of 256);
+- the FLOPs of one training step and of one scored candidate, counted by
+  torch's own counter (``torch.utils.flop_counter.FlopCounterMode``), and the
+  achieved GFLOP/s;
+- beside them, a matmul peak (fp32 GEMM, 2048 x 2048) and a conv peak (the
+  trunk's own shape: batch 32, 64 -> 64 channels 3x3 on 16 x 16, forward)
+  measured in the same run on the same threads, the ceilings a model's
+  kernels could reach here.
+
+    python benchmarks/bench_roofline.py [--threads N] [--seconds 3]
+
+Run it alone: another process on the cores lowers every figure.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from types import SimpleNamespace
+
+import torch
+import torch.nn.functional as F
+from torch.utils.flop_counter import FlopCounterMode
+
+from lfid.models import build_model
+from lfid.train import TrainingObjective
+
+SIDE, BATCH, SCORE_BATCH = 64, 32, 256
+# (label, family, options, input kind, frames)
+FAMILIES = (("pixel ResNet (LfI)", "pixel-resnet", {}, "image", 1),
+            ("video CNN, 1 frame", "video-resnet", {"num_frames": 1}, "clip", 1),
+            ("video CNN, 4 frames (GD)", "video-resnet", {"num_frames": 4}, "clip", 4),
+            ("video CNN, 8 frames (GD)", "video-resnet", {"num_frames": 8}, "clip", 8),
+            ("PredRNN-v2 (AD part 1)", "predrnn", {}, "clip", 4),
+            ("DQN (scene + FiLM)", "dqn", {}, "scene", 1))
+
+
+def inputs(kind: str, frames: int, batch: int):
+    """A batch of the family's input: images, clips or scenes with actions."""
+    if kind == "image":
+        return torch.rand(batch, 3, SIDE, SIDE)
+    if kind == "clip":
+        return torch.rand(batch, frames, 3, SIDE, SIDE)
+    return SimpleNamespace(scenes=torch.randint(0, 7, (batch, SIDE, SIDE), dtype=torch.uint8),
+                           actions=torch.rand(batch, 3))
+
+
+def timed(step, seconds: float) -> float:
+    """Calls per second of ``step`` over about ``seconds`` (after 2 warm-up calls)."""
+    step()
+    step()
+    calls, started = 0, time.perf_counter()
+    while time.perf_counter() - started < seconds:
+        step()
+        calls += 1
+    return calls / (time.perf_counter() - started)
+
+
+def flops(step) -> int:
+    with FlopCounterMode(display=False) as counter:
+        step()
+    return counter.get_total_flops()
+
+
+def peaks(seconds: float) -> tuple:
+    """(matmul GFLOP/s, conv GFLOP/s) on these threads."""
+    a, b = torch.rand(2048, 2048), torch.rand(2048, 2048)
+    matmul = timed(lambda: a @ b, seconds) * 2 * 2048 ** 3
+    x, w = torch.rand(BATCH, 64, 16, 16), torch.rand(64, 64, 3, 3)
+    conv_flops = flops(lambda: F.conv2d(x, w, padding=1))
+    conv = timed(lambda: F.conv2d(x, w, padding=1), seconds) * conv_flops
+    return matmul / 1e9, conv / 1e9
+
+
+def family_rates(family: str, options: dict, kind: str, frames: int, seconds: float) -> dict:
+    torch.manual_seed(0)
+    model = build_model(family, preset="cpu", **options)
+    objective = TrainingObjective(model, "fp32", torch.device("cpu"))
+    optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
+    x, y = inputs(kind, frames, BATCH), (torch.rand(BATCH) > 0.5).float()
+
+    def train_step():
+        loss = objective(x, y, 0.5)["loss"]
+        optimizer.zero_grad()
+        loss.backward()
+        optimizer.step()
+
+    rates = {"train steps/s": timed(train_step, seconds),
+             "train GFLOP/step": flops(train_step) / 1e9}
+    if family != "predrnn":  # a predictor is not scored
+        scored = inputs(kind, frames, SCORE_BATCH)
+        model.eval()
+
+        def score():
+            with torch.inference_mode():
+                model(scored)
+
+        rates["candidates/s"] = timed(score, seconds) * SCORE_BATCH
+        rates["score GFLOP/candidate"] = flops(score) / 1e9 / SCORE_BATCH
+    return rates
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--threads", type=int, default=torch.get_num_threads())
+    parser.add_argument("--seconds", type=float, default=3.0)
+    args = parser.parse_args()
+    torch.set_num_threads(args.threads)
+    matmul, conv = peaks(args.seconds)
+    print(f"{args.threads} threads; peaks measured here: matmul {matmul:.1f} GFLOP/s, "
+          f"conv {conv:.1f} GFLOP/s")
+    print("| family | train steps/s (batch 32) | GFLOP/step | train GFLOP/s | % of conv peak "
+          "| scored candidates/s | scoring GFLOP/s |")
+    print("|---|---|---|---|---|---|---|")
+    for label, family, options, kind, frames in FAMILIES:
+        r = family_rates(family, options, kind, frames, args.seconds)
+        train = r["train steps/s"] * r["train GFLOP/step"]
+        scored = (f"{r['candidates/s']:,.0f} | {r['candidates/s'] * r['score GFLOP/candidate']:.1f}"
+                  if "candidates/s" in r else "– | –")
+        print(f"| {label} | {r['train steps/s']:.2f} | {r['train GFLOP/step']:.2f} | {train:.1f} "
+              f"| {100 * train / conv:.0f} % | {scored} |", flush=True)
+
+
+if __name__ == "__main__":
+    main()
