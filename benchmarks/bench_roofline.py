@@ -13,7 +13,13 @@ PredRNN-v2, PHYRE's DQN), on synthetic inputs of the cpu preset's shapes:
   measured in the same run on the same threads, the ceilings a model's
   kernels could reach here.
 
-    python benchmarks/bench_roofline.py [--threads N] [--seconds 3]
+    python benchmarks/bench_roofline.py [--threads N] [--seconds 3] [--only pixel,video]
+        [--channels-last] [--compile]
+
+``--channels-last`` and ``--compile`` (inductor's CPU backend) are levers;
+``--levers`` measures each family without a lever, with channels_last and
+with torch.compile in one run, alternating, and prints each lever's ratio to
+the plain model measured beside it.
 
 Run it alone: another process on the cores lowers every figure.
 """
@@ -78,12 +84,19 @@ def peaks(seconds: float) -> tuple:
     return matmul / 1e9, conv / 1e9
 
 
-def family_rates(family: str, options: dict, kind: str, frames: int, seconds: float) -> dict:
+def family_rates(family: str, options: dict, kind: str, frames: int, seconds: float,
+                 channels_last: bool = False, compiled: bool = False) -> dict:
     torch.manual_seed(0)
     model = build_model(family, preset="cpu", **options)
+    if channels_last:
+        model = model.to(memory_format=torch.channels_last)
+    if compiled:
+        model = torch.compile(model)
     objective = TrainingObjective(model, "fp32", torch.device("cpu"))
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
     x, y = inputs(kind, frames, BATCH), (torch.rand(BATCH) > 0.5).float()
+    if channels_last and kind == "image":
+        x = x.contiguous(memory_format=torch.channels_last)
 
     def train_step():
         loss = objective(x, y, 0.5)["loss"]
@@ -110,21 +123,59 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--threads", type=int, default=torch.get_num_threads())
     parser.add_argument("--seconds", type=float, default=3.0)
+    parser.add_argument("--only", default="", help="comma-separated words of the labels to run")
+    parser.add_argument("--channels-last", action="store_true")
+    parser.add_argument("--compile", action="store_true")
+    parser.add_argument("--levers", action="store_true",
+                        help="each family plain, channels_last and compiled, side by side")
     args = parser.parse_args()
+    if args.levers:
+        return compare_levers(args)
     torch.set_num_threads(args.threads)
     matmul, conv = peaks(args.seconds)
-    print(f"{args.threads} threads; peaks measured here: matmul {matmul:.1f} GFLOP/s, "
-          f"conv {conv:.1f} GFLOP/s")
+    levers = [n for n, on in (("channels_last", args.channels_last), ("compile", args.compile))
+              if on] or ["none"]
+    print(f"{args.threads} threads, levers: {', '.join(levers)}; peaks measured here: matmul "
+          f"{matmul:.1f} GFLOP/s, conv {conv:.1f} GFLOP/s")
     print("| family | train steps/s (batch 32) | GFLOP/step | train GFLOP/s | % of conv peak "
           "| scored candidates/s | scoring GFLOP/s |")
     print("|---|---|---|---|---|---|---|")
+    words = [w for w in args.only.split(",") if w]
     for label, family, options, kind, frames in FAMILIES:
-        r = family_rates(family, options, kind, frames, args.seconds)
+        if words and not any(w in label for w in words):
+            continue
+        r = family_rates(family, options, kind, frames, args.seconds, args.channels_last,
+                         args.compile)
         train = r["train steps/s"] * r["train GFLOP/step"]
         scored = (f"{r['candidates/s']:,.0f} | {r['candidates/s'] * r['score GFLOP/candidate']:.1f}"
                   if "candidates/s" in r else "– | –")
         print(f"| {label} | {r['train steps/s']:.2f} | {r['train GFLOP/step']:.2f} | {train:.1f} "
               f"| {100 * train / conv:.0f} % | {scored} |", flush=True)
+
+
+def compare_levers(args) -> None:
+    """Each family plain and with each lever, alternated twice (best of 2), in this process."""
+    torch.set_num_threads(args.threads)
+    words = [w for w in args.only.split(",") if w]
+    print(f"{args.threads} threads; ratios to the plain model measured in the same run")
+    print("| family | lever | train steps/s | ratio | scored candidates/s | ratio |")
+    print("|---|---|---|---|---|---|")
+    for label, family, options, kind, frames in FAMILIES:
+        if words and not any(w in label for w in words):
+            continue
+        best = {}
+        for _ in range(2):
+            for lever in ("plain", "channels_last", "compile"):
+                r = family_rates(family, options, kind, frames, args.seconds,
+                                 lever == "channels_last", lever == "compile")
+                old = best.get(lever, {})
+                best[lever] = {k: max(v, old.get(k, 0.0)) for k, v in r.items()}
+        plain = best["plain"]
+        for lever, r in best.items():
+            scored = (f"{r['candidates/s']:,.0f} | {r['candidates/s'] / plain['candidates/s']:.2f}"
+                      if "candidates/s" in r else "– | –")
+            print(f"| {label} | {lever} | {r['train steps/s']:.2f} | "
+                  f"{r['train steps/s'] / plain['train steps/s']:.2f} | {scored} |", flush=True)
 
 
 if __name__ == "__main__":
