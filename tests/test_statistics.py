@@ -216,13 +216,21 @@ def test_the_interval_holds_its_95_percent_under_the_null(design, seed_sd):
         assert "covers tasks only, so no claim about seeds" in result.verdict()
 
 
-def test_a_seedless_baseline_needs_no_borrowed_variance(design=(3, 1)):
-    """RAND against a 3-seed model: RAND's seed term is 0, known, not missing."""
+def test_a_seedless_baseline_needs_no_borrowed_variance():
+    """RAND against a 3-seed model: RAND's seed term is 0, known, not missing,
+    so the verdict covers seeds; the same one-seed side from a seeded scorer
+    covers tasks only. Under the null the rate stays within 8 %."""
     rng = np.random.default_rng(5)
     truth = _fitted_truth()
     a = _simulate(rng, 2000, 3, truth, 2.5)
     b = np.broadcast_to(_simulate(rng, 1, 1, truth, 0.0), (2000, 1, 50))
-    assert 0.0 <= _rejections(a, b, deterministic_b=True).mean() <= 0.08
+    assert _rejections(a, b, deterministic_b=True).mean() <= 0.08
+    key = ("ball_within_template", 0, "test")
+    tasks = {key: tuple(f"t{i}" for i in range(50))}
+    model = Side("model", {key: a[0]}, tasks)
+    for deterministic, covers in ((True, "seeds and tasks"), (False, "tasks only")):
+        rand = Side("RAND", {key: b[0]}, tasks, deterministic=deterministic)
+        assert compare(model, rand).covers == covers
 
 
 def test_the_smallest_difference_three_seeds_a_side_detect_80_percent_of_the_time():

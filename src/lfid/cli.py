@@ -382,14 +382,10 @@ def cmd_train(args: argparse.Namespace) -> None:
           f"on {summary['device']}; run: {out}")
 
 
-def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
+def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
     from lfid.evaluate import (MemorizeScorer, RandomScorer, ShuffledRandomScorer,
                                memorize_training_split)
 
-    if args.run is not None:
-        from lfid.scoring import ModelScorer
-
-        return ModelScorer(args.run, mirror=args.mirror)
     if args.scorer == "random":
         return RandomScorer()
     if args.scorer == "random-shuffled":
@@ -409,13 +405,13 @@ def _make_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, ca
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
     from lfid.export import record_evaluation
-    from lfid.hub import is_export
+    from lfid.scoring import ModelScorer
     from lfid.tasks import get_fold
 
     cache_dir = args.cache_dir or default_cache_dir()
     # A run is loaded (and checked) before the simulator starts: a bad
     # folder is refused in a second, not after the pool's start-up.
-    model_scorer = _make_scorer(args, cache_dir, None, None, 0) if args.run is not None else None
+    model_scorer = ModelScorer(args.run, mirror=args.mirror) if args.run is not None else None
     with _open_pool(args) as pool:
         fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
@@ -425,7 +421,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                             **config_values(args, ("candidates", "lookahead")),
                             tasks=tuple(_select_tasks(args, pool)) if narrowed else None,
                             shard=parse_shard(args.shard))
-        scorer = model_scorer or _make_scorer(args, cache_dir, fold, config.tasks or split,
+        scorer = model_scorer or _baseline_scorer(args, cache_dir, fold, config.tasks or split,
                                               config.candidates)
         index, count = config.shard
         name = (f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
@@ -433,9 +429,8 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                 + (f"-shard{index}of{count}" if count > 1 else ""))
         out = args.out or default_cache_dir().parent / "evaluations" / name
         results = evaluate(scorer, config, pool, out, progress=not args.quiet)
-    if model_scorer is not None and not is_export(model_scorer.run) \
-            and model_scorer.hub is None and Path(model_scorer.run).is_dir():
-        record_evaluation(model_scorer.run, Path(out) / "results.json")  # for `lfid export`
+    if model_scorer is not None:  # noted in a run folder, for `lfid export`
+        record_evaluation(model_scorer.run, Path(out) / "results.json")
     print(summary_table(results))
     print(f"results: {Path(out) / 'results.json'}")
 

@@ -41,7 +41,8 @@ from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, HASHED, MANIFEST, TRAINING, WEIGHTS,
-                      export_weights, is_export, read_manifest, upload_command, verified_json)
+                      download_command, export_json, export_weights, is_export, read_manifest,
+                      upload_command)
 from lfid.results_file import EXPORTED, RESULTS_NAME, check_results, read_results
 from lfid.version import code_version
 
@@ -71,8 +72,12 @@ def _portable(train: dict) -> dict:
 
 
 def record_evaluation(run: Path, results_file: Path) -> None:
-    """Note in ``run`` (a run folder of ``lfid train``) that ``results_file``
-    evaluates it, so that ``lfid export`` finds it."""
+    """Note in ``run``, where it is a run folder of ``lfid train`` (not an
+    exported folder or a Hub snapshot, which lfid never writes into), that
+    ``results_file`` evaluates it, so that ``lfid export`` finds it."""
+    run = Path(run)
+    if not run.is_dir() or is_export(run) or not checkpoint_path(run).is_file():
+        return
     results_file = Path(results_file).resolve()
     name = hashlib.sha256(str(results_file).encode()).hexdigest()[:16] + ".json"
     write_json_atomic(Path(run) / EVALUATED / name, {"results": str(results_file)})
@@ -102,8 +107,9 @@ def is_evaluation_of(results: dict, run: Path, model_config: dict) -> bool:
 
 
 def run_evaluations(run: Path, model_config: dict) -> list:
-    """The results.json files of this run's scorer: noted in the run by
-    ``lfid evaluate`` or in its store (``store/eval``, the experiments')."""
+    """The evaluations (checked results.json contents) of this run's scorer:
+    noted in the run by ``lfid evaluate`` or in its store (``store/eval``,
+    the experiments')."""
     store_eval = Path(run).resolve().parent.parent / "eval"
     candidates = _noted_evaluations(run) + sorted(store_eval.glob(f"*/{RESULTS_NAME}"))
     found = []
@@ -111,10 +117,9 @@ def run_evaluations(run: Path, model_config: dict) -> list:
         results = read_json(path)
         if isinstance(results, dict) and is_evaluation_of(results, run, model_config):
             try:
-                check_results(results, str(path), EXPORTED)
+                found.append(check_results(results, str(path), EXPORTED))
             except LfidError:
                 continue  # a broken evaluation in the store is not this export's
-            found.append(path)
     return found
 
 
@@ -211,9 +216,9 @@ def export_run(run: Path, out: Path, evaluations: Sequence[Path] = (),
     replaces an earlier export at ``out``, atomically."""
     run, out = Path(run), Path(out)
     state = _read_run(run)
-    files = [Path(e) for e in evaluations] or run_evaluations(run, state["model_config"])
-    results = [read_results(f, EXPORTED) for f in files]
-    for file, one in zip(files, results):
+    results = [read_results(f, EXPORTED) for f in evaluations] \
+        or run_evaluations(run, state["model_config"])
+    for file, one in zip(evaluations, results):  # the given ones must be of this run
         if not is_evaluation_of(one, run, state["model_config"]):
             raise LfidError(f"{file} is an evaluation of {one['scorer']['name']!r:.60}, not of the run "
                             f"{run.name}; pass evaluations made with `lfid evaluate --run {run}`.")
@@ -311,9 +316,8 @@ def load_export(folder: Path) -> tuple:
     from lfid.validate import dataclass_from_json
 
     folder = Path(folder)
-    config, tensors = export_weights(folder)
-    train = dataclass_from_json(TrainConfig, verified_json(folder, TRAINING, read_manifest(folder)),
-                                f"{folder / TRAINING}")
+    config, tensors = export_weights(folder)  # every file checked against its hash, once
+    train = dataclass_from_json(TrainConfig, export_json(folder, TRAINING), f"{folder / TRAINING}")
     model = rebuild(config, f"{folder / CONFIG}")
     check_run_matches(model, train, str(folder))
     try:
@@ -433,16 +437,16 @@ def model_card(state: dict, data: dict, evaluations: list, manifest: dict,
     setup = evaluations[0]["eval_setup"] if evaluations else "ball_within_template"
     fold = evaluations[0]["fold"] if evaluations else 0
     lines += ["", "## Use", "", "```bash", INSTALL,
-              f"hf download OWNER/NAME  # this repo, into the local Hugging Face cache",
+              f"{download_command('OWNER/NAME')}  # this repo, into the local Hugging Face cache",
               f"lfid evaluate --run hf:OWNER/NAME --eval-setup {setup} --fold {fold}",
               "```", "", "## Rebuild", "", "```bash", INSTALL]
-    lines += [_data_command(split, entry) for split, entry in data.items() if entry]
+    lines += [_data_command(entry) for entry in data.values() if entry]
     lines += [command or _train_command(train), "```", ""]
     content = f"---\n{card_data.to_yaml()}\n---\n\n" + "\n".join(lines)
     return str(ModelCard(content))
 
 
-def _data_command(split: str, entry: dict) -> str:
+def _data_command(entry: dict) -> str:
     """The `lfid data build` line that rebuilds one dataset from its config."""
     cfg = entry.get("config") or {}
     parts = ["lfid data build", f"--eval-setup {cfg.get('eval_setup')}",

@@ -95,21 +95,25 @@ def read_manifest(folder: Path) -> dict:
     return manifest
 
 
-def verified_file(folder: Path, name: str, manifest: dict) -> Path:
-    """``folder / name`` after checking its SHA-256 against the manifest."""
+def verify_export(folder: Path) -> None:
+    """Check every file the manifest of an exported folder lists against its
+    SHA-256 (once: a reader then parses them with ``export_json``)."""
+    folder = Path(folder)
+    manifest = read_manifest(folder)
+    for name in HASHED:
+        path = folder / name
+        if not path.is_file() or sha256_file(path) != manifest["files"][name]:
+            raise LfidError(f"{name} in {folder} does not match the hash its {MANIFEST} records "
+                            f"(changed, missing or incomplete); download or export the run "
+                            f"again.")
+
+
+def export_json(folder: Path, name: str):
+    """The JSON of a file of an exported folder already checked by ``verify_export``."""
     path = Path(folder) / name
-    if not path.is_file() or sha256_file(path) != manifest["files"][name]:
-        raise LfidError(f"{path.name} in {folder} does not match the hash its {MANIFEST} records "
-                        f"(changed, missing or incomplete); download or export the run again.")
-    return path
-
-
-def verified_json(folder: Path, name: str, manifest: dict):
-    """The JSON of a hashed file of an exported folder."""
-    path = verified_file(folder, name, manifest)
     try:
         return json.loads(path.read_text())
-    except (UnicodeDecodeError, ValueError):
+    except (OSError, UnicodeDecodeError, ValueError):
         raise LfidError(f"{path} is not JSON; download or export the run again.") from None
 
 
@@ -121,10 +125,8 @@ def export_weights(folder: Path) -> tuple:
     from safetensors.torch import load_file
 
     folder = Path(folder)
-    manifest = read_manifest(folder)
-    for name in HASHED:
-        verified_file(folder, name, manifest)
-    stored = verified_json(folder, CONFIG, manifest)
+    verify_export(folder)
+    stored = export_json(folder, CONFIG)
     if not isinstance(stored, dict):
         raise LfidError(f"{folder / CONFIG} holds no mapping of model options; download or "
                         f"export the run again.")

@@ -88,11 +88,15 @@ def list_prefixes() -> list:
     return sorted(_PREFIXES)
 
 
+def _prefix_of(name: str) -> Optional[str]:
+    return next((p for p in _PREFIXES if name.startswith(p)), None)
+
+
 def schema_of(name) -> Optional[dict]:
     """The config schema of family ``name`` (or of its prefix); None if it declares none."""
     if not isinstance(name, str):
         return None
-    prefix = next((p for p in _PREFIXES if name.startswith(p)), None)
+    prefix = _prefix_of(name)
     return _SCHEMAS.get(prefix if prefix is not None else name)
 
 
@@ -102,7 +106,13 @@ def build_model(name: str, **config) -> nn.Module:
     schema = schema_of(name)
     if schema is not None:
         check_config(name, config, schema, "model config", schema_of)
-    prefix = next((p for p in _PREFIXES if name.startswith(p)), None)
+    return _construct(name, config)
+
+
+def _construct(name: str, config: dict) -> nn.Module:
+    """The builder's model, its contract checked and its ``lfid_config`` set
+    (the config already checked)."""
+    prefix = _prefix_of(name)
     if prefix is not None:
         model = _PREFIXES[prefix](name[len(prefix):], **config)
     elif name in _BUILDERS:
@@ -163,7 +173,7 @@ def checked_config(lfid_config, where: str = "the stored model config") -> dict:
         raise LfidError(f"{where} is not a mapping of model options; export or train the run "
                         f"again.")
     name = lfid_config.get("name")
-    if not isinstance(name, str) or (schema_of(name) is None and name not in _BUILDERS):
+    if not isinstance(name, str) or (name not in _BUILDERS and _prefix_of(name) is None):
         raise LfidError(f"{where} names no registered model ({name!r:.60}); choose one of "
                         f"{', '.join(list_models())}.")
     schema = schema_of(name)
@@ -175,7 +185,7 @@ def checked_config(lfid_config, where: str = "the stored model config") -> dict:
     check_config(name, config, schema, where, schema_of)
     try:
         with torch.device("meta"):  # shapes only: no memory is allocated
-            shapes = build_model(name, **config)
+            shapes = _construct(name, dict(config))
     except LfidError as error:
         raise LfidError(f"{where}: {error}") from None
     except Exception as error:  # the builder's own refusal of a combination of sizes
@@ -193,7 +203,7 @@ def rebuild(lfid_config: dict, where: str = "the stored model config") -> nn.Mod
     dict next). Never reads a hub or a file: every weights source is cleared,
     and the config is checked (``checked_config``) before anything is built."""
     config = checked_config(lfid_config, where)
-    return build_model(config.pop("name"), **config)
+    return _construct(config.pop("name"), config)
 
 
 def describe_families() -> list:
@@ -201,13 +211,15 @@ def describe_families() -> list:
     and prefix, each built at its defaults on the meta device (nothing is
     allocated) to read its input kind."""
     rows = []
-    for name in list_models() + [p + "<name>" for p in list_prefixes()]:
-        family = name[:-len("<name>")] if name.endswith("<name>") else name
+    # A prefix is built with an example name (timm's resnet18); an outside one shows "?".
+    examples = {name: name for name in list_models()}
+    examples.update({prefix: prefix + "resnet18" for prefix in list_prefixes()})
+    for family, example in examples.items():
         try:
             with torch.device("meta"):
-                kind = build_model(family + ("resnet18" if family != name else "")).input_kind
+                kind = build_model(example).input_kind
         except Exception:  # a family that needs options to build: its kind shows as "?"
             kind = "?"
-        schema = schema_of(family + ("x" if family != name else ""))
-        rows.append((name, kind, source_of(family), sorted(schema) if schema else []))
+        label = family + "<name>" if family in _PREFIXES else family
+        rows.append((label, kind, source_of(family), sorted(_SCHEMAS.get(family, {}))))
     return rows

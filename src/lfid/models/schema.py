@@ -41,7 +41,6 @@ class Option:
     family_key: for CONFIG, the sibling key that names the family whose
         schema the nested mapping follows (AD's ``classifier_config``), and
         family_default the family where that key is absent.
-    weights: a weights source (cleared before a stored config is built).
     """
 
     kinds: tuple
@@ -52,7 +51,6 @@ class Option:
     lengths: tuple = (1, 8)
     family_key: Optional[str] = None
     family_default: Optional[str] = None
-    weights: bool = False
 
 
 def integer(low: int, high: int, nullable: bool = False) -> Option:
@@ -79,7 +77,7 @@ def integers(low: int, high: int, lengths: tuple, nullable: bool = True) -> Opti
 def weights_source() -> Option:
     """A weights source at build time: "default", "hub" or a local path; a
     stored config's is cleared before the check, so only null passes there."""
-    return Option((STR,), nullable=True, weights=True)
+    return Option((STR,), nullable=True)
 
 
 def nested(family_key: str, default: str) -> Option:
