@@ -155,3 +155,44 @@ def test_exp1_runs_dqn_with_phyres_recipe_at_the_paper_scale(tmp_path):
     assert run.balanced and not run.augment and run.grad_clip is None
     assert run.input == "scene" and run.model_config["preset"] == "paper"
     assert plan.stages[cell.evaluate].config.candidates == 10_000
+
+
+def test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights(
+        scene_data, pool, fold0, tmp_path):
+    """DQN-O (PHYRE's --dqn-finetune-iterations): the network learns from each
+    task's attempts, the run on disk stays as trained, and an interrupted
+    evaluation replays the attempts to the very weights of an uninterrupted one."""
+    from lfid.evaluate import EvalConfig, evaluate
+    from lfid.scoring import ModelScorer, OnlineDqnScorer
+    from lfid.train import train
+    from lfid.train_config import preset_config
+
+    config = preset_config("cpu", train_data=str(scene_data["train"]), model="dqn",
+                           model_config={"preset": "cpu"}, input="scene", max_steps=4,
+                           batch_size=8, log_every=2, checkpoint_every=4)
+    train(config, tmp_path / "run", progress=False)
+    tasks = tuple(next(t for t in fold0.test if t.startswith(p)) for p in ("00000", "00002", "00013"))
+    evaluation = EvalConfig(split="test", candidates=ACTIONS, tasks=tasks)
+    trained = {k: v.clone() for k, v in ModelScorer(tmp_path / "run").model.state_dict().items()}
+    whole = OnlineDqnScorer(tmp_path / "run", finetune_iterations=3)
+    assert whole.name.startswith("dqn-o:") and whole.describe()["online"]["finetune_iterations"] == 3
+    results = evaluate(whole, evaluation, pool, tmp_path / "whole", progress=False)
+    tuned = whole.model.state_dict()
+    assert any(not torch.equal(tuned[k], trained[k]) for k in trained)   # it learned
+    on_disk = ModelScorer(tmp_path / "run").model.state_dict()
+    assert all(torch.equal(on_disk[k], trained[k]) for k in trained)     # the run did not
+    assert not whole.model.training                                      # ranks in eval mode
+
+    folder = tmp_path / "cut"
+    evaluate(OnlineDqnScorer(tmp_path / "run", finetune_iterations=3), evaluation, pool, folder,
+             progress=False)
+    lines = (folder / "progress.jsonl").read_text().splitlines()
+    (folder / "progress.jsonl").write_text("\n".join(lines[:3]) + "\n")
+    (folder / "results.json").unlink()
+    resumed = OnlineDqnScorer(tmp_path / "run", finetune_iterations=3)
+    again = evaluate(resumed, evaluation, pool, folder, progress=False)
+    assert again["tasks"] == results["tasks"]
+    state = resumed.model.state_dict()
+    assert all(torch.equal(state[k], tuned[k]) for k in tuned)
+    with pytest.raises(LfidError, match="fine-tune iterations"):
+        OnlineDqnScorer(tmp_path / "run", finetune_iterations=0)

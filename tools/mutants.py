@@ -80,6 +80,27 @@ MUTANTS = (
            (("src/lfid/statistics.py", "        if seeds > 1:\n            terms.append((seed_variance(side) / seeds, seeds - 1))",
              "        if False:\n            terms.append((seed_variance(side) / seeds, seeds - 1))"),),
            ("tests/test_statistics.py::test_the_interval_holds_its_95_percent_under_the_null",)),
+    Mutant("online attempts not replayed on resume",
+           (("src/lfid/online.py", "                scorer.observe(pool, task_id, attempted, candidates[attempted], statuses)\n"
+             "                bar.update()\n                continue",
+             "                bar.update()\n                continue"),),
+           ("tests/test_online.py::test_an_interrupted_online_evaluation_replays_its_attempts_and_ends_the_same",)),
+    Mutant("an online scorer sees the simulations run ahead",
+           (("src/lfid/online.py", "    return record, indices, known[indices].astype(np.int8), simulations",
+             "    indices = np.flatnonzero(known != UNKNOWN_STATUS)\n"
+             "    return record, indices, known[indices].astype(np.int8), simulations"),),
+           ("tests/test_online.py::test_an_online_scorer_sees_each_task_after_it_and_only_its_own_attempts",)),
+    Mutant("online walk stops at the first success",
+           (("src/lfid/online.py", "    while valid < MAX_ATTEMPTS and position < len(order):",
+             "    while valid < MAX_ATTEMPTS and position < len(order) and solved_at is None:"),),
+           ("tests/test_online.py::test_the_walk_goes_on_past_a_success_to_100_valid_attempts",)),
+    Mutant("MEM-O weighs a success once",
+           (("src/lfid/evaluate.py", "np.add.at(self.solved[key], valid, weight * (statuses[statuses != 0] > 0))",
+             "np.add.at(self.solved[key], valid, 1.0 * (statuses[statuses != 0] > 0))"),),
+           ("tests/test_online.py::test_mem_o_updates_as_phyres_memoize_agent",)),
+    Mutant("DQN-O never steps",
+           (("src/lfid/scoring.py", "                optimizer.step()", "                pass"),),
+           ("tests/test_dqn.py::test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights",)),
 )
 
 

@@ -398,20 +398,35 @@ def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks
                             tier=tier_of_setup(fold.eval_setup))
         learned_from = memorize_training_split(args.split)
         train = fold.split(learned_from)
-        return MemorizeScorer.from_cache(cache, train, test_tasks, learned_from)
+        return MemorizeScorer.from_cache(cache, train, test_tasks, learned_from,
+                                         test_simulation_weight=args.online or 0.0)
+    if args.online is not None:
+        raise LfidError(f"--online takes --scorer mem (MEM-O) or --run of a DQN (DQN-O), not "
+                        f"--scorer {args.scorer}.")
     raise LfidError(f"Unknown scorer {args.scorer!r}.")
+
+
+def _model_scorer(args: argparse.Namespace):
+    """The scorer of ``--run``: DQN-O where ``--online`` asks for it."""
+    from lfid.scoring import ModelScorer, OnlineDqnScorer
+
+    if args.online is None:
+        return ModelScorer(args.run, mirror=args.mirror)
+    if args.online != int(args.online) or args.mirror:
+        raise LfidError("--online with --run takes a whole number of fine-tune iterations, "
+                        "without --mirror.")
+    return OnlineDqnScorer(args.run, finetune_iterations=int(args.online))
 
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
     from lfid.export import record_evaluation
-    from lfid.scoring import ModelScorer
     from lfid.tasks import get_fold
 
     cache_dir = args.cache_dir or default_cache_dir()
     # A run is loaded (and checked) before the simulator starts: a bad
     # folder is refused in a second, not after the pool's start-up.
-    model_scorer = ModelScorer(args.run, mirror=args.mirror) if args.run is not None else None
+    model_scorer = _model_scorer(args) if args.run is not None else None
     with _open_pool(args) as pool:
         fold = get_fold(args.eval_setup, args.fold)
         split = fold.split(args.split)
@@ -540,6 +555,12 @@ def build_parser() -> argparse.ArgumentParser:
     config_flags(evaluate, EvalConfig, ("candidates", "lookahead"),
                  default_is="PHYRE's protocol")
     evaluate.add_argument("--seed", type=int, default=0, help="seed of random-shuffled")
+    evaluate.add_argument("--online", type=float, default=None, metavar="N",
+                          help="PHYRE's online agents, which learn from each test task's "
+                               "attempts in turn: with --run of a DQN, fine-tune N iterations "
+                               "after each task (DQN-O; PHYRE: 5 on cross); with --scorer mem, "
+                               "a test-simulation weight N (MEM-O; PHYRE: 10 ball cross, 1 "
+                               "two-ball cross)")
     evaluate.add_argument("--mirror", action="store_true",
                           help="with --run: score each candidate by the mean logit of its input "
                                "and the input's left-right mirror (for models trained on "

@@ -36,6 +36,7 @@ from lfid.locks import claim
 from lfid.stopping import StopRequest
 from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
+from lfid.online import attempts_json, evaluate_online, is_online
 from lfid.overlap import prefetched
 from lfid.sim.simulator import Simulator
 from lfid.sim.protocol import UNKNOWN_STATUS
@@ -130,13 +131,20 @@ class ShuffledRandomScorer:
         return scores
 
 
-def memorize_scores(statuses: np.ndarray) -> np.ndarray:
-    """PHYRE's MEM score of each action from training statuses int8 (T, K):
-    solved / (solved + unsolved + 1), so that invalid-everywhere actions and
-    rarely valid ones rank low."""
-    solved = (statuses > 0).sum(axis=0)
+def memorize_counts(statuses: np.ndarray) -> tuple:
+    """PHYRE's MEM counts of each action from training statuses int8 (T, K):
+    (solved float (K,), denominator float (K,) = solved + unsolved + 1); the
+    score is their ratio, so that invalid-everywhere actions and rarely valid
+    ones rank low."""
+    solved = (statuses > 0).sum(axis=0).astype(np.float64)
     unsolved = (statuses < 0).sum(axis=0)
-    return solved / (solved + unsolved + 1.0)
+    return solved, solved + unsolved + 1.0
+
+
+def memorize_scores(statuses: np.ndarray) -> np.ndarray:
+    """PHYRE's MEM score of each action: solved / (solved + unsolved + 1)."""
+    solved, denominator = memorize_counts(statuses)
+    return solved / denominator
 
 
 @dataclass
@@ -148,51 +156,99 @@ class MemorizeScorer:
     from that template's training tasks. PHYRE ranks all 100k actions; this
     one ranks the first K of its status cache (``describe()['actions']``).
 
-    scores: template -> float (K,); the key "*" serves every other template.
+    With a ``test_simulation_weight`` w > 0 it is PHYRE's MEM-O, an online
+    scorer (``lfid.online``): after each test task, every valid attempt adds
+    w to its action's denominator and w to its solved count where it solved
+    the task, as ``MemoizeAgent._eval`` does (PHYRE: 10 on ball cross, 1 on
+    two-ball cross).
+
+    solved, denominators: template -> float (K,); the key "*" serves every
+    other template; the score is their ratio.
     """
 
-    scores: dict
+    solved: dict
+    denominators: dict
     source: dict = field(default_factory=dict)
+    test_simulation_weight: float = 0.0
     name: str = "mem"
     needs: str = NEEDS_NOTHING
 
+    def __post_init__(self):
+        weight = self.test_simulation_weight
+        if not isinstance(weight, (int, float)) or isinstance(weight, bool) or \
+                not 0 <= weight <= 1000:
+            raise LfidError(f"MEM's test-simulation weight must be a number from 0 to 1000, "
+                            f"got {weight!r}.")
+        if weight > 0:
+            self.name = "mem-o"
+        # Updated in place by observe: copies, so the caller's arrays stay.
+        self.solved = {k: np.array(v, np.float64) for k, v in self.solved.items()}
+        self.denominators = {k: np.array(v, np.float64) for k, v in self.denominators.items()}
+
+    @property
+    def online(self) -> bool:
+        return self.test_simulation_weight > 0
+
     @classmethod
     def from_statuses(cls, train_task_ids: Sequence[str], train_statuses: np.ndarray,
-                      test_task_ids: Sequence[str], source: Optional[dict] = None
-                      ) -> "MemorizeScorer":
+                      test_task_ids: Sequence[str], source: Optional[dict] = None,
+                      test_simulation_weight: float = 0.0) -> "MemorizeScorer":
         """train_statuses: int8 (len(train_task_ids), K) from the status cache."""
         train_templates = np.array([template_of(t) for t in train_task_ids])
         test_templates = {template_of(t) for t in test_task_ids}
-        scores = {"*": memorize_scores(train_statuses)}
+        counts = {"*": memorize_counts(train_statuses)}
         template_aware = test_templates == set(train_templates)
         if template_aware:
             for template in sorted(test_templates):
-                scores[template] = memorize_scores(train_statuses[train_templates == template])
+                counts[template] = memorize_counts(train_statuses[train_templates == template])
         info = {"train_tasks": len(train_task_ids), "template_aware": template_aware}
-        return cls(scores=scores, source={**info, **(source or {})})
+        return cls(solved={k: v[0] for k, v in counts.items()},
+                   denominators={k: v[1] for k, v in counts.items()},
+                   source={**info, **(source or {})},
+                   test_simulation_weight=test_simulation_weight)
 
     @classmethod
     def from_cache(cls, cache, train_task_ids: Sequence[str], test_task_ids: Sequence[str],
-                   learned_from: str) -> "MemorizeScorer":
+                   learned_from: str, test_simulation_weight: float = 0.0) -> "MemorizeScorer":
         """MEM from the rows of ``train_task_ids`` in a ``lfid.data.cache.StatusCache``
         (its K actions are the candidates it ranks), recorded with its source."""
         return cls.from_statuses(train_task_ids, cache.matrix(train_task_ids), test_task_ids,
                                  source={"status_cache": str(cache.folder),
-                                         "learned_from": learned_from})
+                                         "learned_from": learned_from},
+                                 test_simulation_weight=test_simulation_weight)
 
     def describe(self) -> dict:
-        return {"name": self.name, "actions": int(len(self.scores["*"])), **self.source}
+        described = {"name": self.name, "actions": int(len(self.solved["*"])), **self.source}
+        if self.online:  # only where set, so MEM's evaluations keep their fingerprints
+            described["test_simulation_weight"] = float(self.test_simulation_weight)
+        return described
 
+    def _key(self, task_id: str) -> str:
+        template = template_of(task_id)
+        return template if template in self.solved else "*"
 
     def score(self, task_ids, candidate_indices, actions, inputs):
-        known = len(self.scores["*"])
+        known = len(self.solved["*"])
         if int(candidate_indices.max()) >= known:
             raise LfidError(
                 f"The memorisation baseline knows the first {known} actions but "
                 f"{int(candidate_indices.max()) + 1} candidates were asked for; use "
                 f"--candidates {known} or a status cache of more actions.")
-        rows = [self.scores.get(template_of(t), self.scores["*"]) for t in task_ids]
-        return np.array([row[i] for row, i in zip(rows, candidate_indices)], dtype=np.float64)
+        keys = [self._key(t) for t in task_ids]
+        return np.array([self.solved[k][i] / self.denominators[k][i]
+                         for k, i in zip(keys, candidate_indices)], dtype=np.float64)
+
+    def observe(self, pool, task_id, candidate_indices, actions, statuses) -> None:
+        """MEM-O: the task's valid attempts weighed into their actions' rates."""
+        if not self.online:
+            return
+        key, weight = self._key(task_id), self.test_simulation_weight
+        statuses = np.asarray(statuses)
+        valid = np.asarray(candidate_indices)[statuses != 0]
+        # np.add.at: an action attempted twice (it cannot be: the walk visits
+        # each candidate once) would still count twice, as PHYRE's loop does.
+        np.add.at(self.denominators[key], valid, weight)
+        np.add.at(self.solved[key], valid, weight * (statuses[statuses != 0] > 0))
 
 
 def memorize_training_split(split: str) -> str:
@@ -522,17 +578,30 @@ def _evaluate(scorer: Scorer, config: EvalConfig, pool: Simulator, out_dir: Path
     todo = [t for t in tasks if t not in done]
     stop.check()
     with open(progress_path, "a") as log:
-        orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress,
-                                       stop=stop)
-
-        def finished(task_id, record, simulations):
+        def finished(task_id, record, simulations, attempted=None, statuses=None):
             row = {"task": task_id, **record.to_json(), "simulations": simulations}
+            if attempted is not None:  # an online scorer's: replayed on resume
+                row["attempted"] = attempts_json(attempted, statuses)
             done[task_id] = row
             log.write(json.dumps(row) + "\n")
             log.flush()
 
-        attempt_tasks(orders, revealed, candidates, pool, config.lookahead, finished,
-                      progress=progress, stop=stop)
+        if is_online(scorer):
+            if config.shard[1] > 1:
+                raise LfidError(f"{scorer.name} learns from each test task's attempts in turn, "
+                                f"so its tasks cannot be split into shards; run it unsharded.")
+            def rank(task_id):
+                orders, revealed = score_tasks(scorer, [task_id], candidates, pool,
+                                               progress=False)
+                return orders[task_id], revealed[task_id]
+
+            evaluate_online(scorer, tasks, candidates, pool, done, rank, finished,
+                            progress=progress, stop=stop)
+        else:
+            orders, revealed = score_tasks(scorer, todo, candidates, pool, progress=progress,
+                                           stop=stop)
+            attempt_tasks(orders, revealed, candidates, pool, config.lookahead, finished,
+                          progress=progress, stop=stop)
 
     results = build_results(config, scorer.describe(), {t: done[t] for t in tasks},
                             seconds=time.perf_counter() - started, needs=scorer.needs)

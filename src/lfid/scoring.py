@@ -15,11 +15,13 @@ from pathlib import Path
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 
+from lfid.errors import LfidError
 from lfid.sim.clips import pad_rollouts
 from lfid.data.dataset import frames_to_tensor, mirror_actions
 from lfid.sim.frames import downsample
-from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, model_needs
+from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, model_needs, task_scenes
 from lfid.models.registry import scoring_input
 from lfid.train import autocast_for, load_model, pick_device
 
@@ -152,3 +154,54 @@ class DegradedClipScorer(ModelScorer):
 
     def _colour_frames(self, inputs) -> np.ndarray:
         return inputs.frames
+
+
+class OnlineDqnScorer(ModelScorer):
+    """PHYRE's DQN-O: the DQN fine-tuned on each test task's attempts once the
+    task ends (``lfid.online``), as its ``DQNAgent.real_eval`` with
+    ``--dqn-finetune-iterations`` does (5 on both cross setups): every valid
+    attempt of the task in one batch with its task's scene, ``iterations``
+    Adam updates of the binary cross-entropy at ``lr`` (PHYRE: 1e-4, a fresh
+    optimizer per task), the network in training mode meanwhile (its batch
+    norms too), then back to evaluation mode for the next task's ranking.
+    The run's own weights on disk are never touched: the scorer holds a copy.
+    """
+
+    online = True
+
+    def __init__(self, run: Path, finetune_iterations: int = 5, lr: float = 1e-4,
+                 batch_size: int = 256, precision: str = "fp32"):
+        super().__init__(run, batch_size=batch_size, precision=precision)
+        if self.scoring_input != "scene":
+            raise LfidError(f"{self.name} ranks {self.scoring_input} input; only a DQN run "
+                            f"(the scene and the action as numbers) can be fine-tuned online.")
+        if not isinstance(finetune_iterations, int) or isinstance(finetune_iterations, bool) \
+                or not 1 <= finetune_iterations <= 1000:
+            raise LfidError(f"DQN-O's fine-tune iterations must be an integer from 1 to 1000, "
+                            f"got {finetune_iterations!r}.")
+        if not isinstance(lr, float) or not 0 < lr <= 1:
+            raise LfidError(f"DQN-O's learning rate must be a number in (0, 1], got {lr!r}.")
+        self.finetune_iterations, self.lr = finetune_iterations, lr
+        self.name = self.name.replace(":", "-o:", 1)  # dqn-o:RUN
+
+    def describe(self) -> dict:
+        return {**super().describe(), "online": {"finetune_iterations": self.finetune_iterations,
+                                                 "lr": self.lr}}
+
+    def observe(self, pool, task_id, candidate_indices, actions, statuses) -> None:
+        valid = np.asarray(statuses) != 0
+        if not valid.any():
+            return
+        scene = task_scenes(pool, [task_id], self.resolution).scenes  # uint8 (1, R, R)
+        scenes = torch.from_numpy(np.ascontiguousarray(scene)).to(self.device)
+        chosen = torch.from_numpy(np.asarray(actions, np.float32)[valid]).to(self.device)
+        solved = torch.from_numpy((np.asarray(statuses)[valid] > 0).astype(np.float32))
+        optimizer = torch.optim.Adam(self.model.parameters(), lr=self.lr)
+        self.model.train()
+        with torch.enable_grad():
+            for _ in range(self.finetune_iterations):
+                optimizer.zero_grad()
+                logits = self.model.head(self.model.embed(scenes), chosen)
+                F.binary_cross_entropy_with_logits(logits, solved.to(self.device)).backward()
+                optimizer.step()
+        self.model.eval()

@@ -73,8 +73,8 @@ LEVEL = 0.95
 # draws from the same model; this many keep its printed ends stable.
 RESAMPLES = 20_000
 MIN_RESAMPLES = 1000
-# Scorers that have no seed: the same order every time (RAND, MEM).
-DETERMINISTIC_SCORERS = ("random", "mem")
+# Scorers that have no seed: the same order every time (RAND, MEM, MEM-O).
+DETERMINISTIC_SCORERS = ("random", "mem", "mem-o")
 TASKS, TEMPLATES = "new tasks of these templates", "new templates"
 # A borrowed seed variance from fewer degrees of freedom leaves a one-seed
 # comparison above 8 % false positives (1 vs 1, a seed sd of 2.5, 2 df: 9.0 %).

@@ -240,6 +240,9 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                                            candidates=scale.candidates, tasks=test_tasks)
             runs: dict = {}
             for cell in experiment.cells:
+                if not cell.runs_on(eval_setup):  # an online agent where PHYRE ran one
+                    continue
+                online = cell.online_value(eval_setup)
                 # A cell may rank another number of candidates (PHYRE's agents' protocol).
                 ranked = candidates_of(cell, scale, eval_setup)
                 evaluation = replace(shared_evaluation, candidates=ranked)
@@ -247,11 +250,13 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     learned = DataConfig(eval_setup=eval_setup, fold=fold, split=train_split,
                                          tasks=train_tasks, num_actions=ranked)
                     cache = build.status_cache(learned, chosen_train)
-                    name = build.add(Stage(EVALUATE, f"mem on {SHORT[eval_setup]}{fold} "
-                                           f"{test_split}", None, (cache,), evaluation,
-                                           chosen_test, {"scorer": "mem",
-                                                         "status_root": build.status_root,
-                                                         "train_tasks": chosen_train}))
+                    options = {"scorer": "mem", "status_root": build.status_root,
+                               "train_tasks": chosen_train}
+                    if online is not None:  # MEM-O: its test-simulation weight
+                        options["online"] = online
+                    name = build.add(Stage(EVALUATE, f"{'mem-o' if online else 'mem'} on "
+                                           f"{SHORT[eval_setup]}{fold} {test_split}", None,
+                                           (cache,), evaluation, chosen_test, options))
                     cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
                     continue
                 if cell.scorer is not None:
@@ -301,8 +306,11 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     scorer = ({"scorer": "model"} if cell.degrade is None else
                               {"scorer": "degraded", "degrade": cell.degrade})
                     scorer["train_config"] = config  # what it will need, before it is trained
+                    if online is not None:  # DQN-O: its fine-tune iterations
+                        scorer["online"] = online
                     evaluate = build.add(Stage(
-                        EVALUATE, f"{run.name}{_degraded_label(cell)} on "
+                        EVALUATE, f"{run.name}{_degraded_label(cell)}"
+                                  f"{' online' if online else ''} on "
                                   f"{SHORT[eval_setup]}{fold} {test_split}",
                         run, (train,), evaluation, chosen_test, scorer))
                     # PHYRE-2B has no heat map (lfid.report.heatmap): two balls an action.

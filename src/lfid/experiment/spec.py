@@ -160,6 +160,12 @@ class Cell:
         from the scale's (PHYRE's DQN ranks 1,000 on ball cross and 100,000
         on both two-ball setups; its MEM re-ranks 1,000, 100,000 on two-ball
         within: ``dqn_ranks`` and ``mem_ranks`` of its agents/run_experiment.py).
+    online: per setup, what makes the cell an online agent there (``lfid.online``),
+        and the cell runs on those setups alone: a DQN cell's fine-tune iterations
+        (DQN-O; PHYRE: 5 on both cross setups), a mem cell's test-simulation
+        weight (MEM-O; PHYRE: 10 on ball cross, 1 on two-ball cross); its
+        ``dqn_onlines`` and ``mem_onlines``. It trains what the same cell without
+        ``online`` trains, so the offline cell's runs are reused.
     """
 
     id: str
@@ -180,6 +186,7 @@ class Cell:
     seeds: tuple = ()
     group: Optional[str] = None
     ranks: dict = field(default_factory=dict)
+    online: dict = field(default_factory=dict)
 
     def __post_init__(self):
         if (self.scorer is None) == (self.model is None):
@@ -223,6 +230,8 @@ class Cell:
                 raise LfidError(f"Cell {self.id!r}: ranks maps a scale ({' or '.join(TRAIN_PRESETS)}) "
                                 f"to {{setup: candidates from 1 to 100000}} for the setups "
                                 f"{', '.join(SETUP_ALIASES)}, got {self.ranks!r:.80}.")
+        if self.online:
+            self._check_online()
         if self.seeds and self.scorer == "random":
             raise LfidError(f"Cell {self.id!r}: PHYRE's RandomAgent has no seed; use "
                             f"random-shuffled for seeded random orders.")
@@ -234,6 +243,32 @@ class Cell:
                 raise LfidError(f"Cell {self.id!r}: only a video classifier "
                                 f"({', '.join(VIDEO_CLASSIFIERS)}) on 2 or more simulator "
                                 f"frames can be degraded.")
+
+    def _check_online(self) -> None:
+        if not isinstance(self.online, dict) or not all(s in SETUP_ALIASES for s in self.online):
+            raise LfidError(f"Cell {self.id!r}: online maps setups ({', '.join(SETUP_ALIASES)}) "
+                            f"to a number, got {self.online!r:.80}.")
+        if self.scorer == "mem":
+            if not all(isinstance(w, (int, float)) and not isinstance(w, bool) and 0 < w <= 1000
+                       for w in self.online.values()):
+                raise LfidError(f"Cell {self.id!r}: a mem cell's online values are test-simulation "
+                                f"weights from 0 to 1000 (MEM-O), got {self.online!r:.80}.")
+        elif self.model == "dqn":
+            if not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 1000
+                       for n in self.online.values()):
+                raise LfidError(f"Cell {self.id!r}: a dqn cell's online values are fine-tune "
+                                f"iterations from 1 to 1000 (DQN-O), got {self.online!r:.80}.")
+        else:
+            raise LfidError(f"Cell {self.id!r}: only mem (MEM-O) and dqn (DQN-O) cells learn "
+                            f"online.")
+
+    def online_value(self, eval_setup: str):
+        """The cell's online setting on a setup (full name); None where it is offline."""
+        return self.online.get(SHORT[eval_setup])
+
+    def runs_on(self, eval_setup: str) -> bool:
+        """An online cell runs on the setups its ``online`` names; any other on all."""
+        return not self.online or self.online_value(eval_setup) is not None
 
     @property
     def degradation(self):

@@ -63,7 +63,7 @@ def make_scorer(stage: Stage):
         return ShuffledRandomScorer(seed=stage.options["seed"])
     if kind == "mem":
         return _memorize_scorer(stage)
-    from lfid.scoring import DegradedClipScorer, ModelScorer
+    from lfid.scoring import DegradedClipScorer, ModelScorer, OnlineDqnScorer
 
     run = stage.output
     if kind == "degraded":
@@ -72,6 +72,8 @@ def make_scorer(stage: Stage):
         degrade = stage.options["degrade"]
         return DegradedClipScorer(run, Degradation(degrade["kind"], degrade["level"],
                                                    degrade.get("seed", 0)))
+    if stage.options.get("online"):
+        return OnlineDqnScorer(run, finetune_iterations=stage.options["online"])
     return ModelScorer(run)
 
 
@@ -90,8 +92,8 @@ def _memorize_scorer(stage: Stage, must_exist: bool = True):
         cache = existing_cache(root, config.candidates, tier)
         if cache is None or cache.missing(train):
             return None
-    return MemorizeScorer.from_cache(cache, train, stage.tasks,
-                                     f"{len(train)} training tasks")
+    return MemorizeScorer.from_cache(cache, train, stage.tasks, f"{len(train)} training tasks",
+                                     test_simulation_weight=stage.options.get("online", 0.0))
 
 
 # (store, stage name) -> its evaluation folder, once known: naming it builds
