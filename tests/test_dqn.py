@@ -178,7 +178,8 @@ def test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights(
     assert whole.name.startswith("dqn-o:") and whole.describe()["online"]["finetune_iterations"] == 3
     results = evaluate(whole, evaluation, pool, tmp_path / "whole", progress=False)
     tuned = whole.model.state_dict()
-    assert any(not torch.equal(tuned[k], trained[k]) for k in trained)   # it learned
+    learned = [k for k, _ in whole.model.named_parameters() if not torch.equal(tuned[k], trained[k])]
+    assert learned                                                       # its weights moved
     on_disk = ModelScorer(tmp_path / "run").model.state_dict()
     assert all(torch.equal(on_disk[k], trained[k]) for k in trained)     # the run did not
     assert not whole.model.training                                      # ranks in eval mode

@@ -121,6 +121,11 @@ class DryRunExecutor:
                     f"holds them)")
         if stage.kind == EVALUATE:
             ranks = f", ranking {stage.config.candidates:,} candidates a task"
+            online = stage.options.get("online")
+            if online:  # lfid.online: PHYRE's DQN-O and MEM-O
+                ranks += (f", online: {online:g} test-simulation weight (MEM-O)"
+                          if stage.options.get("scorer") == "mem" else
+                          f", online: {online} fine-tune iterations a task (DQN-O)")
             folder = eval_folder(stage, self.store)
             if folder is not None:
                 return folder.name + ranks
