@@ -260,6 +260,20 @@ def test_balanced_sampler():
         BalancedSampler(np.zeros(10))
 
 
+def test_phyres_draws_make_every_batch_exactly_half_solved():
+    """PHYRE's DQN batches: 4 + 4 of 8, each half with replacement; the
+    epoch-balanced order (the default) is balanced only over the epoch."""
+    from lfid.train import epoch_batches
+
+    labels = np.array([1] * 3 + [0] * 97, np.float32)
+    draws = BalancedSampler(labels, seed=0, draws_per_batch=8).epoch_indices()
+    batches = epoch_batches(draws, 8)
+    assert len(batches) == 12 and all((labels[b] == 1).sum() == 4 for b in batches)
+    assert len(set(draws[labels[draws] == 1])) <= 3                  # drawn with replacement
+    epoch = epoch_batches(BalancedSampler(labels, seed=0).epoch_indices(), 8)
+    assert any((labels[b] == 1).sum() != 4 for b in epoch)
+
+
 def test_sample_grid_png(native, tmp_path):
     path = write_sample_grid(native, tmp_path / "grid.png", rows=4)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 10_000

@@ -153,8 +153,26 @@ def test_exp1_runs_dqn_with_phyres_recipe_at_the_paper_scale(tmp_path):
     assert (run.max_steps, run.batch_size, run.lr, run.lr_min, run.warmup) == \
         (100_000, 64, 3e-4, 0.0, 0.0)
     assert run.balanced and not run.augment and run.grad_clip is None
+    assert run.balanced_draws and run.precision == "fp32"    # 32 + 32 draws, no autocast
     assert run.input == "scene" and run.model_config["preset"] == "paper"
     assert plan.stages[cell.evaluate].config.candidates == 10_000
+
+
+def test_the_paper_dqn_has_phyres_stem_and_the_cpu_dqn_keeps_its_own():
+    """Paper preset: 7 one-hot channels (phyre.NUM_COLORS) into a conv1 at
+    nn.Conv2d's default init; cpu: the 8 channels its archived runs had."""
+    from lfid.models import build_model
+
+    paper = build_model("dqn", preset="paper", image_size=64)
+    cpu = build_model("dqn", preset="cpu")
+    assert paper.stem[0].in_channels == 7 and cpu.stem[0].in_channels == 8
+    assert paper.lfid_config.get("phyre_stem") is True and "phyre_stem" not in cpu.lfid_config
+    # PyTorch's default (Kaiming uniform, a=sqrt(5)) bounds every weight by
+    # 1/sqrt(fan_in); timm's Kaiming normal (fan_out) exceeds it.
+    bound = 1 / (7 * 7 * 7) ** 0.5
+    assert paper.stem[0].weight.abs().max() <= bound < cpu.stem[0].weight.abs().max()
+    scenes = torch.full((2, 64, 64), 7, dtype=torch.uint8)   # light red: no channel of its own
+    assert paper.embed(scenes).shape[0] == 2
 
 
 def test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights(

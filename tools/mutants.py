@@ -101,6 +101,13 @@ MUTANTS = (
     Mutant("DQN-O never steps",
            (("src/lfid/scoring.py", "                optimizer.step()", "                pass"),),
            ("tests/test_dqn.py::test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights",)),
+    Mutant("PHYRE's draws not half solved",
+           (("src/lfid/data/dataset.py", "                np.concatenate([rng.choice(self.positives, size=half),",
+             "                np.concatenate([rng.choice(np.r_[self.positives, self.negatives], size=half),"),),
+           ("tests/test_datasets.py::test_phyres_draws_make_every_batch_exactly_half_solved",)),
+    Mutant("PHYRE's stem keeps timm's conv1",
+           (("src/lfid/models/dqn.py", "            trunk.conv1.reset_parameters()", "            pass"),),
+           ("tests/test_dqn.py::test_the_paper_dqn_has_phyres_stem_and_the_cpu_dqn_keeps_its_own",)),
 )
 
 

@@ -376,8 +376,9 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
                               augment=config.augment, seed=config.order_seed)
     dev_data, test_data = (PhyreSamples(path, mode=config.input, num_frames=frames)
                            if path else None for path in (config.dev_data, config.test_data))
-    sampler = (BalancedSampler(train_data.labels, seed=config.order_seed) if config.balanced
-               else _ShuffleSampler(len(train_data), config.order_seed))
+    sampler = (BalancedSampler(train_data.labels, seed=config.order_seed,
+                               draws_per_batch=config.batch_size if config.balanced_draws else None)
+               if config.balanced else _ShuffleSampler(len(train_data), config.order_seed))
     if config.batch_size % dist_info.world_size:
         raise LfidError(f"The batch of {config.batch_size} does not split evenly over "
                         f"{dist_info.world_size} processes; pass a --batch-size that is a "

@@ -52,6 +52,9 @@ class TrainConfig:
         and transformers' own switches) to fit large batches in memory.
     balanced: batches of half solved, half unsolved samples (the paper's);
         off: plain shuffled batches.
+    balanced_draws: with ``balanced``, every batch exactly half solved and half
+        unsolved, each half drawn with replacement (PHYRE's DQN); off: each
+        epoch half and half, shuffled, so batches are balanced on average.
     augment: mirror scenes left-right at random (PHYRE's goals are symmetric).
     precision: auto (bf16 on GPUs that have it), bf16 or fp32.
     compile: torch.compile the model.
@@ -85,6 +88,7 @@ class TrainConfig:
     micro_batch: Optional[int] = None
     grad_checkpointing: bool = False
     balanced: bool = True
+    balanced_draws: bool = False
     augment: bool = False
     precision: str = "auto"
     compile: bool = False
@@ -118,6 +122,9 @@ class TrainConfig:
                 and self.model_config.get("pretrained") in (None, "default")):
             raise LfidError("freeze_predictor needs a trained predictor: pass --pretrained "
                             "<predrnn run> (the serial schedule's first part).")
+        if not isinstance(self.balanced_draws, bool) or (self.balanced_draws and not self.balanced):
+            raise LfidError("balanced_draws draws each batch half solved, half unsolved; it needs "
+                            "balanced batches (--balanced).")
         if self.grad_clip is not None and not self.grad_clip > 0:
             raise LfidError(f"grad_clip must be positive or None, got {self.grad_clip!r}.")
         if self.ema is not None and (isinstance(self.ema, bool) or not 0 < self.ema < 1):
@@ -162,7 +169,7 @@ class TrainConfig:
 
 
 # TrainConfig fields added after runs were stored, with their defaults.
-LATER_FIELDS = {"ema": None, "init_seed": None, "data_seed": None}
+LATER_FIELDS = {"ema": None, "init_seed": None, "data_seed": None, "balanced_draws": False}
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
 # batches, no gradient clipping) and the CPU miniature's for tiny models,
@@ -186,9 +193,11 @@ TRAIN_PRESETS = {
 # DQN_BASE_ARGS, with neural_agent.train): 100,000 updates of batch 64, half
 # solved and half unsolved (--dqn-balance-classes=1), Adam 3e-4 annealed by
 # a cosine to 0 over the updates (--dqn-cosine-scheduler=1), no warm-up,
-# clipping or mirroring.
+# clipping or mirroring. Each batch draws its 32 solved and 32 unsolved
+# samples with replacement, and it trains in fp32, as PHYRE's did (no autocast).
 PHYRE_DQN_RECIPE = dict(max_steps=100_000, batch_size=64, lr=3e-4, lr_min=0.0, warmup=0.0,
-                        grad_clip=None, balanced=True, augment=False)
+                        grad_clip=None, balanced=True, balanced_draws=True, augment=False,
+                        precision="fp32")
 MODEL_TRAIN_DEFAULTS = {
     "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
               "ad": dict(grad_checkpointing=True, micro_batch=32),

@@ -279,12 +279,16 @@ def collate_batch(batch):
 class BalancedSampler(Sampler):
     """Epochs of ``len(labels)`` indices, half solved and half unsolved:
     positives are drawn with replacement where they are scarce, negatives
-    without replacement where there are enough. Seeded by (seed, epoch);
-    ``rank``/``world_size`` give each DDP process a disjoint slice.
+    without replacement where there are enough, then shuffled. Seeded by
+    (seed, epoch); ``rank``/``world_size`` give each DDP process a disjoint slice.
+
+    draws_per_batch: PHYRE's DQN sampling instead (neural_agent.train with
+    --dqn-balance-classes=1): every batch of this size is exactly half solved
+    and half unsolved, each half drawn with replacement.
     """
 
     def __init__(self, labels: np.ndarray, seed: int = 0, rank: int = 0, world_size: int = 1,
-                 num_samples: Optional[int] = None):
+                 num_samples: Optional[int] = None, draws_per_batch: Optional[int] = None):
         labels = np.asarray(labels)
         self.positives = np.flatnonzero(labels > 0.5)
         self.negatives = np.flatnonzero(labels <= 0.5)
@@ -293,12 +297,20 @@ class BalancedSampler(Sampler):
                             "dataset has only one class (build it with more tasks or actions).")
         self.seed, self.rank, self.world_size, self.epoch = seed, rank, world_size, 0
         self.num_samples = int(num_samples or len(labels))
+        self.draws_per_batch = draws_per_batch
 
     def set_epoch(self, epoch: int) -> None:
         self.epoch = int(epoch)
 
     def epoch_indices(self) -> np.ndarray:
         rng = np.random.default_rng([self.seed, self.epoch])
+        if self.draws_per_batch:
+            size = self.draws_per_batch
+            half = size // 2
+            return np.concatenate([
+                np.concatenate([rng.choice(self.positives, size=half),
+                                rng.choice(self.negatives, size=size - half)])
+                for _ in range(self.num_samples // size)] or [np.zeros(0, np.int64)])
         half = self.num_samples // 2
         parts = []
         for pool, count in ((self.positives, half), (self.negatives, self.num_samples - half)):

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 
 from lfid.errors import LfidError
 from lfid.models.registry import register_model
-from lfid.models.schema import (IMAGE_SIZE, PRESET, RESNET_CHANNELS, choice, integer,
+from lfid.models.schema import (IMAGE_SIZE, PRESET, RESNET_CHANNELS, choice, flag, integer,
                                 weights_source)
 from lfid.models.resnet_trunk import resnet18_architecture, resnet18_trunk, with_resolved_config
 from lfid.sim.frames import PALETTE
@@ -49,6 +49,14 @@ PRESETS = {
     "paper": dict(image_size=256, channels=(64, 128, 256, 512)),
     "cpu": dict(image_size=64, channels=(16, 32, 64, 128)),
 }
+# PHYRE's stem (agents/nets.py ResNet18FilmAction): the scene as 7 one-hot
+# channels (phyre.NUM_COLORS; the palette's eighth colour, light red, never
+# appears in a task's initial scene) into a conv1 at PyTorch's default
+# initialisation, where the rest of torchvision's ResNet-18 keeps its own
+# (Kaiming normal, as timm's). The paper preset takes it; the cpu preset keeps
+# the 8 channels and timm's conv1 its archived runs were trained with.
+PHYRE_STEM = {"paper": True, "cpu": False}
+PHYRE_COLOURS = 7
 
 
 class ActionFilm(nn.Module):
@@ -81,9 +89,13 @@ class FilmResNet(nn.Module):
     input_kind = "scene"
 
     def __init__(self, image_size: int, channels: tuple, action_hidden: int = 256,
-                 action_layers: int = 1, action_dims: int = ACTION_DIMS):
+                 action_layers: int = 1, action_dims: int = ACTION_DIMS,
+                 phyre_stem: bool = False):
         super().__init__()
-        trunk = resnet18_trunk(NUM_COLOURS, channels)
+        self.colours = PHYRE_COLOURS if phyre_stem else NUM_COLOURS
+        trunk = resnet18_trunk(self.colours, channels)
+        if phyre_stem:
+            trunk.conv1.reset_parameters()  # nn.Conv2d's own init, as PHYRE's fresh conv1
         self.stem = nn.Sequential(trunk.conv1, trunk.bn1, trunk.act1, trunk.maxpool)
         self.stages = nn.Sequential(trunk.layer1, trunk.layer2, trunk.layer3)
         self.last_stage = trunk.layer4
@@ -93,7 +105,8 @@ class FilmResNet(nn.Module):
 
     def embed(self, scenes: torch.Tensor) -> torch.Tensor:
         """uint8 colour indices (B, R, R) -> features before FiLM (B, C3, R/16, R/16)."""
-        onehot = F.one_hot(scenes.long(), NUM_COLOURS).permute(0, 3, 1, 2)
+        # With PHYRE's stem the eighth colour (light red) has no channel.
+        onehot = F.one_hot(scenes.long(), NUM_COLOURS)[..., :self.colours].permute(0, 3, 1, 2)
         return self.stages(self.stem(onehot.to(self.reason.weight.dtype)))
 
     def head(self, features: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
@@ -127,25 +140,31 @@ class PixelResNet(nn.Module):
 PIXEL_SCHEMA = {"preset": PRESET, "image_size": IMAGE_SIZE, "channels": RESNET_CHANNELS,
                 "pretrained": weights_source()}
 DQN_SCHEMA = {**PIXEL_SCHEMA, "action_hidden": integer(1, 4096), "action_layers": integer(0, 16),
-              "action_dims": choice(3, 6)}
+              "action_dims": choice(3, 6), "phyre_stem": flag(nullable=True)}
 
 
 @register_model("dqn", schema=DQN_SCHEMA)
 def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
               channels: Optional[tuple] = None, action_hidden: int = 256,
               action_layers: int = 1, pretrained: Optional[str] = None,
-              action_dims: int = ACTION_DIMS) -> nn.Module:
+              action_dims: int = ACTION_DIMS, phyre_stem: Optional[bool] = None) -> nn.Module:
     """dqn: PHYRE's DQN network (ResNet-18 + FiLM action); preset 'paper'
     (PHYRE's widths, 256 px scenes) or 'cpu' (a quarter of the widths, 64 px).
     Trained from random init, as PHYRE's was: it has no pretrained weights.
-    action_dims: 3 (one ball) or 6 (two balls); training sets it from the data."""
+    action_dims: 3 (one ball) or 6 (two balls); training sets it from the data.
+    phyre_stem: PHYRE's 7 scene channels and conv1 init (``PHYRE_STEM``); None:
+    the preset's (paper: on)."""
     if action_dims not in (3, 6):
         raise LfidError(f"dqn takes actions of 3 (one ball) or 6 numbers (two balls), got "
                         f"{action_dims!r}.")
     chosen = resnet18_architecture("dqn", PRESETS, preset, image_size, channels, pretrained)
+    stem = PHYRE_STEM.get(preset, False) if phyre_stem is None else bool(phyre_stem)
     network = FilmResNet(action_hidden=action_hidden, action_layers=action_layers,
-                         action_dims=action_dims, **chosen)
-    return with_resolved_config(network, chosen)
+                         action_dims=action_dims, phyre_stem=stem, **chosen)
+    network = with_resolved_config(network, chosen)
+    if stem:  # recorded only where on, so the cpu runs' configs stay as they were
+        network.resolved_config["phyre_stem"] = True
+    return network
 
 
 @register_model("pixel-resnet", schema=PIXEL_SCHEMA)
