@@ -64,11 +64,12 @@ def test_every_experiment_file_loads_and_names_published_rows(name):
 
 def test_the_tiers_file_runs_both_tiers_with_every_family():
     experiment = load_experiment("tiers")
-    assert experiment.setups == ("ball_within_template", "two_balls_within_template")
+    assert experiment.setups == ("ball_within_template", "two_balls_within_template",
+                                 "ball_cross_template", "two_balls_cross_template")
     firsts = [c for c in experiment.cells if c.id == c.group or not c.group]
     assert [c.scorer or c.model for c in firsts] == [
-        "random", "mem", "dqn", "vit", "timesformer"]
-    for family in ("dqn", "vit", "gd-nf4"):
+        "random", "mem", "dqn", "mem", "dqn", "vit", "timesformer"]
+    for family in ("dqn", "dqn-o", "vit", "gd-nf4"):
         assert [c.seed for c in experiment.cells if c.group == family] == [0, 1, 2], family
 
 
@@ -385,11 +386,19 @@ def test_report_tables_from_stored_records_alone(tmp_path):
     for title in ("Exp. 1", "Exp. 2", "Exp. 3", "Exp. 4"):
         assert f"## {title}" in text
     # exp1: random is cell 0, the ViT cell 1: folds give 20, 30 and 21, 31.
-    assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 (PHYRE paper) |" in text
+    # RAND's source is not stored here: its value says so, and the sources
+    # section names where a reader finds each value.
+    assert "| random | 25.00 ± 7.07 (2 of 10 folds) | 13.70 ± 0.50 (PHYRE paper, unverified) |" \
+        in text
+    sources = text[text.index("## Sources of the published values"):]
+    assert "- RAND, PHYRE paper: Bakhtin et al." in sources and "arXiv:1908.05656" in sources
+    assert "stands unverified" in sources.split("\n- ")[1]
+    assert "- ViT, paper Tables 1, 4: On the Learning Mechanisms" in sources
+    assert "unverified" not in next(l for l in sources.splitlines() if l.startswith("- ViT"))
     assert "| ViT (LfI) | 26.00 ± 7.07 (2 of 10 folds) | 84.16 ± 0.30 (paper Tables 1, 4) |" in text
     # A published row's headline is the paper's printed number, other sources labelled.
-    assert ("| RPIN (LfD (object, AD)) | – | 85.49 (paper Tables 1, 4); RPIN model zoo: "
-            "85.20 ± 0.70 (folds 0-9) |") in text
+    assert ("| RPIN (LfD (object, AD)) | – | 85.49 (paper Tables 1, 4); RPIN model zoo, "
+            "unverified: 85.20 ± 0.70 (folds 0-9) |") in text
     # exp2's 4- and 8-frame cells run 3 seeds each (cells 3-5 and 6-8): 23-25 and
     # 33-35, 26-28 and 36-38 over the folds, one row each.
     assert "| TimeSformer, 4 simulator frames | 29.00 ± 5.55 (3 seeds, 2 of 10 folds) |" in text

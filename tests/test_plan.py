@@ -70,7 +70,9 @@ def test_a_plan_names_its_folders_by_config_and_touches_nothing(tmp_path):
     again = _plan("exp1", tmp_path, setups=("within", "cross"), folds=(0, 1))
     assert first.stages.keys() == again.stages.keys()
     assert [s.output for s in first.stages.values()] == [s.output for s in again.stages.values()]
-    assert len([c for c in first.cells]) == 2 * 2 * len(load_experiment("exp1").cells)
+    cells = load_experiment("exp1").cells
+    online = [c for c in cells if c.online]  # DQN-O and MEM-O: on cross alone
+    assert len(first.cells) == 2 * 2 * (len(cells) - len(online)) + 2 * len(online)
     data = [s for s in first.stages.values() if s.kind == DATA]
     # train and test, 4 folds, first frames (ViT) and scenes (DQN)
     assert len({s.output for s in data}) == len(data) == 2 * 2 * 2 * 2
@@ -174,6 +176,37 @@ def test_the_action_input_file_reruns_exp4s_pair_as_the_same_runs(tmp_path):
     assert len(ours) == 6 and ours == pair("exp4")
 
 
+def test_phyres_online_agents_run_on_the_cross_setups_alone_from_the_offline_runs(tmp_path):
+    """DQN-O fine-tunes 5 iterations a task and MEM-O weighs the test
+    simulations 10 (ball cross) or 1 (two-ball cross), as PHYRE's dqn_onlines
+    and mem_onlines; within they are the offline agents, so not planned."""
+    from lfid.errors import LfidError
+    from lfid.experiment import experiment_from_dict
+
+    for name, setups in (("exp1", ("ball_within_template", "ball_cross_template")),
+                         ("tiers", None)):
+        plan = plan_experiment(load_experiment(name), SCALES["paper"], tmp_path, tmp_path,
+                               folds=(0,))
+        online = {(c.cell.id, c.eval_setup): c for c in plan.cells  # seed 0's
+                  if c.cell.id in ("dqn-o", "mem-o")}
+        expected = {("dqn-o", "ball_cross_template"): 5, ("mem-o", "ball_cross_template"): 10}
+        if name == "tiers":
+            expected.update({("dqn-o", "two_balls_cross_template"): 5,
+                             ("mem-o", "two_balls_cross_template"): 1})
+        assert {k: plan.stages[c.evaluate].options["online"] for k, c in online.items()} == expected
+        offline = {(c.cell.id, c.eval_setup): c for c in plan.cells if c.cell.id == "dqn"}
+        tuned = online[("dqn-o", "ball_cross_template")]
+        assert tuned.train == offline[("dqn", "ball_cross_template")].train   # the same run
+        assert tuned.evaluate != offline[("dqn", "ball_cross_template")].evaluate
+        assert plan.stages[tuned.evaluate].config.candidates == 1_000         # dqn_ranks
+    with pytest.raises(LfidError, match="only mem .* and dqn .* cells learn online"):
+        experiment_from_dict({"name": "x", "title": "x", "cells": [
+            {"id": "vit", "label": "ViT", "model": "vit", "online": {"cross": 5}}]}, "test")
+    with pytest.raises(LfidError, match="fine-tune iterations"):
+        experiment_from_dict({"name": "x", "title": "x", "cells": [
+            {"id": "d", "label": "D", "model": "dqn", "input": "scene", "online": {"cross": 0.5}}]}, "test")
+
+
 def test_two_ball_setups_plan_their_tiers_caches_and_no_heat_maps(tmp_path):
     from lfid.experiment.plan import HEATMAPS
 
@@ -191,14 +224,16 @@ def test_two_ball_setups_plan_their_tiers_caches_and_no_heat_maps(tmp_path):
 @pytest.mark.parametrize("name", sorted(p.stem for p in experiments_folder().glob("*.yaml")))
 def test_every_experiment_file_plans_on_both_two_ball_setups(name, scale, tmp_path):
     """`lfid experiment NAME --setups 2b-within,2b-cross` for every file: each
-    cell is planned on both setups, every dataset and status cache is of the
-    two-ball tier, and no heat map is drawn (PHYRE-2B has none)."""
+    cell is planned on both setups (an online agent on 2b-cross alone), every
+    dataset and status cache is of the two-ball tier, and no heat map is drawn
+    (PHYRE-2B has none)."""
     from lfid.experiment.plan import HEATMAPS
 
     experiment = load_experiment(name)
     plan = plan_experiment(experiment, SCALES[scale], tmp_path / "home", tmp_path / "status",
                            setups=("2b-within", "2b-cross"), folds=(0,))
-    assert len(plan.cells) == 2 * len(experiment.cells)
+    online = sum(1 for c in experiment.cells if c.online)
+    assert len(plan.cells) == 2 * len(experiment.cells) - online
     stages = plan.stages.values()
     assert {s.config.eval_setup for s in stages if s.kind == DATA} == {
         "two_balls_within_template", "two_balls_cross_template"}

@@ -208,7 +208,7 @@ def test_every_family_runs_on_the_two_ball_tier_through_an_experiment(pool, cach
     # The report's table has the tier's columns, with nothing published beside them.
     report = "\n".join(experiment_section(ExperimentRecord(folder / RECORD), tmp_path))
     assert "| method | 2b-within: ours | 2b-within: published |" in report
-    assert "| RAND | " in report and "(PHYRE paper)" not in report
+    assert "| RAND | " in report and "PHYRE paper" not in report
     assert "RandomAgent" not in report, "the RAND note's figures are PHYRE-B's"
 
 

@@ -30,3 +30,23 @@ cells:
     # PHYRE's final DQN runs rank 10,000 candidates on ball within and 1,000 on
     # ball cross (agents/run_experiment.py, dqn_ranks; phyre issue 15).
     ranks: {paper: {within: 10000, cross: 1000, 2b-within: 100000, 2b-cross: 100000}}
+  # PHYRE's online DQN (DQN-O) on the cross setup: the same runs, fine-tuned
+  # 5 iterations on each test task's attempts in turn (lfid.online; PHYRE's
+  # dqn_onlines: 0 within, so the offline DQN there).
+  - id: dqn-o
+    label: DQN-O (online, fine-tuned on each test task's attempts)
+    model: dqn
+    input: scene
+    ranks: {paper: {within: 10000, cross: 1000, 2b-within: 100000, 2b-cross: 100000}}
+    online: {cross: 5, 2b-cross: 5}
+  # PHYRE's memorisation agents: MEM, and MEM-O, which weighs the test tasks'
+  # attempts in (PHYRE's mem_onlines: 10 on ball cross, 0 within).
+  - id: mem
+    label: MEM
+    scorer: mem
+    ranks: {paper: {within: 1000, cross: 1000, 2b-within: 100000, 2b-cross: 1000}}
+  - id: mem-o
+    label: MEM-O (online)
+    scorer: mem
+    ranks: {paper: {within: 1000, cross: 1000, 2b-within: 100000, 2b-cross: 1000}}
+    online: {cross: 10, 2b-cross: 1}

@@ -368,7 +368,25 @@ def write_report(record_paths: Sequence[Path], out_md: Path) -> Path:
              "are means over folds 0-9 at the paper's scale; ours are at the scale listed under "
              "each experiment, so at preset `cpu` they check the pipeline, not the paper's "
              "numbers.", ""]
-    for path in record_paths:
-        lines += experiment_section(ExperimentRecord(path), out_md.parent) + [""]
+    records = [ExperimentRecord(path) for path in record_paths]
+    for record in records:
+        lines += experiment_section(record, out_md.parent) + [""]
+    lines += sources_section(records)
     out_md.write_text("\n".join(lines))
     return out_md
+
+
+def sources_section(records: Sequence[ExperimentRecord]) -> list:
+    """Where each published value set beside ours was printed, and which
+    could not be checked in that source here."""
+    used = dict.fromkeys(name for record in records for name in (
+        [c.get("published") for c in record.cells] + list(record.experiment.get("published_rows", [])))
+        if name)
+    if not used:
+        return []
+    lines = ["## Sources of the published values", ""]
+    for name in used:
+        for source in PUBLISHED[name].sources:
+            state = "" if source.checked else (" Not checkable here: it stands unverified.")
+            lines.append(f"- {name}, {source.name}: {source.reference}.{state}")
+    return lines + [""]
