@@ -45,14 +45,38 @@ def build(preset="cpu", image_size=None, hidden=16):
 '''
 
 
-def _package(root, name, module_text, entry_name):
+AGENT = '''
+"""An agent from outside lfid: try the balls placed furthest left first."""
+import numpy as np
+
+from lfid.scorers import register_scorer
+
+
+class LeftFirst:
+    name, needs = "left-first", "nothing"
+
+    def describe(self):
+        return {"name": self.name}
+
+    def score(self, task_ids, candidate_indices, actions, inputs):
+        return -np.asarray(actions)[:, 0]  # x of the ball: smaller first
+
+
+@register_scorer("left-first")
+def build(context):
+    """Balls placed furthest left first."""
+    return LeftFirst()
+'''
+
+
+def _package(root, name, module_text, entry_name, group="lfid.models"):
     """A module and its dist-info under ``root``, as `pip install` leaves them."""
     (root / f"{name}.py").write_text(module_text)
     info = root / f"{name}-0.1.dist-info"
     info.mkdir()
     (info / "METADATA").write_text(f"Metadata-Version: 2.1\nName: {name.replace('_', '-')}\n"
                                    f"Version: 0.1\n")
-    (info / "entry_points.txt").write_text(f"[lfid.models]\n{entry_name} = {name}\n")
+    (info / "entry_points.txt").write_text(f"[{group}]\n{entry_name} = {name}\n")
     (info / "RECORD").write_text("")
 
 
@@ -61,7 +85,42 @@ def plugin_env(tmp_path_factory):
     root = tmp_path_factory.mktemp("site")
     _package(root, "lfid_tinyplug", PLUGIN, "tiny")
     _package(root, "lfid_brokenplug", "raise RuntimeError('this package is broken')\n", "broken")
+    _package(root, "lfid_leftagent", AGENT, "left", group="lfid.scorers")
     return dict(os.environ, PYTHONPATH=str(root))
+
+
+def test_an_outside_agent_evaluates_and_runs_in_an_experiment(plugin_env, fold0, tmp_path):
+    """A scorer from the entry-point group lfid.scorers: listed with its
+    package, ranked by `lfid evaluate --scorer`, and a cell of an experiment
+    file, without touching lfid's source."""
+    import json
+
+    listed = subprocess.run(LFID + ["scorers"], capture_output=True, text=True, env=plugin_env)
+    assert listed.returncode == 0, listed.stderr
+    row = next(line for line in listed.stdout.splitlines() if line.startswith("left-first"))
+    assert row.split() == ["left-first", "lfid-leftagent", "0.1", "(entry", "point", "left)"]
+    tasks = ",".join(fold0.test[:2])
+    scored = subprocess.run(LFID + ["evaluate", "--scorer", "left-first", "--task-ids", tasks,
+                                    "--candidates", "50", "--out", str(tmp_path / "eval"),
+                                    "--quiet"], capture_output=True, text=True, env=plugin_env)
+    assert scored.returncode == 0, scored.stderr
+    results = json.loads((tmp_path / "eval" / "results.json").read_text())
+    assert results["scorer"] == {"name": "left-first"} and results["num_tasks"] == 2
+    (tmp_path / "left.yaml").write_text(
+        "name: left\ntitle: Left first\nquestion: Is left first better than RAND?\n"
+        "setups: [within]\nfolds: [0]\ncells:\n"
+        "  - {id: left, label: left first, scorer: left-first}\n")
+    ran = subprocess.run(LFID + ["experiment", str(tmp_path / "left.yaml"), "--scale", "cpu",
+                                 "--home", str(tmp_path / "home"), "--quiet"],
+                         capture_output=True, text=True, env=plugin_env)
+    assert ran.returncode == 0, ran.stderr
+    record = json.loads(next((tmp_path / "home").rglob("record.json")).read_text())
+    rows = {r["cell"]: r for r in record["records"]}
+    assert rows["left"]["eval"]["num_tasks"] == 50
+    unknown = subprocess.run(LFID + ["evaluate", "--scorer", "right-first", "--quiet"],
+                             capture_output=True, text=True, env=plugin_env)
+    assert unknown.returncode != 0 and "No scorer called 'right-first'" in unknown.stderr
+    assert len(unknown.stderr.strip().splitlines()) == 1
 
 
 def test_an_outside_family_trains_and_evaluates_through_its_entry_point(plugin_env, tiny_data,

@@ -199,7 +199,7 @@ def test_phyres_online_agents_run_on_the_cross_setups_alone_from_the_offline_run
         assert tuned.train == offline[("dqn", "ball_cross_template")].train   # the same run
         assert tuned.evaluate != offline[("dqn", "ball_cross_template")].evaluate
         assert plan.stages[tuned.evaluate].config.candidates == 1_000         # dqn_ranks
-    with pytest.raises(LfidError, match="only mem .* and dqn .* cells learn online"):
+    with pytest.raises(LfidError, match="only online scorers .* and dqn cells .* learn online"):
         experiment_from_dict({"name": "x", "title": "x", "cells": [
             {"id": "vit", "label": "ViT", "model": "vit", "online": {"cross": 5}}]}, "test")
     with pytest.raises(LfidError, match="fine-tune iterations"):

@@ -383,27 +383,23 @@ def cmd_train(args: argparse.Namespace) -> None:
 
 
 def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
-    from lfid.evaluate import (MemorizeScorer, RandomScorer, ShuffledRandomScorer,
-                               memorize_training_split)
+    """The registered scorer ``--scorer`` (lfid.scorers), given the training
+    tasks' statuses where it learns from them."""
+    from lfid.evaluate import memorize_training_split
+    from lfid.scorers import ScorerContext, build_scorer, scorer_entry, with_statuses
 
-    if args.scorer == "random":
-        return RandomScorer()
-    if args.scorer == "random-shuffled":
-        return ShuffledRandomScorer(seed=args.seed)
-    if args.scorer == "mem":
+    entry = scorer_entry(args.scorer)
+    context = ScorerContext(fold.eval_setup, fold.fold, tuple(test_tasks), candidates,
+                            seed=args.seed, online=args.online)
+    if entry.learns_from_statuses:
         from lfid.data.cache import StatusCache
         from lfid.tasks import tier_of_setup
 
         cache = StatusCache(args.status_cache or cache_dir / "status", candidates,
                             tier=tier_of_setup(fold.eval_setup))
         learned_from = memorize_training_split(args.split)
-        train = fold.split(learned_from)
-        return MemorizeScorer.from_cache(cache, train, test_tasks, learned_from,
-                                         test_simulation_weight=args.online or 0.0)
-    if args.online is not None:
-        raise LfidError(f"--online takes --scorer mem (MEM-O) or --run of a DQN (DQN-O), not "
-                        f"--scorer {args.scorer}.")
-    raise LfidError(f"Unknown scorer {args.scorer!r}.")
+        context = with_statuses(context, cache, fold.split(learned_from), learned_from)
+    return build_scorer(args.scorer, context)
 
 
 def _model_scorer(args: argparse.Namespace):
@@ -492,6 +488,19 @@ def cmd_models(args: argparse.Namespace) -> None:
               f"{', '.join(options) or '(none declared)'}")
 
 
+def cmd_scorers(args: argparse.Namespace) -> None:
+    from lfid.scorers import scorer_entry, scorer_names
+
+    entries = [scorer_entry(name) for name in scorer_names()]
+    width = max(len(e.name) for e in entries)
+    for entry in entries:
+        needs = [what for what, flag in (("training statuses", entry.learns_from_statuses),
+                                         ("online", entry.online), ("seeded", entry.seeded))
+                 if flag]
+        print(f"{entry.name:<{width}}  {entry.source}{'  [' + ', '.join(needs) + ']' if needs else ''}"
+              f"\n{'':<{width}}  {entry.summary}")
+
+
 def cmd_compare(args: argparse.Namespace) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
@@ -539,11 +548,12 @@ def build_parser() -> argparse.ArgumentParser:
     showcase.set_defaults(handler=cmd_showcase)
 
     evaluate = commands.add_parser("evaluate", help="AUCCESS of a scorer with the official protocol")
-    evaluate.add_argument("--scorer", default="random", choices=("random", "random-shuffled", "mem"),
-                          help="random: PHYRE's RAND baseline as PHYRE ran it (the standard "
-                               "order, no seed); random-shuffled: a fresh order per task "
-                               "(--seed); mem: PHYRE's memorisation baseline, learned from "
-                               "train+dev for --split test, train for dev (needs a status "
+    evaluate.add_argument("--scorer", default="random",
+                          help="a registered scorer (`lfid scorers` lists them, outside "
+                               "packages' too): random: PHYRE's RAND baseline as PHYRE ran it "
+                               "(the standard order, no seed); random-shuffled: a fresh order "
+                               "per task (--seed); mem: PHYRE's memorisation baseline, learned "
+                               "from train+dev for --split test, train for dev (needs a status "
                                "cache of those tasks with --candidates actions)")
     evaluate.add_argument("--run", type=Path, default=None,
                           help="score with a trained model: a run folder from `lfid train`, a "
@@ -787,6 +797,10 @@ def build_parser() -> argparse.ArgumentParser:
     models = commands.add_parser(
         "models", help="every model family lfid knows, its input and where it came from")
     models.set_defaults(handler=cmd_models)
+
+    scorers = commands.add_parser(
+        "scorers", help="every registered scorer (agent), what it needs and where it came from")
+    scorers.set_defaults(handler=cmd_scorers)
 
     compare_cmd = commands.add_parser(
         "compare", help="AUCCESS of A minus B with a 95 %% interval over seeds and test tasks")

@@ -33,6 +33,7 @@ from lfid.data.cache import cache_folder
 from lfid.evaluate import EvalConfig
 from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, candidates_of,
                                   fold_tasks, folds_to_run, setup_names, with_families)
+from lfid.scorers import scorer_entry
 from lfid.tasks import BALL, get_fold, tier_of_setup
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig, preset_config
 
@@ -246,24 +247,22 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                 # A cell may rank another number of candidates (PHYRE's agents' protocol).
                 ranked = candidates_of(cell, scale, eval_setup)
                 evaluation = replace(shared_evaluation, candidates=ranked)
-                if cell.scorer == "mem":  # learns from the training tasks' statuses
-                    learned = DataConfig(eval_setup=eval_setup, fold=fold, split=train_split,
-                                         tasks=train_tasks, num_actions=ranked)
-                    cache = build.status_cache(learned, chosen_train)
-                    options = {"scorer": "mem", "status_root": build.status_root,
-                               "train_tasks": chosen_train}
-                    if online is not None:  # MEM-O: its test-simulation weight
+                if cell.scorer is not None:  # a registered scorer (lfid.scorers)
+                    options, needs = {"scorer": cell.scorer, "seed": cell.seed}, ()
+                    if online is not None:  # MEM-O's test-simulation weight, or a plugin's
                         options["online"] = online
-                    name = build.add(Stage(EVALUATE, f"{'mem-o' if online else 'mem'} on "
-                                           f"{SHORT[eval_setup]}{fold} {test_split}", None,
-                                           (cache,), evaluation, chosen_test, options))
-                    cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
-                    continue
-                if cell.scorer is not None:
-                    name = build.add(Stage(EVALUATE, f"{cell.scorer} seed {cell.seed} on "
-                                           f"{SHORT[eval_setup]}{fold} {test_split}", None, (),
-                                           evaluation, chosen_test,
-                                           {"scorer": cell.scorer, "seed": cell.seed}))
+                    label = f"{cell.scorer}{' online' if online is not None else ''}"
+                    if scorer_entry(cell.scorer).learns_from_statuses:  # MEM: the training
+                        learned = DataConfig(eval_setup=eval_setup, fold=fold,  # statuses
+                                             split=train_split, tasks=train_tasks,
+                                             num_actions=ranked)
+                        needs = (build.status_cache(learned, chosen_train),)
+                        options.update(status_root=build.status_root, train_tasks=chosen_train)
+                    else:
+                        label += f" seed {cell.seed}"
+                    name = build.add(Stage(EVALUATE, f"{label} on {SHORT[eval_setup]}{fold} "
+                                           f"{test_split}", None, needs, evaluation,
+                                           chosen_test, options))
                     cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
                     continue
                 # exp5: regime "train" trains and tests on degraded clips; regime

@@ -17,12 +17,12 @@ from typing import Optional
 
 from lfid.errors import LfidError
 from lfid.report.published import PUBLISHED
+from lfid.scorers import scorer_entry, scorer_names
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, template_of)
 from lfid.train_config import AD_CLASSIFIER, INPUTS, TRAIN_PRESETS, VIDEO_CLASSIFIERS, TrainConfig
 
 SETUP_ALIASES = {"within": "ball_within_template", "cross": "ball_cross_template",
                  "2b-within": "two_balls_within_template", "2b-cross": "two_balls_cross_template"}
-BASELINES = ("random", "random-shuffled", "mem")
 # The papers train on 80% of the tasks: the fold's train and dev splits. In
 # the cross-template setup, phyre's dev split is 4 whole templates, so
 # training on train alone would see 16 of the 20 training templates. No run
@@ -134,11 +134,12 @@ SCALES = {
 class Cell:
     """One row of an experiment's table.
 
-    scorer: a baseline (nothing trained): "random" (PHYRE's RandomAgent, the
-        standard order), "random-shuffled" (a seeded order per task) or
-        "mem" (PHYRE's MEM: each candidate ranked by how often it solved the
-        training tasks, per template where the test templates were trained
-        on; from the status cache of the training tasks); otherwise ``model``.
+    scorer: a registered scorer, nothing trained (``lfid.scorers``, outside
+        packages' too): "random" (PHYRE's RandomAgent, the standard order),
+        "random-shuffled" (a seeded order per task) or "mem" (PHYRE's MEM:
+        each candidate ranked by how often it solved the training tasks, per
+        template where the test templates were trained on; from the status
+        cache of the training tasks); otherwise ``model``.
     published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
     train: per scale name, TrainConfig fields that override the scale's recipe.
     data: per scale name, sampling fields of DataConfig (``DATA_OVERRIDES``)
@@ -194,9 +195,9 @@ class Cell:
         if self.input not in INPUTS:
             raise LfidError(f"Cell {self.id!r}: input must be one of {', '.join(INPUTS)}, got "
                             f"{self.input!r}.")
-        if self.scorer not in (None, *BASELINES):
-            raise LfidError(f"Cell {self.id!r}: the baseline scorers are "
-                            f"{', '.join(BASELINES)}, got {self.scorer!r}.")
+        if self.scorer is not None and self.scorer not in scorer_names():
+            raise LfidError(f"Cell {self.id!r}: the registered scorers are "
+                            f"{', '.join(scorer_names())}, got {self.scorer!r}.")
         if self.published is not None and self.published not in PUBLISHED:
             raise LfidError(f"Cell {self.id!r}: no published row {self.published!r}; choose one "
                             f"of: {', '.join(PUBLISHED)}.")
@@ -248,19 +249,20 @@ class Cell:
         if not isinstance(self.online, dict) or not all(s in SETUP_ALIASES for s in self.online):
             raise LfidError(f"Cell {self.id!r}: online maps setups ({', '.join(SETUP_ALIASES)}) "
                             f"to a number, got {self.online!r:.80}.")
-        if self.scorer == "mem":
+        if self.scorer is not None and scorer_entry(self.scorer).online:
             if not all(isinstance(w, (int, float)) and not isinstance(w, bool) and 0 < w <= 1000
                        for w in self.online.values()):
-                raise LfidError(f"Cell {self.id!r}: a mem cell's online values are test-simulation "
-                                f"weights from 0 to 1000 (MEM-O), got {self.online!r:.80}.")
+                raise LfidError(f"Cell {self.id!r}: a {self.scorer} cell's online values are "
+                                f"numbers from 0 to 1000 (MEM-O: the test-simulation weight), "
+                                f"got {self.online!r:.80}.")
         elif self.model == "dqn":
             if not all(isinstance(n, int) and not isinstance(n, bool) and 1 <= n <= 1000
                        for n in self.online.values()):
                 raise LfidError(f"Cell {self.id!r}: a dqn cell's online values are fine-tune "
                                 f"iterations from 1 to 1000 (DQN-O), got {self.online!r:.80}.")
         else:
-            raise LfidError(f"Cell {self.id!r}: only mem (MEM-O) and dqn (DQN-O) cells learn "
-                            f"online.")
+            raise LfidError(f"Cell {self.id!r}: only online scorers (mem: MEM-O) and dqn cells "
+                            f"(DQN-O) learn online.")
 
     def online_value(self, eval_setup: str):
         """The cell's online setting on a setup (full name); None where it is offline."""

@@ -13,7 +13,7 @@ from pathlib import Path
 from typing import Callable, Optional
 
 from lfid.errors import LfidError
-from lfid.evaluate import RESULTS_NAME, RandomScorer, ShuffledRandomScorer
+from lfid.evaluate import RESULTS_NAME
 from lfid.experiment.plan import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS, STATUS_CACHE,
                                   TRAIN, Stage)
 from lfid.experiment.spec import SHORT
@@ -55,14 +55,11 @@ def status_cache(stage: Stage, create: bool = False, pool: Optional[Simulator] =
 
 
 def make_scorer(stage: Stage):
-    """The scorer an evaluation (or heat-map) stage ranks candidates with."""
+    """The scorer an evaluation (or heat-map) stage ranks candidates with: a
+    registered one (``lfid.scorers``) or the stage's trained run."""
     kind = stage.options.get("scorer", "model")
-    if kind == "random":
-        return RandomScorer()
-    if kind == "random-shuffled":
-        return ShuffledRandomScorer(seed=stage.options["seed"])
-    if kind == "mem":
-        return _memorize_scorer(stage)
+    if kind not in ("model", "degraded"):
+        return _registered_scorer(stage)
     from lfid.scoring import DegradedClipScorer, ModelScorer, OnlineDqnScorer
 
     run = stage.output
@@ -77,23 +74,29 @@ def make_scorer(stage: Stage):
     return ModelScorer(run)
 
 
-def _memorize_scorer(stage: Stage, must_exist: bool = True):
-    """MEM from the status cache of the stage's training tasks (None where the
-    cache does not hold them yet and ``must_exist`` is False)."""
-    from lfid.data.cache import StatusCache, existing_cache
-    from lfid.evaluate import MemorizeScorer
-    from lfid.tasks import tier_of_setup
+def _registered_scorer(stage: Stage, must_exist: bool = True):
+    """A registered scorer, given the status cache's rows of the stage's
+    training tasks where it learns from them (None where the cache does not
+    hold them yet and ``must_exist`` is False)."""
+    from lfid.scorers import ScorerContext, build_scorer, scorer_entry, with_statuses
 
-    config, train = stage.config, list(stage.options["train_tasks"])
-    root, tier = Path(stage.options["status_root"]), tier_of_setup(config.eval_setup)
-    if must_exist:
-        cache = StatusCache(root, config.candidates, tier=tier)
-    else:
-        cache = existing_cache(root, config.candidates, tier)
-        if cache is None or cache.missing(train):
-            return None
-    return MemorizeScorer.from_cache(cache, train, stage.tasks, f"{len(train)} training tasks",
-                                     test_simulation_weight=stage.options.get("online", 0.0))
+    config, name = stage.config, stage.options["scorer"]
+    context = ScorerContext(config.eval_setup, config.fold, tuple(stage.tasks), config.candidates,
+                            seed=stage.options.get("seed", 0), online=stage.options.get("online"))
+    if scorer_entry(name).learns_from_statuses:
+        from lfid.data.cache import StatusCache, existing_cache
+        from lfid.tasks import tier_of_setup
+
+        train = list(stage.options["train_tasks"])
+        root, tier = Path(stage.options["status_root"]), tier_of_setup(config.eval_setup)
+        if must_exist:
+            cache = StatusCache(root, config.candidates, tier=tier)
+        else:
+            cache = existing_cache(root, config.candidates, tier)
+            if cache is None or cache.missing(train):
+                return None
+        context = with_statuses(context, cache, train, f"{len(train)} training tasks")
+    return build_scorer(name, context)
 
 
 # (store, stage name) -> its evaluation folder, once known: naming it builds
@@ -110,8 +113,8 @@ def eval_folder(stage: Stage, store: Path, scorer=None) -> Optional[Path]:
         return _EVAL_FOLDERS[key]
     if stage.output is not None and not trained(stage.output):
         return None
-    if scorer is None and stage.options.get("scorer") == "mem":
-        scorer = _memorize_scorer(stage, must_exist=False)
+    if scorer is None and "train_tasks" in stage.options:  # it learns from their statuses
+        scorer = _registered_scorer(stage, must_exist=False)
         if scorer is None:  # its training tasks' statuses are still to be cached
             return None
     scorer = scorer or make_scorer(stage)
