@@ -20,7 +20,7 @@ setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 $(VENV)/.installed: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check $(TORCH)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev,ray]'
+	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev,ray,slurm]'
 	touch $@
 
 $(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed

@@ -13,7 +13,7 @@ from lfid.sim.clips import pad_rollout
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.data.dataset import BalancedSampler, PhyreSamples, collate_batch, frames_to_tensor
 from lfid.sim.frames import PALETTE, downsample
-from lfid.data.show import write_sample_grid
+from lfid.report.samples import write_sample_grid
 from lfid.errors import LfidError
 from lfid.tasks import standard_actions
 

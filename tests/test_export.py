@@ -148,7 +148,7 @@ def _edit_json(folder, name, edit) -> None:
 def test_a_tampered_or_mismatched_export_is_refused_in_one_sentence(trained, tmp_path):
     import time
 
-    from lfid.export import load_export
+    from lfid.runs import load_export
 
     out = tmp_path / "export"
     _export(trained, out)
@@ -278,7 +278,7 @@ def test_export_never_destroys_what_it_did_not_write(trained, tmp_path):
     (out / "evaluations.json").write_text("[]")  # damaged: the replacement writes it anew
     done = export(out, "--overwrite")
     assert done.returncode == 0, done.stderr
-    from lfid.export import load_export
+    from lfid.runs import load_export
 
     load_export(out)
     assert sorted(p.name for p in out.parent.iterdir()) == ["export"]  # nothing aside left

@@ -127,7 +127,7 @@ def test_every_file_of_an_exported_folder_mutated_loads_or_is_refused_in_one_sen
     import torch
 
     from lfid.hub import HASHED
-    from lfid.train import load_model
+    from lfid.runs import load_model
 
     names = sorted(p.name for p in exported.iterdir())
     name = data.draw(st.sampled_from(names))

@@ -94,3 +94,63 @@ def test_the_cycle_finder_finds_a_lazy_circle_and_skips_type_checking(tmp_path):
     assert find_cycle(graph) == ["pkg.a", "pkg.b", "pkg.a"]
     (package / "b.py").write_text("")
     assert find_cycle(import_graph(package)) is None
+
+
+# lfid's layers, lowest first: a module may import its own layer's and those
+# below, never one above (imports inside functions count: a lazy import only
+# hides the dependency). A module's layer is that of its longest prefix here.
+LAYERS = (
+    ("core", ("lfid", "lfid.errors", "lfid.files", "lfid.paths", "lfid.version", "lfid.validate",
+              "lfid.progress", "lfid.stopping", "lfid.locks", "lfid.overlap", "lfid.checkpoints",
+              "lfid.hub", "lfid.metrics", "lfid.train_config")),
+    ("phyre facts", ("lfid.phyre_b", "lfid.tasks", "lfid.published", "lfid.results_file")),
+    ("simulator", ("lfid.sim",)),
+    ("data", ("lfid.data", "lfid.degrade")),
+    ("models", ("lfid.models",)),
+    ("train and evaluate", ("lfid.runs", "lfid.train", "lfid.train_job", "lfid.evaluate",
+                            "lfid.online", "lfid.scorers", "lfid.scoring", "lfid.report.figures",
+                            "lfid.report.heatmap")),
+    ("experiment", ("lfid.experiment",)),
+    ("report", ("lfid.report", "lfid.statistics")),
+    ("front", ("lfid.export", "lfid.demo", "lfid.cli", "lfid.cli_flags")),
+)
+MAX_LINES = 700
+# The one module still over MAX_LINES: the hand-written CLI, which a CLI made
+# from the config dataclasses by a library is to replace.
+TOO_LONG_FOR_NOW = {"lfid.cli"}
+
+
+def layer_of(module: str):
+    """(index, name) of the module's layer, or None where no prefix claims it."""
+    best = None
+    for index, (name, prefixes) in enumerate(LAYERS):
+        for prefix in prefixes:
+            if (module == prefix or module.startswith(prefix + ".")) and \
+                    (best is None or len(prefix) > best[2]):
+                best = (index, name, len(prefix))
+    return None if best is None else best[:2]
+
+
+def upward_imports(graph: dict) -> list:
+    """'a (layer) -> b (layer)' for every import of a higher layer."""
+    found = []
+    for module in sorted(graph):
+        for target in sorted(graph[module]):
+            low, high = layer_of(module), layer_of(target)
+            if high[0] > low[0]:
+                found.append(f"{module} ({low[1]}) -> {target} ({high[1]})")
+    return found
+
+
+def test_every_module_has_a_layer_and_imports_none_above_it():
+    graph = import_graph()
+    assert [m for m in graph if layer_of(m) is None] == []
+    assert upward_imports(graph) == []
+    # The check sees imports inside functions: one placed there is still found.
+    graph["lfid.data.build"] = graph["lfid.data.build"] | {"lfid.evaluate"}
+    assert upward_imports(graph) == ["lfid.data.build (data) -> lfid.evaluate (train and evaluate)"]
+
+
+def test_no_module_is_over_700_lines():
+    long = {module_name(p): len(p.read_text().splitlines()) for p in ROOT.rglob("*.py")}
+    assert {m for m, n in long.items() if n > MAX_LINES} == TOO_LONG_FOR_NOW, long.get("lfid.cli")

@@ -102,7 +102,7 @@ def test_freezing_needs_a_trained_predictor(tiny_data):
 
 
 def test_prediction_strip_png(tiny_data, tmp_path):
-    from lfid.data.show import write_prediction_strip
+    from lfid.report.samples import write_prediction_strip
 
     train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "run", progress=False)
     path = write_prediction_strip(tmp_path / "run", tiny_data["dev"], tmp_path / "strip.png", rows=2)

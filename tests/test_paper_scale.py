@@ -82,7 +82,7 @@ def test_the_paper_preset_runs_end_to_end_on_cpu(tmp_path, pool, cache_dir, loca
         manifest = json.loads((tmp_path / row["train_data"] / "manifest.json").read_text())
         assert manifest["config"]["split"] == "train+dev"
     # The paper architectures, from the local files, at the paper's sizes.
-    from lfid.train import load_model
+    from lfid.runs import load_model
 
     vit, _ = load_model(tmp_path / rows["vit"]["run"])
     assert sum(p.numel() for p in vit.parameters()) > 85e6

@@ -107,7 +107,7 @@ def test_an_experiment_through_ray_gives_the_local_record(ray_pool, pool, cache_
 
     experiment = experiment_from_dict(TINY, "tiny.yaml")
     threads = torch.get_num_threads()
-    torch.set_num_threads(1)  # as in a Ray task of one CPU, so the float sums agree
+    torch.set_num_threads(TINY_SCALE.train_resources.cpus)  # the job's: the float sums agree
     try:
         local, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "local", cache_dir, pool,
                                   progress=False, status_root=tmp_path / "status-local",

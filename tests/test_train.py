@@ -16,7 +16,8 @@ import torch
 from lfid.errors import LfidError
 from lfid.evaluate import EvalConfig, evaluate
 from lfid.scoring import ModelScorer
-from lfid.train import TrainConfig, cosine_lr, load_checkpoint, load_model, train
+from lfid.runs import load_model
+from lfid.train import TrainConfig, cosine_lr, load_checkpoint, train
 
 
 def _config(tiny_data, **kwargs):

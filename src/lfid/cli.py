@@ -283,6 +283,11 @@ def cmd_experiment(args: argparse.Namespace) -> None:
     except ValueError:
         raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got {args.folds!r}.") from None
     pretrained = _family_sources(args.pretrained)
+    slurm = None
+    if args.slurm is not None:
+        from lfid.experiment import SlurmSettings
+
+        slurm = SlurmSettings(partition=args.slurm or None, account=args.slurm_account)
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
     with _open_pool(args) as pool:
@@ -291,7 +296,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
                                    progress=not args.quiet, dry_run=args.dry_run,
                                    pretrained=pretrained, compile=args.compile,
                                    ray=args.ray is not None, gpus_per_cell=args.gpus_per_cell,
-                                   holdout="dev" if args.tune else "test")
+                                   holdout="dev" if args.tune else "test", slurm=slurm)
     if not args.dry_run:
         report = write_report([folder / "record.json"], folder / "report.md")
         print(f"report: {report}")
@@ -326,7 +331,7 @@ def cmd_heatmap(args: argparse.Namespace) -> None:
 
 
 def cmd_strip(args: argparse.Namespace) -> None:
-    from lfid.data.show import write_prediction_strip
+    from lfid.report.samples import write_prediction_strip
 
     path = write_prediction_strip(args.run, args.dataset,
                                   args.out or Path(args.run) / "predictions.png", rows=args.rows,
@@ -335,7 +340,7 @@ def cmd_strip(args: argparse.Namespace) -> None:
 
 
 def cmd_data_show(args: argparse.Namespace) -> None:
-    from lfid.data.show import write_sample_grid
+    from lfid.report.samples import write_sample_grid
 
     path = write_sample_grid(args.dataset, args.out or Path(args.dataset) / "samples.png",
                              rows=args.rows, seed=args.seed)
@@ -720,8 +725,13 @@ def build_parser() -> argparse.ArgumentParser:
     experiment.add_argument("--compile", action="store_true",
                             help="torch.compile every trained cell")
     experiment.add_argument("--gpus-per-cell", type=int, default=None, metavar="G",
-                            help="with --ray: GPUs each training cell asks for (DDP over them); "
-                                 "default 1 at --preset paper, 0 at cpu")
+                            help="with --ray or --slurm: GPUs each training cell asks for (DDP "
+                                 "over them); default the scale's: 1 at paper, 0 at cpu")
+    experiment.add_argument("--slurm", nargs="?", const="", default=None, metavar="PARTITION",
+                            help="train the cells as Slurm jobs through submitit (needs pip "
+                                 "install 'lfid[slurm]'), on PARTITION or the cluster's default; "
+                                 "the home must be on a file system every node sees")
+    experiment.add_argument("--slurm-account", default=None, help="with --slurm: the account")
     experiment.add_argument("--home", type=Path, default=None,
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",

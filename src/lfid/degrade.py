@@ -48,7 +48,7 @@ from typing import Optional, Sequence
 import numpy as np
 
 from lfid.errors import LfidError
-from lfid.evaluate import UNKNOWN
+from lfid.sim.protocol import UNKNOWN_STATUS as UNKNOWN
 from lfid.sim.clips import pad_rollouts, rollout_clips
 from lfid.sim.frames import PALETTE_FLOAT
 
@@ -207,7 +207,7 @@ class DegradedClips:
     """frames: uint8 (N, T, R, R), blank where the true action is invalid.
     known: int8 (N,) statuses of the true actions that were simulated on the
         way (the visual kinds roll out the true action), 0 where it is
-        invalid, ``lfid.evaluate.UNKNOWN`` elsewhere.
+        invalid, ``lfid.sim.protocol.UNKNOWN_STATUS`` elsewhere.
     draws: int (N,) the perturbed draw used (perturb; MAX_DRAWS = none was
         valid and the true action was used), else zeros."""
 

@@ -16,7 +16,7 @@ import time
 from pathlib import Path
 from typing import Optional
 
-from lfid.data.show import write_sample_grid
+from lfid.report.samples import write_sample_grid
 from lfid.experiment import RECORD, SCALES, Scale, load_experiment, run_experiment
 from lfid.files import write_json_atomic
 from lfid.report.experiments import ExperimentRecord, experiment_section, ordering_lines

@@ -41,8 +41,7 @@ from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.files import read_json, sha256_file, write_json_atomic
 from lfid.hub import (CARD, CONFIG, DATA, EVALUATIONS, FORMAT, HASHED, MANIFEST, TRAINING, WEIGHTS,
-                      download_command, export_json, export_weights, is_export, read_manifest,
-                      upload_command)
+                      download_command, is_export, read_manifest, upload_command)
 from lfid.results_file import EXPORTED, RESULTS_NAME, check_results, read_results
 from lfid.version import code_version
 
@@ -306,45 +305,6 @@ def push_export(folder: Path, repo: str, private: bool = False) -> str:
     return str(getattr(commit, "commit_url", commit))
 
 
-def load_export(folder: Path) -> tuple:
-    """(model in eval mode on the CPU, TrainConfig) of an exported folder.
-    Every file is checked against its hash, the model config against its
-    family's schema, and the training config against TrainConfig's fields
-    before anything is built; a folder that fails is refused in one sentence."""
-    from lfid.models.registry import rebuild
-    from lfid.train_config import TrainConfig
-    from lfid.validate import dataclass_from_json
-
-    folder = Path(folder)
-    config, tensors = export_weights(folder)  # every file checked against its hash, once
-    train = dataclass_from_json(TrainConfig, export_json(folder, TRAINING), f"{folder / TRAINING}")
-    model = rebuild(config, f"{folder / CONFIG}")
-    check_run_matches(model, train, str(folder))
-    try:
-        model.load_state_dict(tensors)
-    except (RuntimeError, KeyError, TypeError) as error:
-        first = str(error).strip().splitlines()[0][:160] if str(error).strip() else ""
-        raise LfidError(f"The weights in {folder} do not fit the model its {CONFIG} describes "
-                        f"({first}).") from None
-    return model.eval(), train
-
-
-def check_run_matches(model, train, where: str) -> None:
-    """The training config describes this model: its family, input and frames."""
-    name = model.lfid_config["name"]
-    kind = getattr(model, "input_kind", None)
-    if train.model != name:
-        raise LfidError(f"{where}: the training config names the model {train.model!r:.40} but "
-                        f"the model config {name!r}; export the run again.")
-    if kind is not None and kind != train.input:
-        raise LfidError(f"{where}: the {name} model takes {kind} input but the training config "
-                        f"says {train.input!r:.20}; export the run again.")
-    frames = model.lfid_config.get("num_frames")
-    if frames is not None and frames != train.num_frames:
-        raise LfidError(f"{where}: the model config has {frames} frames but the training config "
-                        f"{train.num_frames}; export the run again.")
-
-
 def _published_row(train: dict, model: dict) -> Optional[str]:
     """The row of the published tables this model family stands for."""
     name, frames = model["name"], train.get("num_frames", 1)
@@ -378,7 +338,7 @@ def model_card(state: dict, data: dict, evaluations: list, manifest: dict,
     beside the published ones, and the commands that rebuild it."""
     from huggingface_hub import EvalResult, ModelCard, ModelCardData
 
-    from lfid.report.published import PUBLISHED
+    from lfid.published import PUBLISHED
 
     train, model = state["train_config"], state["model_config"]
     name, frames = model["name"], train.get("num_frames", 1)

@@ -23,7 +23,8 @@ from lfid.data.dataset import frames_to_tensor, mirror_actions
 from lfid.sim.frames import downsample
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, model_needs, task_scenes
 from lfid.models.registry import scoring_input
-from lfid.train import autocast_for, load_model, pick_device
+from lfid.runs import load_model
+from lfid.train import autocast_for, pick_device
 
 
 class ModelScorer:

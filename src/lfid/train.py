@@ -44,8 +44,8 @@ import torch
 import torch.nn as nn
 import torch.nn.functional as F
 
-from lfid.checkpoints import (CHECKPOINT, checkpoint_path, load_checkpoint, restore_rng_states,
-                              rng_states, save_checkpoint, scored_weights)
+from lfid.checkpoints import (CHECKPOINT, load_checkpoint, restore_rng_states, rng_states,
+                              save_checkpoint)
 from lfid.data.dataset import BalancedSampler, PhyreSamples
 from lfid.data.loader import device_batches
 from lfid.errors import LfidError
@@ -53,7 +53,7 @@ from lfid.files import read_json, write_json_atomic
 from lfid.locks import claim
 from lfid.progress import progress_bar
 from lfid.stopping import StopRequest
-from lfid.models import build_model, rebuild
+from lfid.models import build_model
 from lfid.version import code_version
 # The run's configuration and the recipes live apart from the loop (no torch there):
 from lfid.train_config import (INPUTS, MODEL_TRAIN_DEFAULTS, PRECISIONS,  # noqa: F401
@@ -142,37 +142,6 @@ def epoch_batches(indices: np.ndarray, batch_size: int, rank: int = 0, world_siz
 def _epoch_batches(sampler, epoch: int, batch_size: int, dist_info: _Distributed) -> list:
     sampler.set_epoch(epoch)
     return epoch_batches(sampler.epoch_indices(), batch_size, dist_info.rank, dist_info.world_size)
-
-
-def load_model(path: Path, device: str = "cpu") -> tuple:
-    """(model in eval mode, TrainConfig) from a run folder, a checkpoint file,
-    an exported folder (``lfid export``) or ``hf:OWNER/NAME`` in the local
-    Hugging Face cache, with no command line: each holds the construction config."""
-    from lfid.export import check_run_matches, load_export
-    from lfid.hub import is_export, resolve_run
-    from lfid.validate import dataclass_from_json
-
-    path = resolve_run(path)
-    if is_export(path):
-        model, config = load_export(path)
-        return model.to(device), config
-    path = checkpoint_path(Path(path))
-    if not path.is_file():
-        raise LfidError(f"No checkpoint at {path}; train first with `lfid train`.")
-    state = load_checkpoint(path)
-    if not isinstance(state, dict) or "model" not in state:
-        raise LfidError(f"{path} is not an lfid checkpoint; pass a run folder of `lfid train`.")
-    config = dataclass_from_json(TrainConfig, state.get("train_config"),
-                                 f"the training config of {path}")
-    model = rebuild(state.get("model_config"), f"the model config of {path}")
-    check_run_matches(model, config, str(path))
-    try:
-        model.load_state_dict(scored_weights(state))
-    except (RuntimeError, KeyError, TypeError) as error:
-        first = (str(error).strip().splitlines() or [""])[0][:160]
-        raise LfidError(f"The weights in {path} do not fit the model its config describes "
-                        f"({first}).") from None
-    return model.to(device).eval(), config
 
 
 def _save_checkpoint(path: Path, model: nn.Module, optimizer, scheduler, step: int,

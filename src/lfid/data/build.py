@@ -372,7 +372,7 @@ def _frames_of(pool: Simulator, task_id: str, actions: np.ndarray, chosen: np.nd
                         np.uint8)
     if config.degradation is not None:  # exp5: the clips of a dynamics model with a set error
         from lfid.degrade import Degradation, degraded_clips
-        from lfid.evaluate import UNKNOWN
+        from lfid.sim.protocol import UNKNOWN_STATUS as UNKNOWN
 
         clips = degraded_clips(pool, Degradation(**config.degradation), task_ids, actions,
                                chosen, config.frames, config.resolution)

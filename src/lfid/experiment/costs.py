@@ -15,8 +15,7 @@ from typing import Optional
 
 from lfid.data.codec import PLANNING_RATIO
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_NOTHING, NEEDS_ROLLOUTS, model_needs
-from lfid.experiment.plan import DATA, EVALUATE, STATUS_CACHE, Stage
-from lfid.experiment.stages import status_cache
+from lfid.experiment.stages import DATA, EVALUATE, STATUS_CACHE, Stage, status_cache
 from lfid.metrics import MAX_ATTEMPTS
 
 
@@ -41,18 +40,16 @@ class CostModel:
         self.planned: set = set()
 
     def cost(self, stage: Stage) -> Optional[Cost]:
-        if stage.kind == STATUS_CACHE:
-            cache = status_cache(stage)
-            missing = cache.missing(stage.tasks) if cache is not None else list(stage.tasks)
-            actions = stage.config.num_actions
-            return Cost(simulations=len(missing) * actions, bytes=len(missing) * (actions + 128))
-        if stage.kind == DATA:
-            return self._data(stage)
-        if stage.kind == EVALUATE:
-            return self._evaluation(stage)
-        return None
+        """The stage's cost (None: not costed), as its kind reckons it."""
+        return stage.cost(self)
 
-    def _data(self, stage: Stage) -> Cost:
+    def status_cache(self, stage: Stage) -> Cost:
+        cache = status_cache(stage)
+        missing = cache.missing(stage.tasks) if cache is not None else list(stage.tasks)
+        actions = stage.config.num_actions
+        return Cost(simulations=len(missing) * actions, bytes=len(missing) * (actions + 128))
+
+    def data(self, stage: Stage) -> Cost:
         from lfid.data.build import CHECKED_SCENE_SAMPLES, choose_actions, sampling_key
         from lfid.data.layout import task_folder
 
@@ -77,7 +74,7 @@ class CostModel:
                     renders=samples if config.frames == 1 else 0, samples=samples,
                     bytes=samples * config.frames * config.resolution ** 2 // PLANNING_RATIO)
 
-    def _evaluation(self, stage: Stage) -> Cost:
+    def evaluation(self, stage: Stage) -> Cost:
         """At most 100 simulated attempts per task, plus what scoring needs: a
         first-frame render or a full rollout of every candidate."""
         count = len(stage.tasks)

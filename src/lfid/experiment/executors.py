@@ -1,4 +1,6 @@
-"""Executors: three ways to run one plan (``lfid.experiment.plan``).
+"""Executors: four ways to run one plan (``lfid.experiment.plan``), each
+through the stages' own interface (``lfid.experiment.stages.Stage``: done,
+lock_target, run, cost, describe, resources, job) and nothing else.
 
 - ``LocalExecutor`` runs each cell's stages here, in order, each claimed with
   a lock first (``lfid.locks``), so that several drivers on one store run
@@ -8,34 +10,48 @@
 - ``DryRunExecutor`` walks the same plan and lists the stages that are not
   done, with what they cost (``lfid.experiment.costs``); it runs and writes
   nothing.
-- ``RayExecutor`` trains the runs as Ray tasks that depend on one another
-  as their stages do (serial AD's predictor first), side by side as the
-  cluster allows, retried where a node dies (the retry resumes from the
-  run's checkpoint); the other stages run as the local executor's, their
-  simulations on the cluster through a ``RaySimulatorPool``.
+- ``RayExecutor`` sends every stage that has a job (training) to Ray as a
+  task that depends on the tasks of the stages it needs (serial AD's
+  predictor first), side by side as the cluster allows, retried where a
+  node dies (the retry resumes from the run's checkpoint); the other stages
+  run as the local executor's, their simulations on the cluster through a
+  ``RaySimulatorPool``.
+- ``SubmititExecutor`` sends the same jobs to Slurm through submitit, in
+  waves (a job whose stage needs another job's output waits for it), then
+  runs the rest here.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import asdict
+from dataclasses import dataclass, field, replace
 from pathlib import Path
-from typing import Callable, Optional
+from typing import Callable, Optional, Protocol
 
+from lfid.errors import LfidError
 from lfid.experiment.costs import CostModel, measure_rates, plan_lines
-from lfid.experiment.plan import (DATA, EVALUATE, STATUS_CACHE, TRAIN, CellPlan, Plan,
-                                  plan_experiment)
+from lfid.experiment.plan import CellPlan, Plan, plan_experiment
 from lfid.experiment.records import (RECORD, CellRecord, experiment_folder, stored_rows,
                                      write_record)
+from lfid.experiment.resources import Job, run_job
 from lfid.experiment.spec import SHORT, Experiment, Scale
-from lfid.experiment.stages import (EVAL_FIELDS, Workspace, eval_folder, is_done, lock_target,
-                                    run_stage)
+from lfid.experiment.stages import EVAL_FIELDS, Workspace
 from lfid.files import read_json
 from lfid.locks import claim
 from lfid.sim.simulator import Simulator
 
-# How often Ray retries a training task whose worker or node died.
+# How often Ray retries a job whose worker or node died.
 TRAIN_RETRIES = 3
+
+
+class Executor(Protocol):
+    """Runs a plan's missing stages, handing each finished cell's record to
+    ``on_record``. stages_run: (kind, name) of each stage it ran (or, for a
+    dry run, would run)."""
+
+    stages_run: list
+
+    def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None: ...
 
 
 def cell_record(plan: Plan, cell_plan: CellPlan, store: Path) -> CellRecord:
@@ -45,7 +61,7 @@ def cell_record(plan: Plan, cell_plan: CellPlan, store: Path) -> CellRecord:
                 fold=cell_plan.fold)
     evaluation = None
     if cell_plan.evaluate:
-        folder = eval_folder(stages[cell_plan.evaluate], store)
+        folder = stages[cell_plan.evaluate].folder(store)
         results = read_json(folder / "results.json")
         evaluation = {"folder": str(folder), **{k: results[k] for k in EVAL_FIELDS}}
     if cell.scorer is not None:
@@ -71,10 +87,7 @@ def _progress_line(plan: Plan, index: int, cell_plan: CellPlan) -> str:
 
 
 class LocalExecutor:
-    """Runs a plan's stages in this process, each claimed before it runs.
-
-    stages_run: (kind, name) of every stage this executor ran (not reused,
-    not run by another driver)."""
+    """Runs a plan's stages in this process, each claimed before it runs."""
 
     def __init__(self, workspace: Workspace):
         self.ws = workspace
@@ -86,14 +99,13 @@ class LocalExecutor:
         if stage.name in self._done:
             return
         store = self.ws.store
-        if not is_done(stage, store):
-            done = lambda: is_done(stage, store)  # noqa: E731
-            with claim(lock_target(stage, store), f"{stage.kind} {stage.name}", done,
-                       self.ws.log) as mine:
+        if not stage.done(store):
+            with claim(stage.lock_target(store), f"{stage.kind} {stage.name}",
+                       lambda: stage.done(store), self.ws.log) as mine:
                 if mine:
                     self.ws.log(f"  {stage.kind}: {stage.name}")
                     self.stages_run.append((stage.kind, stage.name))
-                    run_stage(stage, self.ws)
+                    stage.run(self.ws)
         self._done.add(stage.name)
 
     def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
@@ -113,36 +125,16 @@ class DryRunExecutor:
         self.stages_run: list = []  # what would run
         self.costs: dict = {}
 
-    def _describe(self, stage, cost) -> str:
-        if stage.kind == STATUS_CACHE:
-            count = cost.simulations // stage.config.num_actions
-            return (f"{count} {stage.config.split} tasks x {stage.config.num_actions} actions "
-                    f"({cost.simulations:,} simulations unless a larger cache or phyre's own "
-                    f"holds them)")
-        if stage.kind == EVALUATE:
-            ranks = f", ranking {stage.config.candidates:,} candidates a task"
-            online = stage.options.get("online")
-            if online:  # lfid.online: PHYRE's DQN-O and MEM-O
-                ranks += (f", online: {online:g} test-simulation weight (MEM-O)"
-                          if stage.options.get("scorer") == "mem" else
-                          f", online: {online} fine-tune iterations a task (DQN-O)")
-            folder = eval_folder(stage, self.store)
-            if folder is not None:
-                return folder.name + ranks
-            return (f"{stage.output.name} once trained" if stage.output is not None
-                    else f"{stage.name} once its training tasks' statuses are cached") + ranks
-        return stage.name
-
     def run(self, plan: Plan, on_record: Optional[Callable] = None) -> None:
         costs, listed = CostModel(self.store), set()
         for index, cell_plan in enumerate(plan.cells, 1):
             self.log(_progress_line(plan, index, cell_plan))
             for stage in plan.of_cell(cell_plan):
-                if stage.name in listed or is_done(stage, self.store):
+                if stage.name in listed or stage.done(self.store):
                     continue
                 listed.add(stage.name)
-                cost = costs.cost(stage)
-                name = self._describe(stage, cost)
+                cost = stage.cost(costs)
+                name = stage.describe(self.store, cost)
                 self.log(f"  would {stage.kind}: {name}")
                 self.stages_run.append((stage.kind, name))
                 if cost is not None:
@@ -152,58 +144,177 @@ class DryRunExecutor:
                 self.log(line)
 
 
-def ray_train_task(ray, gpus: int):
-    """The Ray task that trains one run: ``gpus`` GPUs (DDP over them) and a
-    CPU per GPU (at least one), retried where its worker or node dies."""
+class OffloadingExecutor(LocalExecutor):
+    """A local executor that first sends every missing stage with a job
+    (``Stage.job``) elsewhere, after making here the stages those need that
+    have none (status caches and datasets, next to the simulator); then it
+    runs the rest of the plan here, finding the sent ones done.
+
+    Subclasses say how jobs are sent (``send``)."""
+
+    verb = "send"
+
+    def __init__(self, workspace: Workspace, gpus_per_job: Optional[int] = None):
+        super().__init__(workspace)
+        self.gpus_per_job = gpus_per_job
+
+    def job_of(self, stage) -> Optional[Job]:
+        job = stage.job()
+        if job is not None and self.gpus_per_job is not None:  # the caller's override
+            resources = replace(job.resources, gpus=self.gpus_per_job)
+            job = replace(stage, resources=resources).job()
+        return job
+
+    def offload(self, plan: Plan) -> None:
+        store = self.ws.store
+        missing = [s for s in plan.stages.values()
+                   if s.job() is not None and not s.done(store)]
+        for stage in missing:
+            for need in plan.needed_by(stage.name):
+                if need.job() is None:
+                    self.ensure(need)
+        jobs = {}
+        for stage in missing:  # in plan order: a predictor's run before its AD cell
+            after = [n for n in stage.needs if n in jobs]
+            self.ws.log(f"  {stage.kind} on {self.verb}: {stage.name}")
+            self.stages_run.append((f"{stage.kind} on {self.verb}", stage.name))
+            jobs[stage.name] = (self.job_of(stage), after)
+        if jobs:
+            self.ws.pool.release()  # the simulator's CPUs go to the jobs
+            results = self.send(jobs)
+            if any(isinstance(r, dict) and r.get("interrupted") for r in results):
+                raise KeyboardInterrupt  # a checkpoint is saved; a rerun resumes it
+
+    def send(self, jobs: dict) -> list:
+        """Run ``jobs`` ({stage name: (Job, names of the jobs it waits for)})
+        and return their results."""
+        raise NotImplementedError
+
+    def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
+        self.offload(plan)
+        super().run(plan, on_record)
+
+
+def run_job_after(job: Job, *after):
+    """``run_job``, as a Ray task that starts once the tasks whose results
+    are ``after`` have finished (serial AD trains after its predictor)."""
+    return run_job(job)
+
+
+def ray_train_task(ray, gpus: int, cpus: Optional[int] = None):
+    """The Ray task that runs one job: ``gpus`` GPUs (DDP over them) and
+    ``cpus`` CPUs (default a CPU per GPU, at least one), retried where its
+    worker or node dies."""
     from lfid.train_job import train_after
 
-    return ray.remote(train_after).options(num_gpus=gpus, num_cpus=max(1, gpus),
+    return ray.remote(train_after).options(num_gpus=gpus, num_cpus=cpus or max(1, gpus),
                                             max_retries=TRAIN_RETRIES, retry_exceptions=False)
 
 
-class RayExecutor(LocalExecutor):
-    """Trains every missing run as a Ray task, then runs the rest locally.
+class RayExecutor(OffloadingExecutor):
+    """Sends every missing job to Ray, then runs the rest locally.
 
-    gpus_per_cell: GPUs each training task asks for (default: 1 at the paper
-    scale, none at cpu). The store must be a folder every node sees (a shared
-    file system). The pool should be a RaySimulatorPool, whose actors are
-    released while the training tasks run, so that they get the CPUs."""
+    gpus_per_job: GPUs each job asks for, over its stage's resources. The
+    store must be a folder every node sees (a shared file system). The pool
+    should be a RaySimulatorPool, whose actors are released while the jobs
+    run, so that they get the CPUs."""
 
-    def __init__(self, workspace: Workspace, gpus_per_cell: Optional[int] = None):
-        super().__init__(workspace)
-        self.gpus_per_cell = gpus_per_cell
+    verb = "Ray"
 
-    def train_all(self, plan: Plan) -> None:
+    def send(self, jobs: dict) -> list:
         from lfid.sim.ray_pool import require_ray
 
         ray = require_ray()
-        gpus = self.gpus_per_cell
-        if gpus is None:
-            gpus = 1 if plan.scale.model_preset == "paper" else 0
-        job = ray_train_task(ray, gpus)
-        trains = [s for s in plan.stages.values() if s.kind == TRAIN]
-        # The data every missing run needs, simulated here through the pool.
-        missing = [s for s in trains if not is_done(s, self.ws.store)]
-        for stage in missing:
-            for need in plan.needed_by(stage.name):
-                if need.kind in (STATUS_CACHE, DATA):
-                    self.ensure(need)
+        task = ray.remote(run_job_after)
         refs = {}
-        for stage in missing:  # in plan order: a predictor's run before its AD cell
-            after = [refs[n] for n in stage.needs if n in refs]
-            self.ws.log(f"  train on Ray: {stage.name}")
-            self.stages_run.append(("train on Ray", stage.name))
-            refs[stage.name] = job.remote(asdict(stage.config), str(stage.output),
-                                          max(1, gpus), *after)
-        if refs:
-            self.ws.pool.release()  # the simulator actors' CPUs go to the training tasks
-        for summary in ray.get(list(refs.values())):
-            if summary["interrupted"]:
-                raise KeyboardInterrupt  # a checkpoint is saved; a rerun resumes it
+        for name, (job, after) in jobs.items():
+            refs[name] = task.options(num_gpus=job.resources.gpus, num_cpus=job.resources.cpus,
+                                      max_retries=TRAIN_RETRIES,
+                                      retry_exceptions=False).remote(job,
+                                                                     *[refs[a] for a in after])
+        return ray.get(list(refs.values()))
 
-    def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
-        self.train_all(plan)
-        super().run(plan, on_record)
+
+@dataclass(frozen=True)
+class SlurmSettings:
+    """Where and how submitit submits (``SubmititExecutor``).
+
+    folder: where submitit keeps each job's pickles and logs (default
+        <home>/slurm); cluster: "slurm", "local" (subprocesses here, for a
+        try-out), or None for submitit's choice (slurm where sbatch exists);
+    partition, account: Slurm's; extra: more ``slurm_*`` parameters of
+    submitit's AutoExecutor (for example {"slurm_qos": "high"})."""
+
+    folder: Optional[Path] = None
+    cluster: Optional[str] = None
+    partition: Optional[str] = None
+    account: Optional[str] = None
+    extra: dict = field(default_factory=dict)
+
+    def __post_init__(self):
+        if self.cluster not in (None, "slurm", "local", "debug"):
+            raise LfidError(f"Slurm settings: cluster must be slurm, local or debug, "
+                            f"got {self.cluster!r}.")
+        for key in self.extra:
+            if not str(key).startswith("slurm_"):
+                raise LfidError(f"Slurm settings: extra parameters are submitit's slurm_* ones, "
+                                f"got {key!r}.")
+
+
+def require_submitit():
+    try:
+        import submitit
+    except ImportError:
+        raise LfidError("Running on Slurm needs submitit: pip install 'lfid[slurm]'.") from None
+    return submitit
+
+
+class SubmititExecutor(OffloadingExecutor):
+    """Sends every missing job to Slurm through submitit, a job per stage
+    with its stage's resources, in waves (a job waits for the wave of the
+    jobs it needs), then runs the rest here. The store must be a folder
+    every node sees."""
+
+    verb = "Slurm"
+
+    def __init__(self, workspace: Workspace, settings: SlurmSettings,
+                 gpus_per_job: Optional[int] = None):
+        super().__init__(workspace, gpus_per_job)
+        self.settings = settings
+
+    def _executor(self, job: Job):
+        submitit, settings = require_submitit(), self.settings
+        folder = settings.folder or self.ws.store.parent / "slurm"
+        executor = submitit.AutoExecutor(folder=str(folder) + "/%j", cluster=settings.cluster)
+        slurm = dict(settings.extra)
+        if settings.partition:
+            slurm["slurm_partition"] = settings.partition
+        if settings.account:
+            slurm["slurm_account"] = settings.account
+        resources = job.resources
+        executor.update_parameters(name="lfid", timeout_min=int(resources.hours * 60),
+                                   mem_gb=resources.memory_gb, cpus_per_task=resources.cpus,
+                                   gpus_per_node=resources.gpus, tasks_per_node=1, nodes=1,
+                                   **slurm)
+        return executor
+
+    def send(self, jobs: dict) -> list:
+        wave = {}
+        for name, (_, after) in jobs.items():  # in plan order: what it waits for comes first
+            wave[name] = 1 + max((wave[a] for a in after), default=-1)
+        results = {}
+        for number in sorted(set(wave.values())):
+            submitted = {name: self._executor(job).submit(run_job, job)
+                         for name, (job, _) in jobs.items() if wave[name] == number}
+            for name, handle in submitted.items():
+                self.ws.log(f"  waiting for Slurm job {handle.job_id}: {name}")
+                try:
+                    results[name] = handle.result()
+                except Exception as error:  # submitit's FailedJobError: the job's own lines
+                    raise LfidError(f"The Slurm job {handle.job_id} of {name} failed; its log "
+                                    f"is in {handle.paths.stderr}: "
+                                    f"{str(error).strip().splitlines()[-1][:300]}") from None
+        return [results[name] for name in jobs]
 
 
 def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path,
@@ -211,7 +322,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
                    folds: Optional[tuple] = None, log: Callable = print, progress: bool = True,
                    dry_run: bool = False, status_root: Optional[Path] = None,
                    pretrained: Optional[dict] = None, compile: bool = False, ray: bool = False,
-                   gpus_per_cell: Optional[int] = None, holdout: str = "test") -> tuple:
+                   gpus_per_cell: Optional[int] = None, holdout: str = "test",
+                   slurm: Optional[SlurmSettings] = None) -> tuple:
     """Plan the experiment and run every missing stage; returns (the
     experiment's folder, the (kind, name) of the stages run).
 
@@ -222,6 +334,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     compile: torch.compile every trained cell.
     ray: train the runs as Ray tasks (``RayExecutor``); give ``pool`` a
         RaySimulatorPool so that the simulation stages use the cluster too.
+    slurm: train the runs as Slurm jobs through submitit (``SubmititExecutor``).
+    gpus_per_cell: GPUs each such job asks for, over the scale's resources.
     holdout: "dev" tunes a recipe: cells train on the fold's train split and
         are tested on its dev split (the test split is not touched), and the
         record goes to ``<name>-<scale>-dev``.
@@ -239,7 +353,11 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
         executor.run(plan)
     else:
         workspace = Workspace(pool=pool, store=home / "store", log=log, progress=progress)
-        executor = RayExecutor(workspace, gpus_per_cell) if ray else LocalExecutor(workspace)
+        if ray and slurm is not None:
+            raise LfidError("Choose one of Ray and Slurm to run an experiment on.")
+        executor = (RayExecutor(workspace, gpus_per_cell) if ray else
+                    SubmititExecutor(workspace, slurm, gpus_per_cell) if slurm is not None else
+                    LocalExecutor(workspace))
         path = folder / RECORD
         rows = stored_rows(path)
 

@@ -14,17 +14,18 @@ cells or two experiments share is one stage, and a changed config gets a new
 folder. An evaluation's folder is named by its scorer's fingerprint, which
 for a trained model depends on what building it resolves (TimeSformer's
 sequence length, for one); the stage names its run and config, and the
-folder is resolved when the run exists (``lfid.experiment.stages``).
+folder is resolved when the run exists. Each stage is an object of its
+kind's class (``lfid.experiment.stages``), with the resources it asks for.
 
 Executors (``lfid.experiment.executors``) run the same plan: locally, as a
-dry run that prints the plan and its costs, or on Ray.
+dry run that prints the plan and its costs, on Ray, or on Slurm.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Optional
 
@@ -33,41 +34,13 @@ from lfid.data.cache import cache_folder
 from lfid.evaluate import EvalConfig
 from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, candidates_of,
                                   fold_tasks, folds_to_run, setup_names, with_families)
+from lfid.experiment.stages import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS,  # noqa: F401
+                                    STATUS_CACHE, TRAIN, DataStage, DynamicsErrorStage,
+                                    EvaluateStage, HeatmapsStage, Stage, StatusCacheStage,
+                                    TrainStage)
 from lfid.scorers import scorer_entry
 from lfid.tasks import BALL, get_fold, tier_of_setup
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig, preset_config
-
-# Stage kinds, in the order a cell needs them.
-STATUS_CACHE, DATA, TRAIN, EVALUATE, HEATMAPS, DYNAMICS_ERROR = (
-    "build the status cache", "build data", "train", "evaluate", "draw heat maps",
-    "measure the dynamics error")
-
-
-@dataclass(frozen=True)
-class Stage:
-    """One unit of work with its output.
-
-    kind: one of the stage kinds above.
-    name: unique in a plan: the output's folder name where the plan knows it.
-    output: what the stage writes (a status cache's folder, a dataset or run
-        folder, a heat-map file); for an evaluation, the run (or None for a
-        baseline) whose scorer names the folder once it exists.
-    needs: names of the stages that must be done before this one.
-    config: the DataConfig, TrainConfig or EvalConfig the stage runs with
-        (a status cache: its dataset's DataConfig).
-    tasks: the task ids the stage works on.
-    options: what else the kind needs: an evaluation's scorer ({"scorer":
-        random | random-shuffled | model | degraded, "seed", "degrade"}), a
-        dynamics error's true test data and frames ({"truth", "num_frames"}).
-    """
-
-    kind: str
-    name: str
-    output: Optional[Path]
-    needs: tuple = ()
-    config: object = None
-    tasks: tuple = ()
-    options: dict = field(default_factory=dict)
 
 
 @dataclass(frozen=True)
@@ -207,14 +180,14 @@ class _Builder:
                              tier_of_setup(config.eval_setup))
         name = (f"{len(selected)} {config.split} tasks x {config.num_actions} actions "
                 f"(task list {digest(list(selected))})")
-        return self.add(Stage(STATUS_CACHE, name, cache, config=config, tasks=selected,
+        return self.add(StatusCacheStage(name, cache, config=config, tasks=selected,
                               options={"status_root": self.status_root}))
 
     def data(self, config: DataConfig, selected: tuple, degradation=None) -> str:
         """The status cache and dataset stages of one dataset; its name."""
         cache_stage = self.status_cache(config, selected)
         folder = self.store / "data" / data_folder_name(config, degradation)
-        return self.add(Stage(DATA, folder.name, folder, (cache_stage,), config, selected,
+        return self.add(DataStage(folder.name, folder, (cache_stage,), config, selected,
                               {"status_root": self.status_root}))
 
 
@@ -260,7 +233,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                         options.update(status_root=build.status_root, train_tasks=chosen_train)
                     else:
                         label += f" seed {cell.seed}"
-                    name = build.add(Stage(EVALUATE, f"{label} on {SHORT[eval_setup]}{fold} "
+                    name = build.add(EvaluateStage(f"{label} on {SHORT[eval_setup]}{fold} "
                                            f"{test_split}", None, needs, evaluation,
                                            chosen_test, options))
                     cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
@@ -286,7 +259,8 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                                       build.stages[test_data].output, predictor, pretrained,
                                       compile)
                 run = build.store / "runs" / run_folder_name(cell, config, eval_setup, fold)
-                train = build.add(Stage(TRAIN, run.name, run, tuple(needs), config))
+                train = build.add(TrainStage(run.name, run, tuple(needs), config,
+                                             resources=scale.train_resources))
                 runs[cell.id] = train
                 error = None
                 if cell.degrade is not None:  # the error axis: degraded test clips vs true
@@ -295,8 +269,8 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     degraded = build.data(data_config(scale, cell, eval_setup, fold, test_split,
                                                       test_tasks, True, degradation),
                                           chosen_test, degradation)
-                    error = build.add(Stage(
-                        DYNAMICS_ERROR, f"dynamics error of {degraded}",
+                    error = build.add(DynamicsErrorStage(
+                        f"dynamics error of {degraded}",
                         build.stages[degraded].output / "dynamics_error.json",
                         (truth, degraded), options={"truth": build.stages[truth].output,
                                                     "num_frames": cell.num_frames}))
@@ -307,15 +281,15 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     scorer["train_config"] = config  # what it will need, before it is trained
                     if online is not None:  # DQN-O: its fine-tune iterations
                         scorer["online"] = online
-                    evaluate = build.add(Stage(
-                        EVALUATE, f"{run.name}{_degraded_label(cell)}"
+                    evaluate = build.add(EvaluateStage(
+                        f"{run.name}{_degraded_label(cell)}"
                                   f"{' online' if online else ''} on "
                                   f"{SHORT[eval_setup]}{fold} {test_split}",
                         run, (train,), evaluation, chosen_test, scorer))
                     # PHYRE-2B has no heat map (lfid.report.heatmap): two balls an action.
                     if cell.heatmaps and _draws_heatmaps(config) and \
                             tier_of_setup(eval_setup) == BALL:
-                        heatmaps = build.add(Stage(HEATMAPS, f"heat maps of {run.name}",
+                        heatmaps = build.add(HeatmapsStage(f"heat maps of {run.name}",
                                                    run / "heatmaps.png", (train,),
                                                    tasks=_heatmap_tasks(chosen_test),
                                                    options={"eval_setup": eval_setup,

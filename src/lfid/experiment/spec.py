@@ -16,7 +16,8 @@ from pathlib import Path
 from typing import Optional
 
 from lfid.errors import LfidError
-from lfid.report.published import PUBLISHED
+from lfid.experiment.resources import Resources
+from lfid.published import PUBLISHED
 from lfid.scorers import scorer_entry, scorer_names
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, template_of)
 from lfid.train_config import AD_CLASSIFIER, INPUTS, TRAIN_PRESETS, VIDEO_CLASSIFIERS, TrainConfig
@@ -73,6 +74,8 @@ class Scale:
     families: the family set (``FAMILY_SETS``) its cells train: "cnn" trains
         the pixel ResNet for a cell's ViT and the video CNN for its TimeSformer
         (AD's classifier too), "transformers" the models as named.
+    train_resources: what each training run asks of a machine (a Ray task's
+        or Slurm job's GPUs, cores, memory and hours).
     """
 
     name: str
@@ -90,6 +93,7 @@ class Scale:
     scene_data: str = "cpu-scene"
     heatmap_actions: int = 10_000
     families: str = "transformers"
+    train_resources: Resources = Resources(cpus=2, memory_gb=8, hours=4)
 
     def __post_init__(self):
         if self.families not in FAMILY_SETS:
@@ -126,7 +130,9 @@ SCALES = {
     "paper": Scale("paper", train_tasks=None, test_tasks=None, candidates=10_000,
                    image_data="paper-lfi", clip_data="paper-lfd", test_samples=10,
                    model_preset="paper", train_preset="paper", folds=FOLDS,
-                   scene_data="paper-dqn"),
+                   scene_data="paper-dqn",
+                   # A paper run fits one 80 GB GPU in a day (docs/paper-scale.md).
+                   train_resources=Resources(gpus=1, cpus=8, memory_gb=64, hours=24)),
 }
 
 
@@ -140,7 +146,7 @@ class Cell:
         each candidate ranked by how often it solved the training tasks, per
         template where the test templates were trained on; from the status
         cache of the training tasks); otherwise ``model``.
-    published: the row of ``lfid.report.published.PUBLISHED`` to set beside it.
+    published: the row of ``lfid.published.PUBLISHED`` to set beside it.
     train: per scale name, TrainConfig fields that override the scale's recipe.
     data: per scale name, sampling fields of DataConfig (``DATA_OVERRIDES``)
         that override the scale's data preset for this cell's datasets

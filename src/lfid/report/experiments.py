@@ -20,7 +20,7 @@ from lfid.errors import LfidError
 from lfid.experiment.records import CellRecord, read_record, record_file
 from lfid.files import read_json, stored_path
 from lfid.report.figures import save_figure
-from lfid.report.published import PUBLISHED, PUBLISHED_LOSSES
+from lfid.published import PUBLISHED, PUBLISHED_LOSSES
 from lfid.statistics import Side, compare, lenders, mean_std_text, side_from_results
 from lfid.tasks import BALL, tier_of_setup
 from lfid.train_config import VIDEO_CLASSIFIERS

@@ -58,7 +58,7 @@ def write_prediction_strip(run: Path, root: Path, out_png: Path, rows: int = 4,
     import matplotlib.pyplot as plt
     import torch
 
-    from lfid.train import load_model
+    from lfid.runs import load_model
 
     model, config = load_model(run)
     predictor = model.predictor

@@ -1,0 +1,127 @@
+"""Stages as types and the executors that run them only through that
+interface: a stage kind of a test's own runs under the local and dry-run
+executors; a training stage's resources come from its scale; and the tiny
+experiment through submitit (its local cluster: real subprocesses, the same
+plan) gives the local record."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import ClassVar
+
+import pytest
+
+from lfid.experiment import SCALES, experiment_from_dict, plan_experiment
+from lfid.experiment.executors import DryRunExecutor, LocalExecutor
+from lfid.experiment.resources import Resources
+from lfid.experiment.stages import STAGE_KINDS, TRAIN, Stage, Workspace
+
+
+@dataclass(frozen=True)
+class CountingStage(Stage):
+    """Writes its output once; counts its runs in a file beside it."""
+
+    kind: ClassVar[str] = "count"
+
+    def done(self, store: Path) -> bool:
+        return self.output.exists()
+
+    def run(self, ws: Workspace) -> None:
+        runs = self.output.with_suffix(".runs")
+        runs.write_text(str(int(runs.read_text() if runs.exists() else 0) + 1))
+        self.output.write_text("done")
+
+    def describe(self, store: Path, cost=None) -> str:
+        return f"count into {self.output.name}"
+
+
+def test_every_stage_kind_answers_the_interface():
+    assert len(STAGE_KINDS) == 6
+    for kind, cls in STAGE_KINDS.items():
+        assert cls.kind == kind and issubclass(cls, Stage)
+        for method in ("done", "run"):
+            assert getattr(cls, method) is not getattr(Stage, method), (kind, method)
+
+
+def test_the_executors_run_a_stage_kind_they_do_not_know(tmp_path):
+    stage = CountingStage("counter", tmp_path / "out.txt")
+    lines = []
+    dry = DryRunExecutor(tmp_path, pool=None, log=lines.append)
+    # The dry run asks the stage what it is and whether it is done; it runs nothing.
+    assert not stage.done(tmp_path) and stage.describe(tmp_path) == "count into out.txt"
+    executor = LocalExecutor(Workspace(pool=None, store=tmp_path, log=lines.append))
+    executor.ensure(stage)
+    executor.ensure(stage)
+    assert executor.stages_run == [("count", "counter")]
+    assert (tmp_path / "out.txt").read_text() == "done"
+    assert (tmp_path / "out.runs").read_text() == "1"
+    again = LocalExecutor(Workspace(pool=None, store=tmp_path, log=lines.append))
+    again.ensure(stage)  # done in the store: another driver does not run it
+    assert again.stages_run == [] and (tmp_path / "out.runs").read_text() == "1"
+    assert dry.stages_run == []
+
+
+def test_a_training_stage_asks_what_its_scale_gives(tmp_path):
+    from test_experiment import TINY, TINY_SCALE
+
+    experiment = experiment_from_dict(TINY, "tiny.yaml")
+    asked = Resources(gpus=3, cpus=12, memory_gb=40, hours=6)
+    plan = plan_experiment(experiment, replace(TINY_SCALE, train_resources=asked), tmp_path,
+                           tmp_path / "status")
+    train = next(s for s in plan.stages.values() if s.kind == TRAIN)
+    assert train.resources == asked
+    job = train.job()
+    assert job.resources == asked and job.args[2] == 3  # DDP over the three GPUs
+    assert json.loads(json.dumps(job.args[0]))["model"] == "vit"  # plain data, for a pickle
+    assert SCALES["paper"].train_resources.gpus == 1 and SCALES["cpu"].train_resources.gpus == 0
+    others = [s for s in plan.stages.values() if s.kind != TRAIN]
+    assert others and all(s.job() is None for s in others)  # they run next to the simulator
+
+
+@pytest.mark.parametrize("bad", [dict(gpus=-1), dict(cpus=0), dict(memory_gb=0),
+                                 dict(hours="1"), dict(gpus=True)])
+def test_bad_resources_are_one_sentence(bad):
+    from lfid.errors import LfidError
+
+    with pytest.raises(LfidError, match=r"^Resources: \w+ must be"):
+        Resources(**bad)
+
+
+def test_an_experiment_through_submitit_gives_the_local_record(pool, cache_dir, tmp_path):
+    """The tiny experiment of test_experiment.py: its training cell as a job
+    of submitit's local cluster (a subprocess with the stage's CPUs), the rest
+    here, against a local run on as many threads."""
+    pytest.importorskip("submitit", reason="the slurm extra is not installed: "
+                                           "pip install 'lfid[slurm]'")
+    import torch
+
+    from lfid.experiment import RECORD, SlurmSettings, run_experiment
+    from test_experiment import TINY, TINY_SCALE
+
+    experiment = experiment_from_dict(TINY, "tiny.yaml")
+    threads = torch.get_num_threads()
+    torch.set_num_threads(TINY_SCALE.train_resources.cpus)  # what the job trains on
+    try:
+        local, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "local", cache_dir, pool,
+                                  progress=False, status_root=tmp_path / "status-local",
+                                  log=lambda _: None)
+    finally:
+        torch.set_num_threads(threads)
+    lines = []
+    slurm = SlurmSettings(folder=tmp_path / "jobs", cluster="local")
+    remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "slurm", cache_dir, pool,
+                                    progress=False, status_root=tmp_path / "status-slurm",
+                                    log=lines.append, slurm=slurm)
+    kinds = [kind for kind, _ in stages]
+    assert kinds.count("train on Slurm") == 1 and "train" not in kinds
+    assert any(line.startswith("  waiting for Slurm job ") for line in lines)
+    assert list((tmp_path / "jobs").glob("*/*_result.pkl")), "no job ran through submitit"
+
+    def essentials(folder):
+        rows = json.loads((folder / RECORD).read_text())["records"]
+        return {r["cell"]: (r["eval"]["auccess"], r["eval"]["per_template"], r.get("test"),
+                            r.get("train_tasks")) for r in rows}
+
+    assert essentials(remote) == essentials(local)
