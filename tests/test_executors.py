@@ -46,11 +46,17 @@ def test_every_stage_kind_answers_the_interface():
 
 
 def test_the_executors_run_a_stage_kind_they_do_not_know(tmp_path):
+    from types import SimpleNamespace
+
+    from lfid.experiment.plan import CellPlan, Plan
+
     stage = CountingStage("counter", tmp_path / "out.txt")
+    cell = CellPlan(SimpleNamespace(id="c"), "ball_within_template", 0, train="counter")
+    plan = Plan(SimpleNamespace(name="t"), None, "test", {"counter": stage}, (cell,))
     lines = []
     dry = DryRunExecutor(tmp_path, pool=None, log=lines.append)
-    # The dry run asks the stage what it is and whether it is done; it runs nothing.
-    assert not stage.done(tmp_path) and stage.describe(tmp_path) == "count into out.txt"
+    dry.run(plan)  # it asks the stage whether it is done and what it is; it runs nothing
+    assert dry.stages_run == [("count", "count into out.txt")] and not stage.done(tmp_path)
     executor = LocalExecutor(Workspace(pool=None, store=tmp_path, log=lines.append))
     executor.ensure(stage)
     executor.ensure(stage)
@@ -60,7 +66,9 @@ def test_the_executors_run_a_stage_kind_they_do_not_know(tmp_path):
     again = LocalExecutor(Workspace(pool=None, store=tmp_path, log=lines.append))
     again.ensure(stage)  # done in the store: another driver does not run it
     assert again.stages_run == [] and (tmp_path / "out.runs").read_text() == "1"
-    assert dry.stages_run == []
+    done = DryRunExecutor(tmp_path, pool=None, log=lines.append)
+    done.run(plan)
+    assert done.stages_run == []
 
 
 def test_a_training_stage_asks_what_its_scale_gives(tmp_path):

@@ -112,6 +112,18 @@ MUTANTS = (
     Mutant("PHYRE's stem keeps timm's conv1",
            (("src/lfid/models/dqn.py", "            trunk.conv1.reset_parameters()", "            pass"),),
            ("tests/test_dqn.py::test_the_paper_dqn_has_phyres_stem_and_the_cpu_dqn_keeps_its_own",)),
+    Mutant("the Slurm executor trains here",
+           (("src/lfid/experiment/executors.py", "                   if s.job() is not None and not s.done(store)]",
+             "                   if False and s.job() is not None]"),),
+           ("tests/test_executors.py::test_an_experiment_through_submitit_gives_the_local_record",)),
+    Mutant("a training stage ignores its scale's resources",
+           (("src/lfid/experiment/plan.py", "resources=scale.train_resources))",
+             "resources=replace(scale.train_resources, gpus=0)))"),),
+           ("tests/test_executors.py::test_a_training_stage_asks_what_its_scale_gives",)),
+    Mutant("the dry run lists a done stage",
+           (("src/lfid/experiment/executors.py", "                if stage.name in listed or stage.done(self.store):",
+             "                if stage.name in listed:"),),
+           ("tests/test_executors.py::test_the_executors_run_a_stage_kind_they_do_not_know",)),
 )
 
 
