@@ -133,3 +133,27 @@ def test_an_experiment_through_submitit_gives_the_local_record(pool, cache_dir, 
                             r.get("train_tasks")) for r in rows}
 
     assert essentials(remote) == essentials(local)
+
+
+def test_a_command_line_evaluation_is_the_experiments_own(pool, cache_dir, tmp_path, monkeypatch):
+    """One front door: ``lfid evaluate`` names its folder as the runner names
+    an evaluation, in the same store, so the experiment that needs it finds
+    it done; the folder holds the command line's results."""
+    import lfid.cli
+    from lfid.experiment import run_experiment
+    from lfid.experiment.stages import EVALUATE
+    from test_experiment import TINY, TINY_SCALE
+
+    experiment = experiment_from_dict({**TINY, "cells": TINY["cells"][:1]}, "tiny.yaml")
+    plan = plan_experiment(experiment, TINY_SCALE, tmp_path, tmp_path / "status")
+    stage = next(s for s in plan.stages.values() if s.kind == EVALUATE)
+    monkeypatch.setenv("LFID_HOME", str(tmp_path))
+    assert lfid.cli.main(["evaluate", "--scorer", "random", "--task-ids", ",".join(stage.tasks),
+                          "--candidates", str(TINY_SCALE.candidates), "--workers", "1",
+                          "--quiet"]) == 0
+    found = list((tmp_path / "store" / "eval").glob("*/results.json"))
+    assert [p.parent for p in found] == [stage.folder(tmp_path / "store")]
+    _, stages = run_experiment(experiment, TINY_SCALE, tmp_path, cache_dir, pool,
+                               progress=False, status_root=tmp_path / "status",
+                               log=lambda _: None)
+    assert stages == [], "the experiment evaluated again what the command line had"

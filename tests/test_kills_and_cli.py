@@ -217,4 +217,4 @@ def test_default_output_folders_are_under_the_home(sim_venv, tmp_path, fold0):
                                   "--candidates", "50", "--workers", "1", "--quiet"],
                           env=env, capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr[-1000:]
-    assert len(list((tmp_path / "evaluations").glob("random-*-50-1tasks/results.json"))) == 1
+    assert len(list((tmp_path / "store" / "eval").glob("random-within0-*/results.json"))) == 1

@@ -421,6 +421,7 @@ def _model_scorer(args: argparse.Namespace):
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
+    from lfid.experiment.stages import eval_folder_name
     from lfid.export import record_evaluation
     from lfid.tasks import get_fold
 
@@ -439,11 +440,9 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                             shard=parse_shard(args.shard))
         scorer = model_scorer or _baseline_scorer(args, cache_dir, fold, config.tasks or split,
                                               config.candidates)
-        index, count = config.shard
-        name = (f"{scorer.name}-{config.eval_setup}-{config.fold}-{config.candidates}"
-                + (f"-{len(config.tasks)}tasks" if config.tasks else "")
-                + (f"-shard{index}of{count}" if count > 1 else ""))
-        out = args.out or default_cache_dir().parent / "evaluations" / name
+        # Named as the runner names its evaluations, in the same store: an
+        # experiment that needs this one finds it done, and this finds theirs.
+        out = args.out or cache_dir.parent / "store" / "eval" / eval_folder_name(scorer, config)
         results = evaluate(scorer, config, pool, out, progress=not args.quiet)
     if model_scorer is not None:  # noted in a run folder, for `lfid export`
         record_evaluation(model_scorer.run, Path(out) / "results.json")
@@ -584,7 +583,8 @@ def build_parser() -> argparse.ArgumentParser:
                           help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
                                "under torchrun, else all)")
     evaluate.add_argument("--out", type=Path, default=None,
-                          help="output folder (default: $LFID_HOME/evaluations/...)")
+                          help="output folder (default: $LFID_HOME/store/eval/SCORER-SETUP-HASH, where "
+                               "experiments find it)")
     evaluate.add_argument("--quiet", action="store_true", help="no progress bars")
     _add_pool_args(evaluate, ray=True)
     evaluate.set_defaults(handler=cmd_evaluate)

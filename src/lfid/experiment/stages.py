@@ -107,6 +107,17 @@ class Stage:
         return None
 
 
+def eval_folder_name(scorer, config) -> str:
+    """An evaluation's folder name in a store's eval/, from what is scored
+    (the scorer's kind and the config's fingerprint of it): the runner's
+    stages and ``lfid evaluate`` name one evaluation alike, so each finds the
+    other's. A shard of an evaluation is named apart."""
+    kind = scorer.name.split(":")[0]
+    index, count = config.shard
+    return (f"{kind}-{SHORT[config.eval_setup]}{config.fold}-{config.fingerprint(scorer)}"
+            + (f"-shard{index}of{count}" if count > 1 else ""))
+
+
 def trained(run: Path) -> bool:
     summary = read_json(Path(run) / "summary.json")
     return summary is not None and not summary["interrupted"]
@@ -276,10 +287,7 @@ class EvaluateStage(Stage):
             scorer = self.scorer(must_exist=False)
             if scorer is None:  # its training tasks' statuses are still to be cached
                 return None
-        kind = scorer.name.split(":")[0]
-        config = self.config
-        folder = Path(store) / "eval" / (f"{kind}-{SHORT[config.eval_setup]}{config.fold}-"
-                                         f"{config.fingerprint(scorer)}")
+        folder = Path(store) / "eval" / eval_folder_name(scorer, self.config)
         self._folders[key] = folder
         return folder
 
