@@ -31,7 +31,8 @@ from pathlib import Path
 import torch
 
 from lfid.models import build_model
-from lfid.train import MODEL_TRAIN_DEFAULTS, TrainingObjective, accumulate_gradients, autocast_for
+from lfid.models.registry import train_defaults
+from lfid.train import TrainingObjective, accumulate_gradients, autocast_for
 
 
 def _sync(device: torch.device) -> None:
@@ -100,7 +101,7 @@ def main() -> int:
     preset = "cpu" if args.smoke else "paper"
     size = 64 if args.smoke else 224
     batch, clips_batch = (8, 8) if args.smoke else (128, 128)
-    tsf_memory = MODEL_TRAIN_DEFAULTS["paper"]["timesformer"]
+    tsf_memory = train_defaults("timesformer", "paper")
     micro = 4 if args.smoke else tsf_memory["micro_batch"]
     name = torch.cuda.get_device_name(device) if device.type == "cuda" else "cpu"
     vit_label, tsf_label = (("ViT (cpu preset)", "TimeSformer (cpu preset)") if args.smoke

@@ -104,7 +104,7 @@ def test_dqn_trains_and_scores_with_its_trunk_once_per_task(scene_data, pool, tm
     from lfid.evaluate import NEEDS_SCENES, EvalConfig, evaluate, fetch_inputs
     from lfid.scoring import ModelScorer
     from lfid.train import train
-    from lfid.train_config import preset_config
+    from lfid.recipes import preset_config
 
     config = preset_config("cpu", train_data=str(scene_data["train"]), model="dqn",
                            model_config={"preset": "cpu"}, input="scene", max_steps=6,
@@ -183,7 +183,7 @@ def test_dqn_o_fine_tunes_after_each_task_and_resumes_to_the_same_weights(
     from lfid.evaluate import EvalConfig, evaluate
     from lfid.scoring import ModelScorer, OnlineDqnScorer
     from lfid.train import train
-    from lfid.train_config import preset_config
+    from lfid.recipes import preset_config
 
     config = preset_config("cpu", train_data=str(scene_data["train"]), model="dqn",
                            model_config={"preset": "cpu"}, input="scene", max_steps=4,

@@ -7,6 +7,7 @@ when first built."""
 
 from __future__ import annotations
 
+import json
 import os
 import subprocess
 import sys
@@ -39,7 +40,8 @@ class TinyMLP(nn.Module):
 
 @register_model("tiny-mlp", schema={"preset": choice("paper", "cpu"),
                                     "image_size": integer(8, 512, nullable=True),
-                                    "hidden": integer(1, 4096)})
+                                    "hidden": integer(1, 4096)},
+                train_defaults={"cpu": {"lr": 0.02, "warmup": 0.0}})
 def build(preset="cpu", image_size=None, hidden=16):
     return TinyMLP(image_size or 64, hidden)
 '''
@@ -142,12 +144,38 @@ def test_an_outside_family_trains_and_evaluates_through_its_entry_point(plugin_e
                                      "--batch-size", "8", "--out", str(run), "--quiet"],
                              capture_output=True, text=True, env=plugin_env)
     assert trained.returncode == 0, trained.stderr
+    config = json.loads((run / "config.json").read_text())  # the family's own recipe settings
+    assert (config["lr"], config["warmup"], config["batch_size"]) == (0.02, 0.0, 8)
     tasks = ",".join(fold0.test[:2])
     scored = subprocess.run(LFID + ["evaluate", "--run", str(run), "--task-ids", tasks,
                                     "--candidates", "20", "--out", str(tmp_path / "eval"),
                                     "--quiet"], capture_output=True, text=True, env=plugin_env)
     assert scored.returncode == 0, scored.stderr
     assert "tiny-mlp:run on ball_within_template fold 0" in scored.stdout
+
+
+@pytest.mark.parametrize("defaults, message", [
+    ({"gpu": {"lr": 1.0}}, "its keys are recipes"),
+    ({"cpu": {"learning_rate": 1.0}}, "sets learning_rate, not fields of a training run"),
+    ({"cpu": {"model": "vit"}}, "sets model, not fields"),
+])
+def test_a_familys_training_defaults_are_checked_when_it_registers(defaults, message):
+    from lfid.models import register_model
+
+    with pytest.raises(LfidError, match=message):
+        register_model("test-defaults-" + message[:4], train_defaults=defaults)(lambda: None)
+
+
+def test_lfids_families_bring_their_own_recipe_settings():
+    from lfid.models.dqn import PHYRE_DQN_RECIPE
+    from lfid.recipes import preset_config
+
+    dqn = preset_config("paper", train_data="d", model="dqn")
+    assert {k: getattr(dqn, k) for k in PHYRE_DQN_RECIPE} == PHYRE_DQN_RECIPE
+    assert preset_config("cpu", train_data="d", model="dqn").max_steps == 3000  # the recipe's
+    assert preset_config("cpu", train_data="d", model="video-resnet").max_steps == 1500
+    tsf = preset_config("paper", train_data="d", model="timesformer", batch_size=16)
+    assert tsf.grad_checkpointing and tsf.micro_batch == 16  # never above the batch
 
 
 def test_a_family_whose_models_miss_the_contract_is_refused_when_built():

@@ -107,7 +107,7 @@ LAYERS = (
     ("simulator", ("lfid.sim",)),
     ("data", ("lfid.data", "lfid.degrade")),
     ("models", ("lfid.models",)),
-    ("train and evaluate", ("lfid.runs", "lfid.train", "lfid.train_job", "lfid.evaluate",
+    ("train and evaluate", ("lfid.runs", "lfid.recipes", "lfid.train", "lfid.train_job", "lfid.evaluate",
                             "lfid.online", "lfid.scorers", "lfid.scoring", "lfid.report.figures",
                             "lfid.report.heatmap")),
     ("experiment", ("lfid.experiment",)),
@@ -115,9 +115,6 @@ LAYERS = (
     ("front", ("lfid.export", "lfid.demo", "lfid.cli", "lfid.cli_flags")),
 )
 MAX_LINES = 700
-# The one module still over MAX_LINES: the hand-written CLI, which a CLI made
-# from the config dataclasses by a library is to replace.
-TOO_LONG_FOR_NOW = {"lfid.cli"}
 
 
 def layer_of(module: str):
@@ -153,4 +150,4 @@ def test_every_module_has_a_layer_and_imports_none_above_it():
 
 def test_no_module_is_over_700_lines():
     long = {module_name(p): len(p.read_text().splitlines()) for p in ROOT.rglob("*.py")}
-    assert {m for m, n in long.items() if n > MAX_LINES} == TOO_LONG_FOR_NOW, long.get("lfid.cli")
+    assert {m: n for m, n in long.items() if n > MAX_LINES} == {}

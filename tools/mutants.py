@@ -121,7 +121,7 @@ MUTANTS = (
              "resources=replace(scale.train_resources, gpus=0)))"),),
            ("tests/test_executors.py::test_a_training_stage_asks_what_its_scale_gives",)),
     Mutant("lfid evaluate names its folder its own way",
-           (("src/lfid/cli.py", '"store" / "eval" / eval_folder_name(scorer, config)',
+           (("src/lfid/cli/commands.py", '"store" / "eval" / eval_folder_name(scorer, config)',
              '"store" / "eval" / f"{scorer.name}-{config.candidates}"'),),
            ("tests/test_executors.py::test_a_command_line_evaluation_is_the_experiments_own",)),
     Mutant("the dry run lists a done stage",

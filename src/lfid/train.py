@@ -56,8 +56,9 @@ from lfid.stopping import StopRequest
 from lfid.models import build_model
 from lfid.version import code_version
 # The run's configuration and the recipes live apart from the loop (no torch there):
-from lfid.train_config import (INPUTS, MODEL_TRAIN_DEFAULTS, PRECISIONS,  # noqa: F401
-                               TRAIN_PRESETS, TrainConfig, preset_config)
+from lfid.recipes import preset_config  # noqa: F401  (lfid.train.preset_config, as before)
+from lfid.train_config import (INPUTS, PRECISIONS, TRAIN_PRESETS,  # noqa: F401
+                               TrainConfig)
 
 def cosine_lr(step: int, total_steps: int, lr: float, lr_min: float, warmup: float = 0.0) -> float:
     """The learning rate after ``step`` optimizer steps of ``total_steps``:

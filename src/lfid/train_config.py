@@ -1,5 +1,6 @@
-"""What a training run is: ``TrainConfig``, the recipes (the paper's and the
-CPU miniature's) and the per-model memory settings of each recipe.
+"""What a training run is: ``TrainConfig`` and the recipes (the paper's and
+the CPU miniature's). A model family's own settings under a recipe live with
+the family (``register_model(train_defaults=...)``); ``lfid.recipes`` merges them.
 
 Apart from the training loop (``lfid.train``) so that the command line and
 the experiment specs can read the configs without importing torch.
@@ -8,7 +9,7 @@ the experiment specs can read the configs without importing torch.
 from __future__ import annotations
 
 import json
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import asdict, dataclass, field
 from typing import Optional
 
 from lfid.errors import LfidError
@@ -184,42 +185,6 @@ TRAIN_PRESETS = {
     "cpu": dict(epochs=10, max_steps=3000, batch_size=32, lr=3e-4, lr_min=1e-5, warmup=0.1,
                 augment=True, grad_clip=1.0),
 }
-# Per-model settings of a recipe. Memory (the mathematics stay one batch of
-# batch_size): TimeSformer-base on 8 x 224 px clips takes about 1 GB of
-# activations per clip in eager attention, so a batch of 128 is checkpointed
-# and accumulated from micro-batches of 32 to fit one 80 GB GPU; ViT, Swin
-# and BEiT at batch 128 fit as they are. And PHYRE's own recipe for its DQN
-# at the paper scale (facebookresearch/phyre agents/run_experiment.py,
-# DQN_BASE_ARGS, with neural_agent.train): 100,000 updates of batch 64, half
-# solved and half unsolved (--dqn-balance-classes=1), Adam 3e-4 annealed by
-# a cosine to 0 over the updates (--dqn-cosine-scheduler=1), no warm-up,
-# clipping or mirroring. Each batch draws its 32 solved and 32 unsolved
-# samples with replacement, and it trains in fp32, as PHYRE's did (no autocast).
-PHYRE_DQN_RECIPE = dict(max_steps=100_000, batch_size=64, lr=3e-4, lr_min=0.0, warmup=0.0,
-                        grad_clip=None, balanced=True, balanced_draws=True, augment=False,
-                        precision="fp32")
-MODEL_TRAIN_DEFAULTS = {
-    "paper": {"timesformer": dict(grad_checkpointing=True, micro_batch=32),
-              "ad": dict(grad_checkpointing=True, micro_batch=32),
-              "dqn": PHYRE_DQN_RECIPE},
-    # One video-CNN step costs about twice a tiny TimeSformer's
-    # (benchmarks/bench_models.py), so it trains half the steps: the equal
-    # training time it was measured at on dev (tune-video.yaml).
-    "cpu": {"video-resnet": dict(max_steps=1500)},
-}
 # The model sizes every family builds (its ``preset`` config): the paper's
 # base models at 224 px, or the CPU miniature's tiny ones at 64 px.
 MODEL_SIZES = ("paper", "cpu")
-
-
-def preset_config(preset: str, **fields) -> TrainConfig:
-    """A TrainConfig from a recipe preset ('paper' or 'cpu'), the preset's
-    memory settings for the model (MODEL_TRAIN_DEFAULTS), and explicit fields."""
-    if preset not in TRAIN_PRESETS:
-        raise LfidError(f"Unknown training preset {preset!r}; choose paper or cpu.")
-    model_defaults = dict(MODEL_TRAIN_DEFAULTS[preset].get(fields.get("model", TrainConfig.model), {}))
-    merged = {**TRAIN_PRESETS[preset], **model_defaults, **fields}
-    if "micro_batch" not in fields and merged.get("micro_batch"):
-        # A memory default never exceeds a smaller batch that a run asks for.
-        merged["micro_batch"] = min(merged["micro_batch"], merged.get("batch_size", 128))
-    return replace(TrainConfig(train_data=fields.pop("train_data")), **merged)

@@ -40,7 +40,8 @@ from lfid.experiment.stages import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS,  #
                                     TrainStage)
 from lfid.scorers import scorer_entry
 from lfid.tasks import BALL, get_fold, tier_of_setup
-from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig, preset_config
+from lfid.recipes import preset_config
+from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS, TrainConfig
 
 
 @dataclass(frozen=True)

@@ -143,7 +143,18 @@ DQN_SCHEMA = {**PIXEL_SCHEMA, "action_hidden": integer(1, 4096), "action_layers"
               "action_dims": choice(3, 6), "phyre_stem": flag(nullable=True)}
 
 
-@register_model("dqn", schema=DQN_SCHEMA)
+# PHYRE's own recipe for its DQN at the paper scale (facebookresearch/phyre
+# agents/run_experiment.py, DQN_BASE_ARGS, with neural_agent.train): 100,000
+# updates of batch 64, half solved and half unsolved (--dqn-balance-classes=1),
+# Adam 3e-4 annealed by a cosine to 0 over the updates (--dqn-cosine-scheduler=1),
+# no warm-up, clipping or mirroring. Each batch draws its 32 solved and 32
+# unsolved samples with replacement, and it trains in fp32, as PHYRE's did.
+PHYRE_DQN_RECIPE = dict(max_steps=100_000, batch_size=64, lr=3e-4, lr_min=0.0, warmup=0.0,
+                        grad_clip=None, balanced=True, balanced_draws=True, augment=False,
+                        precision="fp32")
+
+
+@register_model("dqn", schema=DQN_SCHEMA, train_defaults={"paper": PHYRE_DQN_RECIPE})
 def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
               channels: Optional[tuple] = None, action_hidden: int = 256,
               action_layers: int = 1, pretrained: Optional[str] = None,

@@ -33,6 +33,7 @@ from lfid.checkpoints import checkpoint_path, load_checkpoint, scored_weights
 from lfid.errors import LfidError
 from lfid.models.predrnn import PredRNN, SamplingSchedule, build_predrnn
 from lfid.models.registry import build_model, register_model
+from lfid.models.timesformer import PAPER_MEMORY
 from lfid.models.schema import (IMAGE_SIZE, PRESET, choice, flag, integer, nested, number,
                                 weights_source)
 from lfid.train_config import AD_CLASSIFIER, VIDEO_CLASSIFIERS
@@ -192,7 +193,9 @@ def build_predictor_run(preset: str = "cpu", pretrained=None, schedule_start: fl
     return PredictorRun(predictor, SamplingSchedule(start=schedule_start, stop=schedule_stop))
 
 
-@register_model("ad", scores_from="image", schema=AD_SCHEMA)
+# AD's classifier is a TimeSformer at the paper scale: it trains with its memory settings.
+@register_model("ad", scores_from="image", schema=AD_SCHEMA,
+                train_defaults={"paper": PAPER_MEMORY})
 def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
              freeze_predictor: bool = False, alpha: float = 1.0, beta: float = 1.0,
              classifier_pretrained: Optional[str] = "default", predict_frames: int = 3,

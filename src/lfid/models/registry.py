@@ -37,26 +37,68 @@ _plugin_source: Optional[str] = None  # set while an outside package's entry poi
 # What a family's models read when they score candidates, where it is not
 # what they train on: AD trains on clips and scores from first frames.
 _SCORES_FROM: dict = {}
+# family -> {recipe ("paper", "cpu"): TrainConfig fields the family trains with}
+_TRAIN_DEFAULTS: dict = {}
 
 
 def register_model(name: str, scores_from: Optional[str] = None,
-                   schema: Optional[Mapping] = None) -> Callable:
+                   schema: Optional[Mapping] = None,
+                   train_defaults: Optional[Mapping] = None) -> Callable:
     """Register a family's builder. scores_from: the input ("image") its
     models score candidates from where it differs from their training input;
     schema: {key: lfid.models.schema.Option} of every config key the builder
-    takes (a family without one builds, but its stored runs do not load)."""
+    takes (a family without one builds, but its stored runs do not load);
+    train_defaults: {recipe: {TrainConfig field: value}}, what the family's
+    runs take under that recipe before the run's own fields (its memory
+    settings, or a recipe of its own such as PHYRE's DQN's)."""
     def decorate(builder: Callable) -> Callable:
         if name in _BUILDERS:
             raise ValueError(f"model {name!r} is registered twice")
+        # Checked before anything is registered: a refused family leaves no trace.
+        checked = None if train_defaults is None else _checked_train_defaults(name, train_defaults)
         _BUILDERS[name] = builder
         _SOURCES[name] = _plugin_source or "lfid"
         if schema is not None:
             _SCHEMAS[name] = dict(schema)
         if scores_from is not None:
             _SCORES_FROM[name] = scores_from
+        if checked is not None:
+            _TRAIN_DEFAULTS[name] = checked
         return builder
 
     return decorate
+
+
+def _checked_train_defaults(name: str, defaults: Mapping) -> dict:
+    """A family's training defaults, refused in one sentence where a recipe
+    or a field is not one lfid knows (checked when the family registers)."""
+    from dataclasses import fields
+
+    from lfid.train_config import TRAIN_PRESETS, TrainConfig
+
+    known = {f.name for f in fields(TrainConfig)} - {"train_data", "model", "model_config"}
+    if not isinstance(defaults, Mapping):
+        raise LfidError(f"Model family {name!r}: train_defaults must map a recipe to fields.")
+    for recipe, values in defaults.items():
+        if recipe not in TRAIN_PRESETS or not isinstance(values, Mapping):
+            raise LfidError(f"Model family {name!r}: train_defaults has {recipe!r}; its keys are "
+                            f"recipes ({', '.join(TRAIN_PRESETS)}), each with fields.")
+        unknown = sorted(set(values) - known)
+        if unknown:
+            raise LfidError(f"Model family {name!r}: train_defaults[{recipe!r}] sets "
+                            f"{', '.join(unknown)}, not fields of a training run.")
+    return {recipe: dict(values) for recipe, values in defaults.items()}
+
+
+def train_defaults(name: str, recipe: str) -> dict:
+    """The TrainConfig fields family ``name`` registered for ``recipe`` ({} if none)."""
+    return dict(_TRAIN_DEFAULTS.get(name, {}).get(recipe, {}))
+
+
+def family_of(name: str) -> str:
+    """The family a model name belongs to: itself, or its prefix ("timm:")."""
+    prefix = _prefix_of(name) if isinstance(name, str) else None
+    return prefix if prefix is not None else name
 
 
 def scoring_input(name: str, trained_on: str) -> str:

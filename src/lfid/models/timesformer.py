@@ -136,7 +136,15 @@ SCHEMA = {
 }
 
 
-@register_model("timesformer", schema=SCHEMA)
+# Memory at the paper's recipe (the mathematics stay one batch of batch_size):
+# TimeSformer-base on 8 x 224 px clips takes about 1 GB of activations per
+# clip in eager attention, so a batch of 128 is checkpointed and accumulated
+# from micro-batches of 32 to fit one 80 GB GPU (ViT, Swin and BEiT at batch
+# 128 fit as they are). AD, whose classifier it is, trains the same way.
+PAPER_MEMORY = dict(grad_checkpointing=True, micro_batch=32)
+
+
+@register_model("timesformer", schema=SCHEMA, train_defaults={"paper": PAPER_MEMORY})
 def build_timesformer(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                       pretrained: Optional[str] = "default", sequence_frames: Optional[int] = None,
                       upright: Optional[bool] = None, **overrides) -> nn.Module:

@@ -84,7 +84,10 @@ SCHEMA = {"preset": PRESET, "num_frames": integer(1, 64), "image_size": IMAGE_SI
           "pretrained": weights_source()}
 
 
-@register_model("video-resnet", schema=SCHEMA)
+# One video-CNN step costs about twice a tiny TimeSformer's
+# (benchmarks/bench_models.py), so at the cpu recipe it trains half the steps:
+# the equal training time it was measured at on dev (tune-video.yaml).
+@register_model("video-resnet", schema=SCHEMA, train_defaults={"cpu": dict(max_steps=1500)})
 def build_video_resnet(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                        channels: Optional[tuple] = None, temporal_kernel: int = 3,
                        pretrained: Optional[str] = None) -> nn.Module:
