@@ -529,3 +529,37 @@ def test_loader_workers_do_not_change_what_a_run_learns(tiny_data, tmp_path):
     a = load_checkpoint(tmp_path / "thread" / "checkpoints" / "last.pt")["model"]
     b = load_checkpoint(tmp_path / "workers" / "checkpoints" / "last.pt")["model"]
     assert all(torch.equal(a[k], b[k]) for k in a)
+
+
+def test_channels_last_trains_and_scores_the_same_model_to_float_rounding(tiny_data, tmp_path):
+    """The channels-last lever: a run trained with it ends with the weights of
+    the plain run (to float rounding: where a gradient is near 0, rounding can
+    flip the sign of Adam's step, so by up to 2 lr a step; batch-norm statistics
+to a relative 1e-3), keeps its config id
+    apart, and is scored
+    in that order by default, to the plain scores' rounding, under an
+    evaluation fingerprint of its own."""
+    base = TrainConfig(train_data=str(tiny_data["train"]), model="pixel-resnet", max_steps=3,
+                       batch_size=8, log_every=1)
+    plain, fast = tmp_path / "plain", tmp_path / "fast"
+    train(base, plain, progress=False)
+    train(replace(base, channels_last=True), fast, progress=False)
+    assert base.identity() != replace(base, channels_last=True).identity()
+    assert "channels_last" not in base.identity()  # earlier runs keep their ids
+    a, b = (load_checkpoint(run / "checkpoints" / "last.pt")["model"] for run in (plain, fast))
+    kernels = [k for k, v in a.items() if v.dim() == 4 and v.shape[1] > 1 and v.shape[2] > 1]
+    assert all(b[k].is_contiguous(memory_format=torch.channels_last) for k in kernels)
+    assert not any(a[k].is_contiguous(memory_format=torch.channels_last) for k in kernels)
+    for key in a:
+        torch.testing.assert_close(a[key].contiguous(), b[key].contiguous(), rtol=1e-3,
+                                   atol=2 * base.lr * base.max_steps + 1e-6)
+    scorers = ModelScorer(plain), ModelScorer(fast)
+    assert not scorers[0].channels_last and scorers[1].channels_last
+    conv = next(m.weight for m in scorers[1].model.modules() if isinstance(m, torch.nn.Conv2d))
+    assert conv.is_contiguous(memory_format=torch.channels_last)
+    assert "channels_last" not in scorers[0].describe() and scorers[1].describe()["channels_last"]
+    frames = np.random.default_rng(0).integers(0, 7, (16, 64, 64)).astype(np.uint8)
+    inputs = type("FirstFrames", (), {"frames": frames})()
+    same = ModelScorer(plain, channels_last=True)  # the plain run's weights, reordered
+    np.testing.assert_allclose(same.score(None, None, None, inputs),
+                               scorers[0].score(None, None, None, inputs), rtol=1e-4, atol=1e-5)

@@ -12,8 +12,10 @@ the same downsampling and palette as the training data.
 from __future__ import annotations
 
 from pathlib import Path
+from typing import Optional
 
 import numpy as np
+
 import torch
 import torch.nn.functional as F
 
@@ -39,10 +41,14 @@ class ModelScorer:
             bf16, logits between 4 and 8 step by 0.03 and many of the 10,000
             candidates tie, leaving the order to the candidate index. The
             precision is part of the evaluation's fingerprint.
+        mirror: the mean logit of each input and its left-right mirror.
+        channels_last: the model in channels-last memory order (faster CPU
+            convolutions; scores equal to float rounding, so it is part of the
+            evaluation's fingerprint where on); None: as the run trained.
     """
 
     def __init__(self, run: Path, batch_size: int = 256, precision: str = "fp32",
-                 mirror: bool = False):
+                 mirror: bool = False, channels_last: Optional[bool] = None):
         from lfid.hub import hub_spec, resolve_run
 
         hub = hub_spec(run)
@@ -52,6 +58,10 @@ class ModelScorer:
         self.hub = None if hub is None else {"repo": hub[0], "revision": Path(run).name}
         self.device = pick_device()
         self.model, self.config = load_model(run, device=self.device)
+        self.channels_last = bool(self.config.channels_last if channels_last is None
+                                  else channels_last)
+        if self.channels_last:
+            self.model = self.model.to(memory_format=torch.channels_last)
         # Test-time mirroring: the mean logit of the input and its left-right
         # mirror, for a model trained on mirrored scenes (augment), which
         # obey the same physics and keep their labels.
@@ -73,6 +83,8 @@ class ModelScorer:
                      "precision": self.precision}
         if self.mirror:  # only where set, so earlier evaluations keep their fingerprints
             described["mirror"] = True
+        if self.channels_last:
+            described["channels_last"] = True
         if self.hub is not None:
             described["hub"] = dict(self.hub)
         return described

@@ -363,6 +363,8 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
     if config.input == "scene":  # the action's numbers come from the data: 3 per red ball
         model_config.setdefault("action_dims", int(train_data.actions.shape[1]))
     model = build_model(config.model, **model_config).to(device)
+    if config.channels_last:  # 4-d weights only; the optimizer's state follows the parameters
+        model = model.to(memory_format=torch.channels_last)
     if getattr(model, "input_kind", config.input) != config.input:
         raise LfidError(f"{config.model} takes {model.input_kind} input but the run asks for "
                         f"{config.input}; pass --input {model.input_kind}.")

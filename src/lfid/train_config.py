@@ -59,6 +59,9 @@ class TrainConfig:
     augment: mirror scenes left-right at random (PHYRE's goals are symmetric).
     precision: auto (bf16 on GPUs that have it), bf16 or fp32.
     compile: torch.compile the model.
+    channels_last: keep the model's convolution weights, and so its
+        activations, in channels-last memory order, for which oneDNN has faster
+        CPU kernels (docs/measurements.md); the same mathematics to float rounding.
     seed: seeds the weights, the batch order and the augmentation.
     init_seed: seeds the weights (and dropout) alone, apart from ``seed``;
         None = ``seed``. With ``data_seed`` it tells whether seeds diverge
@@ -93,6 +96,7 @@ class TrainConfig:
     augment: bool = False
     precision: str = "auto"
     compile: bool = False
+    channels_last: bool = False
     seed: int = 0
     init_seed: Optional[int] = None
     data_seed: Optional[int] = None
@@ -170,7 +174,8 @@ class TrainConfig:
 
 
 # TrainConfig fields added after runs were stored, with their defaults.
-LATER_FIELDS = {"ema": None, "init_seed": None, "data_seed": None, "balanced_draws": False}
+LATER_FIELDS = {"ema": None, "init_seed": None, "data_seed": None, "balanced_draws": False,
+                "channels_last": False}
 
 # The paper's recipe (Adam 1e-4 -> 1e-6, 10 epochs, batch 128, balanced
 # batches, no gradient clipping) and the CPU miniature's for tiny models,

@@ -244,7 +244,7 @@ def _model_scorer(args: argparse.Namespace):
     from lfid.scoring import ModelScorer, OnlineDqnScorer
 
     if args.online is None:
-        return ModelScorer(args.run, mirror=args.mirror)
+        return ModelScorer(args.run, mirror=args.mirror, channels_last=args.channels_last)
     if args.online != int(args.online) or args.mirror:
         raise LfidError("--online with --run takes a whole number of fine-tune iterations, "
                         "without --mirror.")

@@ -72,6 +72,10 @@ def build_parser() -> argparse.ArgumentParser:
                           help="with --run: score each candidate by the mean logit of its input "
                                "and the input's left-right mirror (for models trained on "
                                "mirrored scenes)")
+    evaluate.add_argument("--channels-last", action=argparse.BooleanOptionalAction, default=None,
+                          help="with --run: the model in channels-last memory order (faster "
+                               "CPU convolutions, scores equal to float rounding; default: as "
+                               "the run trained)")
     evaluate.add_argument("--shard", default=None,
                           help="i/N: evaluate every N-th task from i (default: RANK/WORLD_SIZE "
                                "under torchrun, else all)")

@@ -20,9 +20,9 @@ SCALE_NAMES = tuple(SCALES)
 # The config fields each command takes as flags (lfid.cli_flags).
 TRAIN_FLAGS = ("dev_data", "test_data", "input", "num_frames", "epochs", "max_steps",
                "batch_size", "lr", "lr_min", "warmup", "weight_decay", "grad_clip", "ema",
-               "micro_batch", "grad_checkpointing", "balanced", "balanced_draws", "augment", "precision",
-               "compile", "seed", "init_seed", "data_seed", "log_every", "checkpoint_every",
-               "tensorboard")
+               "micro_batch", "grad_checkpointing", "balanced", "balanced_draws", "augment",
+               "precision", "compile", "channels_last", "seed", "init_seed", "data_seed",
+               "log_every", "checkpoint_every", "tensorboard")
 DATA_FLAGS = ("num_actions", "positives", "negatives", "near_solved", "near_sigma",
               "resolution", "frames", "seed")
 
