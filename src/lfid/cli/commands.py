@@ -123,30 +123,34 @@ def cmd_demo(args: argparse.Namespace) -> None:
 
 def cmd_experiment(args: argparse.Namespace) -> None:
     from lfid.experiment import load_experiment, run_experiment
+    from lfid.experiment.options import ExperimentOptions, SlurmSettings, load_options
     from lfid.report.experiments import write_report
 
+    # The options file first (checked before anything runs), then the flags given over it.
+    options = load_options(args.options) if args.options else ExperimentOptions()
     experiment = load_experiment(args.experiment)
     folds = _csv(args.folds)
     try:
         folds = tuple(int(f) for f in folds) if folds else None
     except ValueError:
-        raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got {args.folds!r}.") from None
-    pretrained = _family_sources(args.pretrained)
+        raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got "
+                        f"{args.folds!r}.") from None
     slurm = None
     if args.slurm is not None:
-        from lfid.experiment import SlurmSettings
-
         slurm = SlurmSettings(partition=args.slurm or None, account=args.slurm_account)
+    options = options.overridden(
+        setups=_csv(args.setups), folds=folds, progress=False if args.quiet else None,
+        dry_run=args.dry_run or None, pretrained=_family_sources(args.pretrained) or None,
+        compile=args.compile or None, ray=(args.ray is not None) or None,
+        gpus_per_cell=args.gpus_per_cell, holdout="dev" if args.tune else None, slurm=slurm)
+    if options.ray and args.ray is None:  # the file asks for Ray: simulate there too
+        args.ray = "auto"
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
     with _open_pool(args) as pool:
-        folder, _ = run_experiment(experiment, _scale(args.scale, args.families), home, cache_dir, pool,
-                                   setups=_csv(args.setups), folds=folds,
-                                   progress=not args.quiet, dry_run=args.dry_run,
-                                   pretrained=pretrained, compile=args.compile,
-                                   ray=args.ray is not None, gpus_per_cell=args.gpus_per_cell,
-                                   holdout="dev" if args.tune else "test", slurm=slurm)
-    if not args.dry_run:
+        folder, _ = run_experiment(experiment, _scale(args.scale, args.families), home,
+                                   cache_dir, pool, options)
+    if not options.dry_run:
         report = write_report([folder / "record.json"], folder / "report.md")
         print(f"report: {report}")
 

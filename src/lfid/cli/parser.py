@@ -229,6 +229,11 @@ def build_parser() -> argparse.ArgumentParser:
                                  "install 'lfid[slurm]'), on PARTITION or the cluster's default; "
                                  "the home must be on a file system every node sees")
     experiment.add_argument("--slurm-account", default=None, help="with --slurm: the account")
+    experiment.add_argument("--options", type=Path, default=None, metavar="YAML",
+                            help="a YAML file of the run's options (ExperimentOptions fields: "
+                                 "setups, folds, holdout, dry_run, progress, pretrained, "
+                                 "compile, ray, slurm, gpus_per_cell); a flag given goes over "
+                                 "the file's value")
     experiment.add_argument("--home", type=Path, default=None,
                             help="where the store and experiments live (default $LFID_HOME)")
     experiment.add_argument("--dry-run", action="store_true",

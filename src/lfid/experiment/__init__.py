@@ -10,20 +10,22 @@ an executor.
 - ``resources``: a stage's resources, and its work as a job to send elsewhere;
 - ``costs``: what stages cost, for the dry run;
 - ``executors``: local, dry run, Ray and Slurm (submitit), and ``run_experiment``;
+- ``options``: how an experiment runs (``ExperimentOptions``), from flags or a YAML file;
 - ``records``: the typed cell records that ``lfid report`` reads.
 """
 
 from lfid.experiment.executors import (DryRunExecutor, Executor, LocalExecutor, RayExecutor,
-                                       SlurmSettings, SubmititExecutor, run_experiment)
+                                       SubmititExecutor, run_experiment)
+from lfid.experiment.options import ExperimentOptions, SlurmSettings, load_options
 from lfid.experiment.plan import Plan, Stage, plan_experiment, train_config
 from lfid.experiment.records import RECORD, CellRecord, experiment_folder
 from lfid.experiment.spec import (HOLDOUTS, SCALES, SHORT, TRAIN_SPLIT, Cell, Experiment, Scale,
                                   experiment_from_dict, experiments_folder, fold_tasks,
                                   folds_to_run, load_experiment, spread_over_templates)
 
-__all__ = ["CellRecord", "Cell", "DryRunExecutor", "Executor", "Experiment", "HOLDOUTS",
-           "LocalExecutor", "Plan", "RECORD", "RayExecutor", "SCALES", "SHORT", "Scale",
-           "SlurmSettings", "Stage", "SubmititExecutor", "TRAIN_SPLIT", "experiment_folder",
-           "experiment_from_dict", "experiments_folder", "fold_tasks", "folds_to_run",
-           "load_experiment", "plan_experiment", "run_experiment", "spread_over_templates",
-           "train_config"]
+__all__ = ["CellRecord", "Cell", "DryRunExecutor", "Executor", "Experiment", "ExperimentOptions",
+           "HOLDOUTS", "LocalExecutor", "Plan", "RECORD", "RayExecutor", "SCALES", "SHORT",
+           "Scale", "SlurmSettings", "Stage", "SubmititExecutor", "TRAIN_SPLIT",
+           "experiment_folder", "experiment_from_dict", "experiments_folder", "fold_tasks",
+           "folds_to_run", "load_experiment", "load_options", "plan_experiment",
+           "run_experiment", "spread_over_templates", "train_config"]

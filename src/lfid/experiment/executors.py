@@ -24,12 +24,13 @@ lock_target, run, cost, describe, resources, job) and nothing else.
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field, replace
+from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Optional, Protocol
 
 from lfid.errors import LfidError
 from lfid.experiment.costs import CostModel, measure_rates, plan_lines
+from lfid.experiment.options import ExperimentOptions, SlurmSettings
 from lfid.experiment.plan import CellPlan, Plan, plan_experiment
 from lfid.experiment.records import (RECORD, CellRecord, experiment_folder, stored_rows,
                                      write_record)
@@ -235,32 +236,6 @@ class RayExecutor(OffloadingExecutor):
         return ray.get(list(refs.values()))
 
 
-@dataclass(frozen=True)
-class SlurmSettings:
-    """Where and how submitit submits (``SubmititExecutor``).
-
-    folder: where submitit keeps each job's pickles and logs (default
-        <home>/slurm); cluster: "slurm", "local" (subprocesses here, for a
-        try-out), or None for submitit's choice (slurm where sbatch exists);
-    partition, account: Slurm's; extra: more ``slurm_*`` parameters of
-    submitit's AutoExecutor (for example {"slurm_qos": "high"})."""
-
-    folder: Optional[Path] = None
-    cluster: Optional[str] = None
-    partition: Optional[str] = None
-    account: Optional[str] = None
-    extra: dict = field(default_factory=dict)
-
-    def __post_init__(self):
-        if self.cluster not in (None, "slurm", "local", "debug"):
-            raise LfidError(f"Slurm settings: cluster must be slurm, local or debug, "
-                            f"got {self.cluster!r}.")
-        for key in self.extra:
-            if not str(key).startswith("slurm_"):
-                raise LfidError(f"Slurm settings: extra parameters are submitit's slurm_* ones, "
-                                f"got {key!r}.")
-
-
 def require_submitit():
     try:
         import submitit
@@ -318,45 +293,33 @@ class SubmititExecutor(OffloadingExecutor):
 
 
 def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path,
-                   pool: Simulator, setups: Optional[tuple] = None,
-                   folds: Optional[tuple] = None, log: Callable = print, progress: bool = True,
-                   dry_run: bool = False, status_root: Optional[Path] = None,
-                   pretrained: Optional[dict] = None, compile: bool = False, ray: bool = False,
-                   gpus_per_cell: Optional[int] = None, holdout: str = "test",
-                   slurm: Optional[SlurmSettings] = None) -> tuple:
+                   pool: Simulator, options: Optional[ExperimentOptions] = None,
+                   log: Callable = print, **fields) -> tuple:
     """Plan the experiment and run every missing stage; returns (the
     experiment's folder, the (kind, name) of the stages run).
 
-    folds: default the scale's (paper: all ten), else the experiment file's.
-    dry_run: list the stages that would run and their costs; write nothing.
-    status_root: where status caches live (default cache_dir/status).
-    pretrained: model family -> weights source for every cell of that family.
-    compile: torch.compile every trained cell.
-    ray: train the runs as Ray tasks (``RayExecutor``); give ``pool`` a
-        RaySimulatorPool so that the simulation stages use the cluster too.
-    slurm: train the runs as Slurm jobs through submitit (``SubmititExecutor``).
-    gpus_per_cell: GPUs each such job asks for, over the scale's resources.
-    holdout: "dev" tunes a recipe: cells train on the fold's train split and
-        are tested on its dev split (the test split is not touched), and the
-        record goes to ``<name>-<scale>-dev``.
+    options: how it runs (``ExperimentOptions``: setups, folds, holdout, dry
+        run, executor, ...); ``fields`` are ExperimentOptions fields given as
+        keywords, over ``options``'s (or the defaults).
     """
+    options = replace(options or ExperimentOptions(), **fields)
     # Absolute, so that the record's paths mean the same from any folder
     # (lfid.files.stored_path reads a relative one as an archive's).
     home = Path(home).absolute()
-    status_root = Path(status_root or Path(cache_dir) / "status")
-    plan = plan_experiment(experiment, scale, home, status_root, setups, folds, holdout,
-                           pretrained, compile)
+    status_root = Path(options.status_root or Path(cache_dir) / "status")
+    holdout = options.holdout
+    plan = plan_experiment(experiment, scale, home, status_root, options.setups, options.folds,
+                           holdout, options.pretrained, options.compile)
     folder = experiment_folder(home, plan.experiment, scale, holdout)
     started = time.perf_counter()
-    if dry_run:
+    if options.dry_run:
         executor = DryRunExecutor(home / "store", pool, log)
         executor.run(plan)
     else:
-        workspace = Workspace(pool=pool, store=home / "store", log=log, progress=progress)
-        if ray and slurm is not None:
-            raise LfidError("Choose one of Ray and Slurm to run an experiment on.")
-        executor = (RayExecutor(workspace, gpus_per_cell) if ray else
-                    SubmititExecutor(workspace, slurm, gpus_per_cell) if slurm is not None else
+        workspace = Workspace(pool=pool, store=home / "store", log=log, progress=options.progress)
+        gpus = options.gpus_per_cell
+        executor = (RayExecutor(workspace, gpus) if options.ray else
+                    SubmititExecutor(workspace, options.slurm, gpus) if options.slurm else
                     LocalExecutor(workspace))
         path = folder / RECORD
         rows = stored_rows(path)
@@ -366,8 +329,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
             write_record(path, plan.experiment, scale, rows, holdout, log)
 
         executor.run(plan, on_record)
-    verb = "would run" if dry_run else "run"
+    verb = "would run" if options.dry_run else "run"
     log(f"{plan.experiment.name}: {len(executor.stages_run)} stages {verb}, the rest reused, "
         f"{time.perf_counter() - started:.0f} s")
     return folder, executor.stages_run
-
