@@ -55,9 +55,9 @@ def test_every_experiment_file_loads_and_names_published_rows(name):
     assert experiment.cells and experiment.setups
     # Beyond the paper, nothing published to set beside them: exp5's rungs, and
     # exp4's action drawn as pixels into the DQN's trunk (its FiLM partner is
-    # PHYRE's DQN row) and the ViT on RPIN's action counts; MEM, which the
-    # paper's tables do not list.
-    beyond = {"pixel-resnet", "vit-rpin", "mem"}
+    # PHYRE's DQN row) and the ViT on RPIN's action counts; MEM and PHYRE's
+    # online agents (MEM-O, DQN-O), which the paper's tables do not list.
+    beyond = {"pixel-resnet", "vit-rpin", "mem", "mem-o", "dqn-o"}
     assert all(c.published or c.model == "predrnn" or c.degrade or (c.group or c.id) in beyond
                for c in experiment.cells)
 

@@ -16,7 +16,7 @@ def test_options_are_checked_when_made():
     assert options.setups == ("ball_within_template", "two_balls_cross_template")
     assert options.folds == (0, 1)
     for bad, message in ((dict(setups=("sideways",)), "setups are some of"),
-                         (dict(folds=(10,)), "folds are some of 0..9"),
+                         (dict(folds=(10,)), "fold 10 is not 0..9"),
                          (dict(holdout="train"), "holdout is one of"),
                          (dict(gpus_per_cell=-1), "gpus_per_cell is a non-negative"),
                          (dict(ray=True, slurm=SlurmSettings()), "one of Ray and Slurm"),

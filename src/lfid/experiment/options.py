@@ -93,9 +93,10 @@ class ExperimentOptions:
                                 f"{', '.join(SHORT.values())}, got {unknown or 'none'}.")
         if self.folds is not None:
             folds = tuple(self.folds)
-            if not folds or any(isinstance(f, bool) or f not in FOLDS for f in folds):
-                raise LfidError(f"Experiment options: folds are some of 0..9, got "
-                                f"{list(folds)!r:.60}.")
+            bad = [f for f in folds if isinstance(f, bool) or f not in FOLDS]
+            if not folds or bad:
+                raise LfidError(f"Experiment options: fold {bad[0] if bad else None!r:.20} is "
+                                f"not 0..9.")
             object.__setattr__(self, "folds", folds)
         if self.holdout not in HOLDOUTS:
             raise LfidError(f"Experiment options: holdout is one of {', '.join(HOLDOUTS)}, "
