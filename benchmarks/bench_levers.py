@@ -3,11 +3,13 @@
 For the pixel ResNet (LfI, first frames) and the video CNN on 4 frames (GD,
 clips), at the cpu preset: ``lfid.train.train`` for N steps on a small real
 dataset, and ``ModelScorer.score`` on frames in memory, each plain and with
-``channels_last``, alternated twice in one process (best of 2), with the
-ratio to the plain figure measured beside it. The datasets are built first
+``channels_last``, in rounds within one process whose order alternates
+(plain first, then the lever first, ...), since a process's first runs are
+slower than its later ones; each run's figures are printed, then the medians
+and their ratio. The datasets are built first
 from a few real tasks (the simulator venv is needed), in FOLDER.
 
-    python benchmarks/bench_levers.py FOLDER [--steps 200] [--candidates 2048]
+    python benchmarks/bench_levers.py FOLDER [--steps 200] [--candidates 2048] [--rounds 4]
 
 Run it alone: another process on the cores lowers every figure.
 """
@@ -70,37 +72,45 @@ def scoring_rate(scorer: ModelScorer, frames: np.ndarray, repeats: int = 2) -> f
 
 
 def main() -> None:
+    import statistics
+
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--candidates", type=int, default=2048)
+    parser.add_argument("--rounds", type=int, default=4)
     args = parser.parse_args()
     data = datasets(args.folder)
     rng = np.random.default_rng(0)
-    print(f"{torch.get_num_threads()} threads; batch 32 (cpu recipe); ratios to the plain "
-          f"figure of the same run, best of 2 alternated")
-    print("| family | lever | train steps/s | ratio | scored candidates/s | ratio |")
-    print("|---|---|---|---|---|---|")
+    print(f"{torch.get_num_threads()} threads; batch 32 (cpu recipe); {args.rounds} rounds, the "
+          f"order alternating; medians, and their ratio to the plain one")
+    rows = []
     for label, family, options, kind, frames in FAMILIES:
-        best = {}
-        for attempt in range(2):
-            for lever in (False, True):
+        runs = {False: [], True: []}
+        for number in range(args.rounds):
+            for lever in ((False, True) if number % 2 == 0 else (True, False)):
                 config = TrainConfig(train_data=str(data[kind]), model=family,
                                      model_config={"preset": "cpu", **options}, input=kind,
                                      num_frames=frames, max_steps=args.steps, batch_size=32,
                                      channels_last=lever, log_every=50,
                                      checkpoint_every=10 * args.steps)
-                run = args.folder / f"run-{family}-{int(lever)}-{attempt}"
+                run = args.folder / f"run-{family}-{'cl' if lever else 'plain'}-{number}"
                 steps = training_rate(config, run)
                 clips = rng.integers(0, 7, (args.candidates, frames, 64, 64)).astype(np.uint8)
                 scored = scoring_rate(ModelScorer(run), clips)
-                old = best.get(lever, (0.0, 0.0))
-                best[lever] = (max(old[0], steps), max(old[1], scored))
-        plain = best[False]
-        for lever, (steps, scored) in best.items():
+                runs[lever].append((steps, scored))
+                print(f"  {label}, round {number}, {'channels_last' if lever else 'plain'}: "
+                      f"{steps:.2f} steps/s, {scored:,.0f} candidates/s", flush=True)
+        medians = {lever: tuple(statistics.median(r[i] for r in found) for i in (0, 1))
+                   for lever, found in runs.items()}
+        rows.append((label, medians))
+    print("| family | lever | train steps/s | ratio | scored candidates/s | ratio |")
+    print("|---|---|---|---|---|---|")
+    for label, medians in rows:
+        plain = medians[False]
+        for lever, (steps, scored) in medians.items():
             print(f"| {label} | {'channels_last' if lever else 'plain'} | {steps:.2f} | "
-                  f"{steps / plain[0]:.2f} | {scored:,.0f} | {scored / plain[1]:.2f} |",
-                  flush=True)
+                  f"{steps / plain[0]:.2f} | {scored:,.0f} | {scored / plain[1]:.2f} |")
 
 
 if __name__ == "__main__":
