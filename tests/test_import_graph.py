@@ -101,7 +101,7 @@ def test_the_cycle_finder_finds_a_lazy_circle_and_skips_type_checking(tmp_path):
 # hides the dependency). A module's layer is that of its longest prefix here.
 LAYERS = (
     ("core", ("lfid", "lfid.errors", "lfid.files", "lfid.paths", "lfid.version", "lfid.validate",
-              "lfid.progress", "lfid.stopping", "lfid.locks", "lfid.overlap", "lfid.checkpoints",
+              "lfid.plugins", "lfid.progress", "lfid.stopping", "lfid.locks", "lfid.overlap", "lfid.checkpoints",
               "lfid.hub", "lfid.metrics", "lfid.train_config")),
     ("phyre facts", ("lfid.phyre_b", "lfid.tasks", "lfid.published", "lfid.results_file")),
     ("simulator", ("lfid.sim",)),

@@ -16,7 +16,6 @@ A scorer of trained models is a run, not a name: ``lfid.scoring``.
 
 from __future__ import annotations
 
-import sys
 from dataclasses import dataclass, field, replace
 from typing import Callable, Optional
 
@@ -24,6 +23,7 @@ import numpy as np
 
 from lfid.errors import LfidError
 from lfid.evaluate import MemorizeScorer, RandomScorer, ShuffledRandomScorer
+from lfid.plugins import PluginLoader
 
 PLUGIN_GROUP = "lfid.scorers"
 
@@ -73,8 +73,8 @@ class ScorerEntry:
 
 
 _SCORERS: dict = {}
-_plugin_source: Optional[str] = None
-_plugins_loaded = False
+# Outside packages' scorers: where the ones registering now come from.
+_PLUGINS = PluginLoader(PLUGIN_GROUP, "scorer plugin", "its scorers are not registered")
 
 
 def register_scorer(name: str, learns_from_statuses: bool = False, online: bool = False,
@@ -94,7 +94,7 @@ def register_scorer(name: str, learns_from_statuses: bool = False, online: bool 
                             f"(from {_SCORERS[name].source}).")
         doc = (factory.__doc__ or "").strip().splitlines()
         _SCORERS[name] = ScorerEntry(name, factory, learns_from_statuses, online, seeded,
-                                     _plugin_source or "lfid", doc[0] if doc else "")
+                                     _PLUGINS.source, doc[0] if doc else "")
         return factory
 
     return decorate
@@ -103,28 +103,7 @@ def register_scorer(name: str, learns_from_statuses: bool = False, online: bool 
 def load_scorer_plugins(log=None) -> list:
     """Import every entry point of ``lfid.scorers`` once; [(name, error)] of
     those that failed, each reported in one line and left out."""
-    from importlib.metadata import entry_points
-
-    global _plugin_source, _plugins_loaded
-    if _plugins_loaded:
-        return []
-    _plugins_loaded = True
-    failed = []
-    for point in entry_points(group=PLUGIN_GROUP):
-        dist = getattr(point, "dist", None)
-        _plugin_source = (f"{dist.name} {dist.version}" if dist is not None else "a package") \
-            + f" (entry point {point.name})"
-        try:
-            point.load()
-        except Exception as error:  # an outside package's bug: say so, keep lfid usable
-            first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
-            failed.append((point.name, first))
-            print(f"lfid: warning: the scorer plugin {point.name!r} ({point.value}) failed to "
-                  f"load ({type(error).__name__}: {first}); its scorers are not registered.",
-                  file=log or sys.stderr)
-        finally:
-            _plugin_source = None
-    return failed
+    return _PLUGINS.load(log)
 
 
 def scorer_entry(name: str) -> ScorerEntry:

@@ -27,13 +27,15 @@ import torch.nn as nn
 from lfid.errors import LfidError
 from lfid.models.contract import check_contract
 from lfid.models.schema import MAX_PARAMETERS, check_config, clear_weights_sources
+from lfid.plugins import PluginLoader
 
 _BUILDERS: dict = {}
 _PREFIXES: dict = {}  # "timm:" -> builder(name after the prefix, **config)
 _SCHEMAS: dict = {}  # family name or prefix -> {key: Option}
 _SOURCES: dict = {}  # family name or prefix -> where it came from ("lfid", or a package)
 PLUGIN_GROUP = "lfid.models"  # the entry-point group outside packages register families in
-_plugin_source: Optional[str] = None  # set while an outside package's entry point loads
+# Outside packages' families: where the ones registering now come from.
+_PLUGINS = PluginLoader(PLUGIN_GROUP, "model plugin", "its families are not registered")
 # What a family's models read when they score candidates, where it is not
 # what they train on: AD trains on clips and scores from first frames.
 _SCORES_FROM: dict = {}
@@ -57,7 +59,7 @@ def register_model(name: str, scores_from: Optional[str] = None,
         # Checked before anything is registered: a refused family leaves no trace.
         checked = None if train_defaults is None else _checked_train_defaults(name, train_defaults)
         _BUILDERS[name] = builder
-        _SOURCES[name] = _plugin_source or "lfid"
+        _SOURCES[name] = _PLUGINS.source
         if schema is not None:
             _SCHEMAS[name] = dict(schema)
         if scores_from is not None:
@@ -113,7 +115,7 @@ def register_prefix(prefix: str, schema: Optional[Mapping] = None) -> Callable:
         if prefix in _PREFIXES:
             raise ValueError(f"model prefix {prefix!r} is registered twice")
         _PREFIXES[prefix] = builder
-        _SOURCES[prefix] = _plugin_source or "lfid"
+        _SOURCES[prefix] = _PLUGINS.source
         if schema is not None:
             _SCHEMAS[prefix] = dict(schema)
         return builder
@@ -175,30 +177,10 @@ def source_of(name: str) -> str:
 
 def load_plugins(log=None) -> list:
     """Load every entry point of the group ``lfid.models`` (an outside
-    package's module that registers its families when imported, as pytest
-    and napari find plugins); [(entry point, error)] for those that failed,
-    which are reported in one line each and left out, so one broken package
-    does not stop lfid."""
-    import sys
-    from importlib.metadata import entry_points
-
-    global _plugin_source
-    failed = []
-    for point in entry_points(group=PLUGIN_GROUP):
-        dist = getattr(point, "dist", None)
-        _plugin_source = (f"{dist.name} {dist.version}" if dist is not None else "a package") \
-            + f" (entry point {point.name})"
-        try:
-            point.load()
-        except Exception as error:  # an outside package's bug: say so, keep lfid usable
-            first = (str(error).strip().splitlines() or [type(error).__name__])[0][:160]
-            failed.append((point.name, first))
-            print(f"lfid: warning: the model plugin {point.name!r} ({point.value}) failed to load "
-                  f"({type(error).__name__}: {first}); its families are not registered.",
-                  file=log or sys.stderr)
-        finally:
-            _plugin_source = None
-    return failed
+    package's module that registers its families when imported); [(entry
+    point, error)] for those that failed, reported in one line each and left
+    out (``lfid.plugins``)."""
+    return _PLUGINS.load(log)
 
 
 def is_weights_source(key: str) -> bool:
