@@ -85,7 +85,8 @@ def test_a_training_stage_asks_what_its_scale_gives(tmp_path):
     assert json.loads(json.dumps(job.args[0]))["model"] == "vit"  # plain data, for a pickle
     assert SCALES["paper"].train_resources.gpus == 1 and SCALES["cpu"].train_resources.gpus == 0
     others = [s for s in plan.stages.values() if s.kind != TRAIN]
-    assert others and all(s.job() is None for s in others)  # they run next to the simulator
+    # They run next to the simulator.
+    assert train.remote and others and all(not s.remote and s.job() is None for s in others)
 
 
 @pytest.mark.parametrize("bad", [dict(gpus=-1), dict(cpus=0), dict(memory_gb=0),

@@ -138,7 +138,9 @@ def test_a_training_task_whose_worker_dies_is_retried_and_resumes(local_ray, ray
     checkpoint, and every step is logged once."""
     import time
 
-    from lfid.experiment.executors import ray_train_task
+    from lfid.experiment.executors import ray_job_task
+    from lfid.experiment.resources import Job, Resources
+    from lfid.train_job import train_job
     from lfid.locks import lock_path
     from lfid.train import TrainConfig
 
@@ -147,7 +149,8 @@ def test_a_training_task_whose_worker_dies_is_retried_and_resumes(local_ray, ray
     steps = 300  # the kill lands at step 60, long before the end
     config = TrainConfig(train_data=str(tiny_data["train"]), model="vit", max_steps=steps,
                          batch_size=8, log_every=1, checkpoint_every=20)
-    ref = ray_train_task(ray, 0).remote(json.loads(json.dumps(config.__dict__)), str(run), 1)
+    job = Job(train_job, (json.loads(json.dumps(config.__dict__)), str(run), 1), Resources())
+    ref = ray_job_task(ray, job.resources).remote(job)
     metrics = run / "metrics.jsonl"
     deadline = time.monotonic() + 180
     while time.monotonic() < deadline and not (metrics.exists()

@@ -1,6 +1,7 @@
 """One training run as a job for a scheduler (a Ray task of ``lfid
-experiment --ray``): the same ``train`` as everywhere, in-process on one
-device, or under torchrun on this node's GPUs for DDP.
+experiment --ray``, a Slurm job of ``--slurm``): the same ``train`` as
+everywhere, in-process on one device, or under torchrun on this node's GPUs
+for DDP.
 
 ``python -m lfid.train_job CONFIG.json RUN_DIR`` is the entry torchrun starts.
 """
@@ -44,12 +45,6 @@ def train_job(config: dict, run_dir: str, processes: int = 1) -> dict:
         if done.returncode != 0:
             raise LfidError(f"DDP training of {run} failed: {done.stderr.strip()[-500:]}")
         return json.loads((run / "summary.json").read_text())
-
-
-def train_after(config: dict, run_dir: str, processes: int = 1, *after) -> dict:
-    """``train_job``, as a Ray task that starts once the tasks whose results
-    are ``after`` have finished (serial AD trains after its predictor)."""
-    return train_job(config, run_dir, processes)
 
 
 def run_process_group(command: list, timeout: Optional[float] = None) -> subprocess.CompletedProcess:

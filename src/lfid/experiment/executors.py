@@ -34,7 +34,7 @@ from lfid.experiment.options import ExperimentOptions, SlurmSettings
 from lfid.experiment.plan import CellPlan, Plan, plan_experiment
 from lfid.experiment.records import (RECORD, CellRecord, experiment_folder, stored_rows,
                                      write_record)
-from lfid.experiment.resources import Job, run_job
+from lfid.experiment.resources import Job, Resources, run_job
 from lfid.experiment.spec import SHORT, Experiment, Scale
 from lfid.experiment.stages import EVAL_FIELDS, Workspace
 from lfid.files import read_json
@@ -159,20 +159,17 @@ class OffloadingExecutor(LocalExecutor):
         super().__init__(workspace)
         self.gpus_per_job = gpus_per_job
 
-    def job_of(self, stage) -> Optional[Job]:
-        job = stage.job()
-        if job is not None and self.gpus_per_job is not None:  # the caller's override
-            resources = replace(job.resources, gpus=self.gpus_per_job)
-            job = replace(stage, resources=resources).job()
-        return job
+    def job_of(self, stage) -> Job:
+        if self.gpus_per_job is not None:  # the caller's override of the stage's GPUs
+            stage = replace(stage, resources=replace(stage.resources, gpus=self.gpus_per_job))
+        return stage.job()
 
     def offload(self, plan: Plan) -> None:
         store = self.ws.store
-        missing = [s for s in plan.stages.values()
-                   if s.job() is not None and not s.done(store)]
+        missing = [s for s in plan.stages.values() if s.remote and not s.done(store)]
         for stage in missing:
             for need in plan.needed_by(stage.name):
-                if need.job() is None:
+                if not need.remote:
                     self.ensure(need)
         jobs = {}
         for stage in missing:  # in plan order: a predictor's run before its AD cell
@@ -202,14 +199,11 @@ def run_job_after(job: Job, *after):
     return run_job(job)
 
 
-def ray_train_task(ray, gpus: int, cpus: Optional[int] = None):
-    """The Ray task that runs one job: ``gpus`` GPUs (DDP over them) and
-    ``cpus`` CPUs (default a CPU per GPU, at least one), retried where its
-    worker or node dies."""
-    from lfid.train_job import train_after
-
-    return ray.remote(train_after).options(num_gpus=gpus, num_cpus=cpus or max(1, gpus),
-                                            max_retries=TRAIN_RETRIES, retry_exceptions=False)
+def ray_job_task(ray, resources: Resources):
+    """The Ray task that runs a job (``run_job_after``) on ``resources``' GPUs
+    and CPUs, retried where its worker or node dies."""
+    return ray.remote(run_job_after).options(num_gpus=resources.gpus, num_cpus=resources.cpus,
+                                             max_retries=TRAIN_RETRIES, retry_exceptions=False)
 
 
 class RayExecutor(OffloadingExecutor):
@@ -226,13 +220,9 @@ class RayExecutor(OffloadingExecutor):
         from lfid.sim.ray_pool import require_ray
 
         ray = require_ray()
-        task = ray.remote(run_job_after)
         refs = {}
         for name, (job, after) in jobs.items():
-            refs[name] = task.options(num_gpus=job.resources.gpus, num_cpus=job.resources.cpus,
-                                      max_retries=TRAIN_RETRIES,
-                                      retry_exceptions=False).remote(job,
-                                                                     *[refs[a] for a in after])
+            refs[name] = ray_job_task(ray, job.resources).remote(job, *[refs[a] for a in after])
         return ray.get(list(refs.values()))
 
 

@@ -9,9 +9,9 @@ Every kind answers the one interface the executors
   cache, datasets, training, evaluation, heat maps, exp5's dynamics error);
 - ``cost(costs)``: what it spends, for the dry run (``lfid.experiment.costs``);
 - ``describe(store, cost)``: its line in a dry run;
-- ``resources`` and ``job()``: what it asks of a machine, and its work as a
-  picklable job for an executor that runs it elsewhere (None: it runs here,
-  next to the simulator).
+- ``resources`` and ``job()``: what it asks of a machine, and (where
+  ``remote``) its work as a picklable job for an executor that runs it
+  elsewhere; the other kinds run here, next to the simulator.
 
 ``STAGE_KINDS`` registers each kind by name (``stage_kind``). A stage keeps
 no state outside itself: an evaluation remembers its own folder.
@@ -78,6 +78,7 @@ class Stage:
     """
 
     kind: ClassVar[str] = ""
+    remote: ClassVar[bool] = False  # whether job() gives its work to run elsewhere
     name: str
     output: Optional[Path]
     needs: tuple = ()
@@ -199,6 +200,7 @@ class TrainStage(Stage):
     anywhere the store is seen (a Ray task, a Slurm job)."""
 
     kind: ClassVar[str] = TRAIN
+    remote: ClassVar[bool] = True
 
     def done(self, store: Path) -> bool:
         return trained(self.output)
