@@ -176,6 +176,7 @@ def test_evaluate_in_shards_and_merge_from_the_command_line(sim_venv, tmp_path, 
     (["cache", "build", "--shard", "1-of-2"], "--shard must look like i/N"),
     (["experiment", "demo", "--folds", "0,x"], "--folds takes comma-separated fold numbers"),
     (["experiment", "demo", "--folds", "12", "--dry-run"], "fold 12 is not 0..9"),
+    (["experiment", "demo", "--slurm-account", "lab", "--dry-run"], "an option of --slurm"),
     (["experiment", "demo", "--pretrained", "vit"], "--pretrained takes FAMILY=SOURCE"),
 ])
 def test_bad_arguments_are_one_sentence(sim_venv, eval_home, argv, message):

@@ -136,6 +136,8 @@ def cmd_experiment(args: argparse.Namespace) -> None:
         raise LfidError(f"--folds takes comma-separated fold numbers 0..9, got "
                         f"{args.folds!r}.") from None
     slurm = None
+    if args.slurm_account is not None and args.slurm is None:
+        raise LfidError("--slurm-account is an option of --slurm.")
     if args.slurm is not None:
         slurm = SlurmSettings(partition=args.slurm or None, account=args.slurm_account)
     options = options.overridden(

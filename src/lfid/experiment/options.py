@@ -6,7 +6,7 @@ experiment`` builds from its flags, from a YAML file of them
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Optional
 
@@ -146,5 +146,3 @@ def load_options(path: Path) -> ExperimentOptions:
         raise LfidError(f"{path} is not valid YAML ({first}).") from None
     return dataclass_from_json(ExperimentOptions, data if data is not None else {}, str(path))
 
-
-OPTION_NAMES = tuple(f.name for f in fields(ExperimentOptions))
