@@ -104,20 +104,11 @@ def test_an_experiment_through_submitit_gives_the_local_record(pool, cache_dir, 
     here, against a local run on as many threads."""
     pytest.importorskip("submitit", reason="the slurm extra is not installed: "
                                            "pip install 'lfid[slurm]'")
-    import torch
-
-    from lfid.experiment import RECORD, SlurmSettings, run_experiment
-    from test_experiment import TINY, TINY_SCALE
+    from lfid.experiment import SlurmSettings, run_experiment
+    from test_experiment import TINY, TINY_SCALE, record_essentials, tiny_record_here
 
     experiment = experiment_from_dict(TINY, "tiny.yaml")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(TINY_SCALE.train_resources.cpus)  # what the job trains on
-    try:
-        local, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "local", cache_dir, pool,
-                                  progress=False, status_root=tmp_path / "status-local",
-                                  log=lambda _: None)
-    finally:
-        torch.set_num_threads(threads)
+    local = tiny_record_here(pool, cache_dir, tmp_path / "local")
     lines = []
     slurm = SlurmSettings(folder=tmp_path / "jobs", cluster="local")
     remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "slurm", cache_dir, pool,
@@ -127,13 +118,7 @@ def test_an_experiment_through_submitit_gives_the_local_record(pool, cache_dir, 
     assert kinds.count("train on Slurm") == 1 and "train" not in kinds
     assert any(line.startswith("  waiting for Slurm job ") for line in lines)
     assert list((tmp_path / "jobs").glob("*/*_result.pkl")), "no job ran through submitit"
-
-    def essentials(folder):
-        rows = json.loads((folder / RECORD).read_text())["records"]
-        return {r["cell"]: (r["eval"]["auccess"], r["eval"]["per_template"], r.get("test"),
-                            r.get("train_tasks")) for r in rows}
-
-    assert essentials(remote) == essentials(local)
+    assert record_essentials(remote) == record_essentials(local)
 
 
 def test_a_command_line_evaluation_is_the_experiments_own(pool, cache_dir, tmp_path, monkeypatch):

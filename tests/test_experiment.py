@@ -33,6 +33,31 @@ TINY = {
 }
 
 
+def tiny_record_here(pool, cache_dir, home: Path) -> Path:
+    """The tiny experiment run here, training on as many threads as a job of
+    TINY_SCALE's resources does elsewhere (so the float sums agree); its
+    experiment folder. The reference for the executors that send jobs away."""
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(TINY_SCALE.train_resources.cpus)
+    try:
+        folder, _ = run_experiment(experiment_from_dict(TINY, "tiny.yaml"), TINY_SCALE, home,
+                                   cache_dir, pool, progress=False, status_root=home / "status",
+                                   log=lambda _: None)
+    finally:
+        torch.set_num_threads(threads)
+    return folder
+
+
+def record_essentials(folder: Path) -> dict:
+    """Per cell of a record: AUCCESS, per-template AUCCESS, test losses and
+    training tasks, what two executors of one plan must agree on."""
+    rows = json.loads((folder / RECORD).read_text())["records"]
+    return {r["cell"]: (r["eval"]["auccess"], r["eval"]["per_template"], r.get("test"),
+                        r.get("train_tasks")) for r in rows}
+
+
 def test_the_tuning_file_loads_and_publishes_nothing():
     cells = load_experiment("tune-cpu").cells
     assert [c.id for c in cells] == ["random", "vit-before", "vit-all-actions", "vit", "gd4"]

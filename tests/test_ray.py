@@ -100,32 +100,17 @@ def test_without_ray_the_error_says_how_to_install_it(monkeypatch):
 def test_an_experiment_through_ray_gives_the_local_record(ray_pool, pool, cache_dir, tmp_path):
     """The tiny experiment of test_experiment.py: its simulation stages on the
     Ray pool and its training cells as Ray tasks, against a local run."""
-    import torch
-
-    from lfid.experiment import RECORD, experiment_from_dict, run_experiment
-    from test_experiment import TINY, TINY_SCALE
+    from lfid.experiment import experiment_from_dict, run_experiment
+    from test_experiment import TINY, TINY_SCALE, record_essentials, tiny_record_here
 
     experiment = experiment_from_dict(TINY, "tiny.yaml")
-    threads = torch.get_num_threads()
-    torch.set_num_threads(TINY_SCALE.train_resources.cpus)  # the job's: the float sums agree
-    try:
-        local, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "local", cache_dir, pool,
-                                  progress=False, status_root=tmp_path / "status-local",
-                                  log=lambda _: None)
-    finally:
-        torch.set_num_threads(threads)
+    local = tiny_record_here(pool, cache_dir, tmp_path / "local")
     remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "ray", cache_dir,
                                     ray_pool, progress=False, status_root=tmp_path / "status-ray",
                                     log=lambda _: None, ray=True)
     assert [s for s, _ in stages].count("train on Ray") == 1
     assert "train" not in [s for s, _ in stages]
-
-    def essentials(folder):
-        rows = json.loads((folder / RECORD).read_text())["records"]
-        return {r["cell"]: (r["eval"]["auccess"], r["eval"]["per_template"], r.get("test"),
-                            r.get("train_tasks")) for r in rows}
-
-    assert essentials(remote) == essentials(local)
+    assert record_essentials(remote) == record_essentials(local)
 
 
 # Slow (25 s): opt-in with `make test-slow`; the quick suite keeps Ray's retried simulations
