@@ -13,9 +13,10 @@ import pytest
 import lfid.cli
 from lfid.data.codec import PLANNING_RATIO
 from lfid.errors import LfidError
-from lfid.experiment import (RECORD, SCALES, experiment_folder, experiment_from_dict,
+from lfid.experiment import (RECORD, SCALES, STAGE_TIMES, experiment_folder, experiment_from_dict,
                              experiments_folder, load_experiment, run_experiment)
 from lfid.report.experiments import write_report
+from pool_calls import PoolCalls
 
 # The runner's tests train the tiny ViT as named; the end-to-end test runs the
 # cpu scale's own family set (the pixel ResNet for the ViT cell).
@@ -148,6 +149,11 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     kinds = [s for s, _ in stages]
     assert kinds.count("build data") == 2 and kinds.count("train") == 1
     assert kinds.count("evaluate") == 2 and kinds.count("draw heat maps") == 1
+    # Each stage run appends its wall time; the last line sums them by kind.
+    timed = [json.loads(line) for line in (folder / STAGE_TIMES).read_text().splitlines()]
+    assert [(t["kind"], t["name"]) for t in timed] == stages
+    assert all(t["seconds"] >= 0 for t in timed) and any(t["seconds"] > 0 for t in timed)
+    assert "; train " in log[-1] and "; evaluate " in log[-1]
     record = json.loads((folder / RECORD).read_text())
     rows = {r["cell"]: r for r in record["records"]}
     assert set(rows) == {"random", "vit"}
@@ -181,6 +187,7 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     again, stages = run_experiment(experiment, scale, home, cache_dir, pool,
                                    log=log.append, progress=False, status_root=status)
     assert again == folder and stages == []
+    assert len((folder / STAGE_TIMES).read_text().splitlines()) == len(timed)  # nothing ran
     after = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
     assert after == before  # nothing in the store was rewritten
 
@@ -235,9 +242,15 @@ def test_a_cell_with_seeds_runs_once_per_seed_and_reports_the_spread(tmp_path, p
     assert [(c.id, c.seed, c.group, c.heatmaps) for c in experiment.cells[1:]] == [
         ("vit", 0, "vit", True), ("vit-s3", 3, "vit", False)]
     home = tmp_path / "home"
-    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, progress=False,
-                                    status_root=tmp_path / "status", log=lambda line: None)
+    reached = PoolCalls(pool)
+    folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, reached,
+                                    progress=False, status_root=tmp_path / "status",
+                                    log=lambda line: None)
     assert [s for s, _ in stages].count("train") == 2
+    # The second seed's evaluation read the first's scoring inputs from memory
+    # (lfid.sim.remembering): no first frames were made twice.
+    frames = [key for key in reached.keys if key[0] == "first_frames"]
+    assert len(frames) == len(set(frames)) and frames
     record = json.loads((folder / RECORD).read_text())
     rows = {r["cell"]: r for r in record["records"]}
     assert rows["vit"]["run"] != rows["vit-s3"]["run"]
@@ -590,3 +603,18 @@ def test_the_report_says_in_one_line_which_families_replaced_the_models(tmp_path
     assert report("exp1", "cnn").count(line) == 1
     assert "Model families" not in report("exp1", "transformers")
     assert "Model families" not in report("exp4", "cnn")  # it keeps its models by name
+
+
+def test_a_record_drops_the_rows_of_cells_its_edited_file_no_longer_has(tmp_path):
+    from lfid.experiment.records import CellRecord, stored_rows, write_record
+
+    both = experiment_from_dict(TINY, "tiny.yaml")
+    rows = {(c.id, "ball_within_template", 0): CellRecord(c.id, c.label, "ball_within_template", 0)
+            for c in both.cells}
+    path, log = tmp_path / RECORD, []
+    write_record(path, both, TINY_SCALE, dict(rows), "test", log.append)
+    assert {key[0] for key in stored_rows(path)} == {"random", "vit"}
+    edited = experiment_from_dict({**TINY, "cells": TINY["cells"][:1]}, "tiny.yaml")
+    write_record(path, edited, TINY_SCALE, {}, "test", log.append)
+    assert {key[0] for key in stored_rows(path)} == {"random"}
+    assert any("no longer has: vit" in line for line in log)

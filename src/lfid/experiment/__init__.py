@@ -18,14 +18,14 @@ from lfid.experiment.executors import (DryRunExecutor, Executor, LocalExecutor, 
                                        SubmititExecutor, run_experiment)
 from lfid.experiment.options import ExperimentOptions, SlurmSettings, load_options
 from lfid.experiment.plan import Plan, Stage, plan_experiment, train_config
-from lfid.experiment.records import RECORD, CellRecord, experiment_folder
+from lfid.experiment.records import RECORD, STAGE_TIMES, CellRecord, experiment_folder
 from lfid.experiment.spec import (HOLDOUTS, SCALES, SHORT, TRAIN_SPLIT, Cell, Experiment, Scale,
                                   experiment_from_dict, experiments_folder, fold_tasks,
                                   folds_to_run, load_experiment, spread_over_templates)
 
 __all__ = ["CellRecord", "Cell", "DryRunExecutor", "Executor", "Experiment", "ExperimentOptions",
            "HOLDOUTS", "LocalExecutor", "Plan", "RECORD", "RayExecutor", "SCALES", "SHORT",
-           "Scale", "SlurmSettings", "Stage", "SubmititExecutor", "TRAIN_SPLIT",
+           "STAGE_TIMES", "Scale", "SlurmSettings", "Stage", "SubmititExecutor", "TRAIN_SPLIT",
            "experiment_folder", "experiment_from_dict", "experiments_folder", "fold_tasks",
            "folds_to_run", "load_experiment", "load_options", "plan_experiment",
            "run_experiment", "spread_over_templates", "train_config"]

@@ -10,6 +10,7 @@ map copied beside it, and their paths rewritten relative to the record::
     OUT/record.json
     OUT/evaluations/<evaluation folder name>/results.json
     OUT/heatmaps/<run folder name>-heatmaps.png
+    OUT/stages.jsonl  (each stage's wall time, where the experiment kept them)
 
 A few KiB per evaluation, no weights (``lfid export`` shares a run's), so it
 can be committed or attached to a paper. ``lfid report OUT/record.json`` and
@@ -26,7 +27,7 @@ from pathlib import Path
 
 from lfid.errors import LfidError
 from lfid.evaluate import RESULTS_NAME
-from lfid.experiment.records import RECORD, record_file
+from lfid.experiment.records import RECORD, STAGE_TIMES, record_file
 from lfid.files import read_json, stored_path, write_json_atomic
 
 EVALUATIONS = "evaluations"
@@ -68,5 +69,8 @@ def archive_record(record_path: Path, out: Path) -> Path:
                 row["heatmaps"] = target.as_posix()
             else:  # the report draws what exists; a lost map is dropped, not dangling
                 del row["heatmaps"]
+    times = record_path.parent / STAGE_TIMES
+    if times.is_file():
+        shutil.copyfile(times, out / STAGE_TIMES)
     write_json_atomic(out / RECORD, record, indent=1)
     return out / RECORD

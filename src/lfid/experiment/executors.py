@@ -23,6 +23,7 @@ lock_target, run, cost, describe, resources, job) and nothing else.
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import replace
 from pathlib import Path
@@ -32,13 +33,14 @@ from lfid.errors import LfidError
 from lfid.experiment.costs import CostModel, measure_rates, plan_lines
 from lfid.experiment.options import ExperimentOptions, SlurmSettings
 from lfid.experiment.plan import CellPlan, Plan, plan_experiment
-from lfid.experiment.records import (RECORD, CellRecord, experiment_folder, stored_rows,
-                                     write_record)
+from lfid.experiment.records import (RECORD, STAGE_TIMES, CellRecord, experiment_folder,
+                                     stored_rows, write_record)
 from lfid.experiment.resources import Job, Resources, run_job
 from lfid.experiment.spec import SHORT, Experiment, Scale
 from lfid.experiment.stages import EVAL_FIELDS, Workspace
 from lfid.files import read_json
 from lfid.locks import claim
+from lfid.sim.remembering import RememberingSimulator
 from lfid.sim.simulator import Simulator
 
 # How often Ray retries a job whose worker or node died.
@@ -93,6 +95,7 @@ class LocalExecutor:
     def __init__(self, workspace: Workspace):
         self.ws = workspace
         self.stages_run: list = []
+        self.seconds: dict = {}  # wall seconds of the stages run here, by kind
         self._done: set = set()
 
     def ensure(self, stage) -> None:
@@ -106,8 +109,19 @@ class LocalExecutor:
                 if mine:
                     self.ws.log(f"  {stage.kind}: {stage.name}")
                     self.stages_run.append((stage.kind, stage.name))
+                    started = time.perf_counter()
                     stage.run(self.ws)
+                    self._timed(stage, time.perf_counter() - started)
         self._done.add(stage.name)
+
+    def _timed(self, stage, seconds: float) -> None:
+        """Count a finished stage's wall time, and append it to the
+        workspace's timings file (kept across resumed runs)."""
+        self.seconds[stage.kind] = self.seconds.get(stage.kind, 0.0) + seconds
+        if self.ws.timings is not None:
+            with open(self.ws.timings, "a") as out:
+                out.write(json.dumps({"kind": stage.kind, "name": stage.name,
+                                      "seconds": round(seconds, 1)}) + "\n")
 
     def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
         for index, cell_plan in enumerate(plan.cells, 1):
@@ -306,7 +320,10 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
         executor = DryRunExecutor(home / "store", pool, log)
         executor.run(plan)
     else:
-        workspace = Workspace(pool=pool, store=home / "store", log=log, progress=options.progress)
+        folder.mkdir(parents=True, exist_ok=True)
+        workspace = Workspace(pool=pool, store=home / "store", log=log, progress=options.progress,
+                              timings=folder / STAGE_TIMES,
+                              scoring_pool=RememberingSimulator(pool))
         gpus = options.gpus_per_cell
         executor = (RayExecutor(workspace, gpus) if options.ray else
                     SubmititExecutor(workspace, options.slurm, gpus) if options.slurm else
@@ -320,6 +337,8 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
 
         executor.run(plan, on_record)
     verb = "would run" if options.dry_run else "run"
+    spent = getattr(executor, "seconds", {})
+    by_kind = "".join(f"; {kind} {seconds:.0f} s" for kind, seconds in spent.items())
     log(f"{plan.experiment.name}: {len(executor.stages_run)} stages {verb}, the rest reused, "
-        f"{time.perf_counter() - started:.0f} s")
+        f"{time.perf_counter() - started:.0f} s{by_kind}")
     return folder, executor.stages_run

@@ -20,6 +20,8 @@ from lfid.locks import claim
 from lfid.version import code_version
 
 RECORD = "record.json"
+# Each stage run for the experiment: {"kind", "name", "seconds"} a line, appended.
+STAGE_TIMES = "stages.jsonl"
 
 
 def record_file(path) -> Path:
@@ -154,10 +156,20 @@ def write_record(path: Path, experiment: Experiment, scale: Scale, rows: dict,
                  holdout: str, log: Callable[[str], None] = print) -> None:
     """Rewrite the experiment's record with ``rows`` merged into what is
     stored, under the record's lock: another driver of the same experiment
-    may have written cells since this one read it."""
+    may have written cells since this one read it. Rows of cells that the
+    experiment no longer has (its file was edited) are dropped, so the record
+    never mixes two versions of the file; their outputs stay in the store."""
     with claim(path, f"the record {path.parent.name}", lambda: False, log):
         merged = stored_rows(path)
         merged.update(rows)
+        cells = {cell.id for cell in experiment.cells}
+        dropped = sorted({key[0] for key in merged if key[0] not in cells})
+        if dropped:
+            log(f"  the record drops the rows of cells the experiment file no longer has: "
+                f"{', '.join(dropped)}")
+            merged = {key: row for key, row in merged.items() if key[0] in cells}
+            for key in [key for key in rows if key[0] not in cells]:
+                del rows[key]
         rows.update(merged)
         record = {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
                   "scale": asdict(scale), "records": [r.to_json() for r in merged.values()],

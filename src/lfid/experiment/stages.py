@@ -53,12 +53,21 @@ def stage_kind(cls):
 
 @dataclass
 class Workspace:
-    """What stages run with: the simulator, the store, where lines go."""
+    """What stages run with: the simulator, the store, where lines go, and
+    where each stage run here appends its wall time (``timings``: a JSON
+    lines file, None for nowhere).
+
+    scoring_pool: the simulator evaluations fetch their scoring inputs from
+    (``lfid.sim.remembering``: one that remembers them, so that the seeds
+    of a cell render and roll out their test candidates once); None: ``pool``.
+    """
 
     pool: Simulator
     store: Path
     log: Callable[[str], None] = print
     progress: bool = True
+    timings: Optional[Path] = None
+    scoring_pool: Optional[Simulator] = None
 
 
 @dataclass(frozen=True)
@@ -304,7 +313,8 @@ class EvaluateStage(Stage):
         from lfid.evaluate import evaluate
 
         scorer = self.scorer()
-        evaluate(scorer, self.config, ws.pool, self.folder(ws.store, scorer),
+        pool = ws.scoring_pool or ws.pool
+        evaluate(scorer, self.config, pool, self.folder(ws.store, scorer),
                  progress=ws.progress, log=ws.log)
 
     def cost(self, costs):
