@@ -143,3 +143,46 @@ def test_a_command_line_evaluation_is_the_experiments_own(pool, cache_dir, tmp_p
                                progress=False, status_root=tmp_path / "status",
                                log=lambda _: None)
     assert stages == [], "the experiment evaluated again what the command line had"
+
+
+def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir, tmp_path,
+                                                               monkeypatch):
+    """One front door: ``lfid data build`` and ``lfid train`` write where the
+    runner's stages would, named the same way, so the experiment that needs
+    them finds them done and only evaluates."""
+    import lfid.cli
+    from lfid.cli.shared import DATA_FLAGS
+    from lfid.experiment import run_experiment
+    from lfid.experiment.executors import LocalExecutor
+    from lfid.experiment.stages import DATA, STATUS_CACHE
+    from test_experiment import TINY, TINY_SCALE
+
+    experiment = experiment_from_dict({**TINY, "cells": TINY["cells"][1:]}, "tiny.yaml")
+    plan = plan_experiment(experiment, TINY_SCALE, tmp_path, tmp_path / "status")
+    runner = LocalExecutor(Workspace(pool=pool, store=tmp_path / "store", log=lambda _: None,
+                                     progress=False))
+    for stage in plan.stages.values():
+        if stage.kind == STATUS_CACHE:
+            runner.ensure(stage)
+    monkeypatch.setenv("LFID_HOME", str(tmp_path))
+    presets = {"train+dev": TINY_SCALE.image_data, "test": TINY_SCALE.image_data}
+    for stage in (s for s in plan.stages.values() if s.kind == DATA):
+        config = stage.config
+        flags = [f"--{'actions' if name == 'num_actions' else name.replace('_', '-')}="
+                 f"{getattr(config, name)}" for name in DATA_FLAGS]
+        assert lfid.cli.main(["data", "build", "--data-preset", presets[config.split],
+                              "--split", config.split, "--task-ids", ",".join(config.tasks),
+                              "--status-cache", str(tmp_path / "status"), "--workers", "1",
+                              "--quiet", *flags]) == 0
+        assert (stage.output / "manifest.json").is_file(), stage.output
+    train = next(s for s in plan.stages.values() if s.kind == TRAIN)
+    config = train.config
+    assert lfid.cli.main(["train", "--model", config.model, "--recipe", "cpu",
+                          "--train-data", config.train_data, "--test-data", config.test_data,
+                          "--max-steps", "4", "--batch-size", "8", "--epochs", "1",
+                          "--log-every", "1", "--quiet"]) == 0
+    assert (train.output / "summary.json").is_file(), sorted((tmp_path / "store" / "runs").iterdir())
+    _, stages = run_experiment(experiment, TINY_SCALE, tmp_path, cache_dir, pool,
+                               progress=False, status_root=tmp_path / "status",
+                               log=lambda _: None)
+    assert {kind for kind, _ in stages} == {"evaluate", "draw heat maps"}

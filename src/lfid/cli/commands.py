@@ -84,6 +84,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     from lfid.data.build import balance_table, build_dataset, preset
     from lfid.data.cache import StatusCache
     from lfid.evaluate import parse_shard
+    from lfid.experiment.plan import data_folder_name
     from lfid.tasks import tier_of_setup
 
     cache_dir = args.cache_dir or default_cache_dir()
@@ -95,13 +96,12 @@ def cmd_data_build(args: argparse.Namespace) -> None:
                         split=args.split, tasks=tasks, **overrides)
         status_cache = StatusCache(args.status_cache or cache_dir / "status", config.num_actions,
                                    tier=tier_of_setup(config.eval_setup))
-        # The name is joined whole: Path / a + b would add b to the Path.
-        name = (f"{args.data_preset}-{config.eval_setup}-{config.fold}-{config.split}"
-                + (f"-{len(tasks)}tasks" if tasks else ""))
-        out = args.out or cache_dir.parent / "datasets" / name
+        # The store, named as the experiments name datasets: they find it.
+        store = cache_dir.parent / "store"
+        out = args.out or store / "data" / data_folder_name(config)
         manifest = build_dataset(config, out, status_cache, pool,
                                  shard=parse_shard(args.shard), progress=not args.quiet,
-                                 samples_root=args.samples or cache_dir.parent / "samples")
+                                 samples_root=args.samples or store / "samples")
     if manifest is None:
         print(f"this shard's tasks are done; the dataset at {out} is complete when every "
               f"shard's are")
@@ -217,7 +217,15 @@ def cmd_train(args: argparse.Namespace) -> None:
     fields.setdefault("num_frames", 1)
     config = preset_config(args.recipe, train_data=str(args.train_data), model=args.model,
                            model_config=model_config, **fields)
-    out = args.out or default_cache_dir().parent / "runs" / f"{args.model.replace(':', '-')}-{args.recipe}"
+    if args.out is None:  # the store, named as the experiments name runs: they find it
+        from lfid.data.dataset import load_manifest
+        from lfid.experiment.plan import run_folder_name
+
+        trained_on = load_manifest(args.train_data)["config"]
+        out = (default_cache_dir().parent / "store" / "runs"
+               / run_folder_name(config, trained_on["eval_setup"], trained_on["fold"]))
+    else:
+        out = args.out
     summary = train(config, out, resume=args.resume, progress=not args.quiet,
                     loader_workers=args.loader_workers)
     state = "interrupted; run the same command to resume" if summary["interrupted"] else "done"

@@ -126,10 +126,12 @@ def build_parser() -> argparse.ArgumentParser:
                  flag_names={"num_actions": "actions"})
     data_build.add_argument("--status-cache", type=Path, default=None, help="status cache root")
     data_build.add_argument("--shard", default=None, help="i/N: build every N-th task from i")
-    data_build.add_argument("--out", type=Path, default=None, help="dataset folder")
+    data_build.add_argument("--out", type=Path, default=None,
+                            help="dataset folder (default: $LFID_HOME/store/data/SETUP-SPLIT-HASH, "
+                                 "where experiments find it)")
     data_build.add_argument("--samples", type=Path, default=None,
                             help="the sample store, shared by every dataset built into it "
-                                 "(default: samples/ under the lfid home)")
+                                 "(default: $LFID_HOME/store/samples, the experiments')")
     data_build.add_argument("--quiet", action="store_true", help="no progress bar")
     _add_pool_args(data_build, ray=True)
     data_build.set_defaults(handler=cmd_data_build)
@@ -181,7 +183,8 @@ def build_parser() -> argparse.ArgumentParser:
                            help="auto: continue from the run's checkpoint if it has one; never: "
                                 "refuse a folder that holds one")
     train_cmd.add_argument("--out", type=Path, default=None,
-                           help="run folder (default: $LFID_HOME/runs/MODEL-RECIPE)")
+                           help="run folder (default: $LFID_HOME/store/runs/MODEL-SETUP-HASH, "
+                                "where experiments find it)")
     train_cmd.add_argument("--quiet", action="store_true", help="no progress bar")
     train_cmd.set_defaults(handler=cmd_train)
 

@@ -156,9 +156,12 @@ def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
                          **{**extra, **cell.train.get(scale.name, {})})
 
 
-def run_folder_name(cell: Cell, config: TrainConfig, eval_setup: str, fold: int) -> str:
-    frames = f"-nf{cell.num_frames}" if cell.input == "clip" else ""
-    return (f"{cell.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}{fold}-"
+def run_folder_name(config: TrainConfig, eval_setup: str, fold: int) -> str:
+    """A run's folder in the store (``store/runs/``): the family, the clip
+    length, the setup and fold it trains on, a digest of its config. The
+    experiments and ``lfid train`` name runs so, and find each other's."""
+    frames = f"-nf{config.num_frames}" if config.input == "clip" else ""
+    return (f"{config.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}{fold}-"
             f"{digest(config.identity())}")
 
 
@@ -259,7 +262,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                 config = train_config(scale, cell, build.stages[train_data].output,
                                       build.stages[test_data].output, predictor, pretrained,
                                       compile)
-                run = build.store / "runs" / run_folder_name(cell, config, eval_setup, fold)
+                run = build.store / "runs" / run_folder_name(config, eval_setup, fold)
                 train = build.add(TrainStage(run.name, run, tuple(needs), config,
                                              resources=scale.train_resources))
                 runs[cell.id] = train
