@@ -3,13 +3,24 @@
 For the pixel ResNet (LfI, first frames) and the video CNN on 4 frames (GD,
 clips), at the cpu preset: ``lfid.train.train`` for N steps on a small real
 dataset, and ``ModelScorer.score`` on frames in memory, each plain and with
-``channels_last``, in rounds within one process whose order alternates
-(plain first, then the lever first, ...), since a process's first runs are
-slower than its later ones; each run's figures are printed, then the medians
-and their ratio. The datasets are built first
-from a few real tasks (the simulator venv is needed), in FOLDER.
+each lever of ``--levers`` (``channels_last``, ``compile``: torch.compile
+with inductor's CPU backend, ``both``), in rounds within one process whose
+order rotates, since a process's first runs are slower than its later ones;
+each run's figures are printed, then the medians and their ratio to plain.
+Training is reported twice: the run's recorded steps over its recorded
+seconds (compile time included), and the steady rate of its logged windows
+after the first (compile time excluded). Scoring with ``compile`` wraps the
+scorer's model in torch.compile and warms it up on the same batch size first.
+The datasets are built first from a few real tasks (the simulator venv is
+needed), in FOLDER.
 
     python benchmarks/bench_levers.py FOLDER [--steps 200] [--candidates 2048] [--rounds 4]
+        [--levers channels_last,compile,both] [--only "pixel"]
+    python benchmarks/bench_levers.py FOLDER --scoring [--rounds 4]
+
+``--scoring`` measures the scorer alone, on one channels-last run of each
+family: its batch size (64, 256 = lfid's, 1,024) and torch.inference_mode in
+place of no_grad, in rotating rounds.
 
 Run it alone: another process on the cores lowers every figure.
 """
@@ -17,6 +28,8 @@ Run it alone: another process on the cores lowers every figure.
 from __future__ import annotations
 
 import argparse
+import json
+import statistics
 import time
 from pathlib import Path
 
@@ -54,10 +67,20 @@ def datasets(folder: Path) -> dict:
     return out
 
 
-def training_rate(config: TrainConfig, run: Path) -> float:
-    """Optimizer steps/s of one fresh run (its recorded seconds)."""
+# Each lever as the TrainConfig fields it sets.
+LEVERS = {"plain": {}, "channels_last": {"channels_last": True}, "compile": {"compile": True},
+          "both": {"channels_last": True, "compile": True}}
+
+
+def training_rates(config: TrainConfig, run: Path) -> tuple:
+    """(recorded steps/s, steady steps/s) of one fresh run: its steps over its
+    recorded seconds, and the median rate of its logged windows after the
+    first (where compilation happens)."""
     summary = train(config, run, resume="never", progress=False)
-    return summary["steps"] / summary["seconds"]
+    rows = [json.loads(line) for line in (run / "metrics.jsonl").read_text().splitlines()]
+    windows = [r["samples_per_s"] / config.batch_size for r in rows
+               if r.get("split") == "train" and "samples_per_s" in r][1:]
+    return summary["steps"] / summary["seconds"], statistics.median(windows)
 
 
 def scoring_rate(scorer: ModelScorer, frames: np.ndarray, repeats: int = 2) -> float:
@@ -71,47 +94,102 @@ def scoring_rate(scorer: ModelScorer, frames: np.ndarray, repeats: int = 2) -> f
     return repeats * len(frames) / (time.perf_counter() - started)
 
 
-def main() -> None:
-    import statistics
+# Scoring levers: (label, batch size, inference_mode)
+SCORING = (("batch 256, no_grad (lfid's)", 256, False), ("batch 64", 64, False),
+           ("batch 1,024", 1024, False), ("batch 256, inference_mode", 256, True))
 
+
+def scoring_levers(args, data: dict, rng) -> None:
+    """Candidates/s of one trained channels-last run per family under each
+    of ``SCORING``, in rounds whose order rotates; medians and ratios."""
+    rows = []
+    for label, family, options, kind, frames in FAMILIES:
+        if args.only not in label:
+            continue
+        run = args.folder / f"run-{family}-channels_last-scoring"
+        if not (run / "summary.json").exists():
+            train(TrainConfig(train_data=str(data[kind]), model=family,
+                              model_config={"preset": "cpu", **options}, input=kind,
+                              num_frames=frames, max_steps=20, batch_size=32,
+                              channels_last=True), run, resume="never", progress=False)
+        clips = rng.integers(0, 7, (args.candidates, frames, 64, 64)).astype(np.uint8)
+        rates = {lever[0]: [] for lever in SCORING}
+        for number in range(args.rounds):
+            shift = number % len(SCORING)
+            for name, batch, inference in SCORING[shift:] + SCORING[:shift]:
+                scorer = ModelScorer(run, batch_size=batch)
+                with torch.inference_mode(inference):
+                    rates[name].append(scoring_rate(scorer, clips))
+                print(f"  {label}, round {number}, {name}: {rates[name][-1]:,.0f} candidates/s",
+                      flush=True)
+        rows.append((label, {name: statistics.median(found) for name, found in rates.items()}))
+    print("| family | scoring | candidates/s | ratio |")
+    print("|---|---|---|---|")
+    for label, medians in rows:
+        base = medians[SCORING[0][0]]
+        for name, rate in medians.items():
+            print(f"| {label} | {name} | {rate:,.0f} | {rate / base:.2f} |")
+
+
+def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
     parser.add_argument("--steps", type=int, default=200)
     parser.add_argument("--candidates", type=int, default=2048)
     parser.add_argument("--rounds", type=int, default=4)
+    parser.add_argument("--levers", default="channels_last",
+                        help=f"comma-separated, of {', '.join(LEVERS)}; plain always runs")
+    parser.add_argument("--only", default="", help="families whose label contains this")
+    parser.add_argument("--scoring", action="store_true",
+                        help="the scorer's levers (batch size, inference_mode) instead")
     args = parser.parse_args()
+    levers = ["plain"] + [name for name in args.levers.split(",") if name and name != "plain"]
+    unknown = [name for name in levers if name not in LEVERS]
+    if unknown:
+        parser.error(f"unknown lever {unknown[0]!r}; the levers are {', '.join(LEVERS)}")
     data = datasets(args.folder)
     rng = np.random.default_rng(0)
+    if args.scoring:
+        return scoring_levers(args, data, rng)
     print(f"{torch.get_num_threads()} threads; batch 32 (cpu recipe); {args.rounds} rounds, the "
           f"order alternating; medians, and their ratio to the plain one")
     rows = []
     for label, family, options, kind, frames in FAMILIES:
-        runs = {False: [], True: []}
+        if args.only not in label:
+            continue
+        runs = {lever: [] for lever in levers}
         for number in range(args.rounds):
-            for lever in ((False, True) if number % 2 == 0 else (True, False)):
+            shift = number % len(levers)
+            for lever in levers[shift:] + levers[:shift]:
+                fields = LEVERS[lever]
                 config = TrainConfig(train_data=str(data[kind]), model=family,
                                      model_config={"preset": "cpu", **options}, input=kind,
                                      num_frames=frames, max_steps=args.steps, batch_size=32,
-                                     channels_last=lever, log_every=50,
-                                     checkpoint_every=10 * args.steps)
-                run = args.folder / f"run-{family}-{'cl' if lever else 'plain'}-{number}"
-                steps = training_rate(config, run)
+                                     log_every=25, checkpoint_every=10 * args.steps,
+                                     channels_last=fields.get("channels_last", False),
+                                     compile=fields.get("compile", False))
+                run = args.folder / f"run-{family}-{lever}-{number}"
+                recorded, steady = training_rates(config, run)
                 clips = rng.integers(0, 7, (args.candidates, frames, 64, 64)).astype(np.uint8)
-                scored = scoring_rate(ModelScorer(run), clips)
-                runs[lever].append((steps, scored))
-                print(f"  {label}, round {number}, {'channels_last' if lever else 'plain'}: "
-                      f"{steps:.2f} steps/s, {scored:,.0f} candidates/s", flush=True)
-        medians = {lever: tuple(statistics.median(r[i] for r in found) for i in (0, 1))
+                scorer = ModelScorer(run)
+                if fields.get("compile"):
+                    scorer.model = torch.compile(scorer.model, dynamic=False)
+                scored = scoring_rate(scorer, clips)
+                runs[lever].append((recorded, steady, scored))
+                print(f"  {label}, round {number}, {lever}: {recorded:.2f} steps/s recorded, "
+                      f"{steady:.2f} steady, {scored:,.0f} candidates/s", flush=True)
+        medians = {lever: tuple(statistics.median(r[i] for r in found) for i in range(3))
                    for lever, found in runs.items()}
         rows.append((label, medians))
-    print("| family | lever | train steps/s | ratio | scored candidates/s | ratio |")
-    print("|---|---|---|---|---|---|")
+    print("| family | lever | train steps/s, recorded | ratio | steady | ratio "
+          "| scored candidates/s | ratio |")
+    print("|---|---|---|---|---|---|---|---|")
     for label, medians in rows:
-        plain = medians[False]
-        for lever, (steps, scored) in medians.items():
-            print(f"| {label} | {'channels_last' if lever else 'plain'} | {steps:.2f} | "
-                  f"{steps / plain[0]:.2f} | {scored:,.0f} | {scored / plain[1]:.2f} |")
-
+        plain = medians["plain"]
+        for lever, figures in medians.items():
+            cells = " | ".join(f"{value:,.2f} | {value / base:.2f}"
+                               for value, base in zip(figures, plain))
+            print(f"| {label} | {lever} | {cells} |")
 
 if __name__ == "__main__":
     main()

@@ -14,7 +14,10 @@ PredRNN-v2, PHYRE's DQN), on synthetic inputs of the cpu preset's shapes:
   kernels could reach here.
 
     python benchmarks/bench_roofline.py [--threads N] [--seconds 3] [--only pixel,video]
-        [--channels-last] [--compile]
+        [--channels-last] [--compile] [--side 64] [--batch 32]
+
+``--side`` and ``--batch`` change the frames' side (the model's image_size)
+and the training batch (the demo's sizes: 32 px).
 
 ``--channels-last`` and ``--compile`` (inductor's CPU backend) are levers;
 ``--levers`` measures each family without a lever, with channels_last and
@@ -47,13 +50,13 @@ FAMILIES = (("pixel ResNet (LfI)", "pixel-resnet", {}, "image", 1),
             ("DQN (scene + FiLM)", "dqn", {}, "scene", 1))
 
 
-def inputs(kind: str, frames: int, batch: int):
+def inputs(kind: str, frames: int, batch: int, side: int = SIDE):
     """A batch of the family's input: images, clips or scenes with actions."""
     if kind == "image":
-        return torch.rand(batch, 3, SIDE, SIDE)
+        return torch.rand(batch, 3, side, side)
     if kind == "clip":
-        return torch.rand(batch, frames, 3, SIDE, SIDE)
-    return SimpleNamespace(scenes=torch.randint(0, 7, (batch, SIDE, SIDE), dtype=torch.uint8),
+        return torch.rand(batch, frames, 3, side, side)
+    return SimpleNamespace(scenes=torch.randint(0, 7, (batch, side, side), dtype=torch.uint8),
                            actions=torch.rand(batch, 3))
 
 
@@ -85,16 +88,18 @@ def peaks(seconds: float) -> tuple:
 
 
 def family_rates(family: str, options: dict, kind: str, frames: int, seconds: float,
-                 channels_last: bool = False, compiled: bool = False) -> dict:
+                 channels_last: bool = False, compiled: bool = False, side: int = SIDE,
+                 batch: int = BATCH) -> dict:
     torch.manual_seed(0)
-    model = build_model(family, preset="cpu", **options)
+    model = build_model(family, preset="cpu", **options,
+                        **({} if side == SIDE else {"image_size": side}))
     if channels_last:
         model = model.to(memory_format=torch.channels_last)
     if compiled:
-        model = torch.compile(model)
+        model = torch.compile(model, dynamic=False)
     objective = TrainingObjective(model, "fp32", torch.device("cpu"))
     optimizer = torch.optim.Adam(model.parameters(), lr=1e-4)
-    x, y = inputs(kind, frames, BATCH), (torch.rand(BATCH) > 0.5).float()
+    x, y = inputs(kind, frames, batch, side), (torch.rand(batch) > 0.5).float()
     if channels_last and kind == "image":
         x = x.contiguous(memory_format=torch.channels_last)
 
@@ -107,7 +112,7 @@ def family_rates(family: str, options: dict, kind: str, frames: int, seconds: fl
     rates = {"train steps/s": timed(train_step, seconds),
              "train GFLOP/step": flops(train_step) / 1e9}
     if family != "predrnn":  # a predictor is not scored
-        scored = inputs(kind, frames, SCORE_BATCH)
+        scored = inputs(kind, frames, SCORE_BATCH, side)
         model.eval()
 
         def score():
@@ -128,6 +133,8 @@ def main() -> None:
     parser.add_argument("--compile", action="store_true")
     parser.add_argument("--levers", action="store_true",
                         help="each family plain, channels_last and compiled, side by side")
+    parser.add_argument("--side", type=int, default=SIDE, help="frame side in px (default 64)")
+    parser.add_argument("--batch", type=int, default=BATCH, help="training batch (default 32)")
     args = parser.parse_args()
     if args.levers:
         return compare_levers(args)
@@ -137,7 +144,7 @@ def main() -> None:
               if on] or ["none"]
     print(f"{args.threads} threads, levers: {', '.join(levers)}; peaks measured here: matmul "
           f"{matmul:.1f} GFLOP/s, conv {conv:.1f} GFLOP/s")
-    print("| family | train steps/s (batch 32) | GFLOP/step | train GFLOP/s | % of conv peak "
+    print(f"| family | train steps/s (batch {args.batch}, {args.side} px) | GFLOP/step | train GFLOP/s | % of conv peak "
           "| scored candidates/s | scoring GFLOP/s |")
     print("|---|---|---|---|---|---|---|")
     words = [w for w in args.only.split(",") if w]
@@ -145,7 +152,7 @@ def main() -> None:
         if words and not any(w in label for w in words):
             continue
         r = family_rates(family, options, kind, frames, args.seconds, args.channels_last,
-                         args.compile)
+                         args.compile, args.side, args.batch)
         train = r["train steps/s"] * r["train GFLOP/step"]
         scored = (f"{r['candidates/s']:,.0f} | {r['candidates/s'] * r['score GFLOP/candidate']:.1f}"
                   if "candidates/s" in r else "– | –")
@@ -167,7 +174,8 @@ def compare_levers(args) -> None:
         for _ in range(2):
             for lever in ("plain", "channels_last", "compile"):
                 r = family_rates(family, options, kind, frames, args.seconds,
-                                 lever == "channels_last", lever == "compile")
+                                 lever == "channels_last", lever == "compile", args.side,
+                                 args.batch)
                 old = best.get(lever, {})
                 best[lever] = {k: max(v, old.get(k, 0.0)) for k, v in r.items()}
         plain = best["plain"]

@@ -173,7 +173,11 @@ def test_lfids_families_bring_their_own_recipe_settings():
     dqn = preset_config("paper", train_data="d", model="dqn")
     assert {k: getattr(dqn, k) for k in PHYRE_DQN_RECIPE} == PHYRE_DQN_RECIPE
     assert preset_config("cpu", train_data="d", model="dqn").max_steps == 3000  # the recipe's
-    assert preset_config("cpu", train_data="d", model="video-resnet").max_steps == 1500
+    video = preset_config("cpu", train_data="d", model="video-resnet")
+    assert video.max_steps == 1500 and video.channels_last  # the measured lever
+    assert preset_config("cpu", train_data="d", model="pixel-resnet").channels_last
+    assert not preset_config("paper", train_data="d", model="pixel-resnet").channels_last
+    assert not preset_config("cpu", train_data="d", model="dqn").channels_last  # not measured to pay
     tsf = preset_config("paper", train_data="d", model="timesformer", batch_size=16)
     assert tsf.grad_checkpointing and tsf.micro_batch == 16  # never above the batch
 

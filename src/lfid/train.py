@@ -411,7 +411,11 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
               else TrainingObjective(averaged.module, config.precision, device))
     forward_model = objective
     if config.compile:
-        forward_model = torch.compile(forward_model)
+        # Static shapes: an epoch's last, smaller batch otherwise recompiles
+        # with a symbolic batch size, which inductor (torch 2.14.1) failed on
+        # for the video CNN in channels-last order ("cannot determine truth
+        # value of Relational"); static, it compiles that one size once more.
+        forward_model = torch.compile(forward_model, dynamic=False)
     if dist_info.world_size > 1:
         forward_model = nn.parallel.DistributedDataParallel(
             forward_model, device_ids=[device.index] if device.type == "cuda" else None)

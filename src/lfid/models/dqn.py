@@ -178,7 +178,11 @@ def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
     return network
 
 
-@register_model("pixel-resnet", schema=PIXEL_SCHEMA)
+# At the cpu recipe it trains in channels-last order: in the real loop 1.23x
+# the steps/s and 1.79x the scored candidates/s on 2 cores, the same model to
+# float rounding (benchmarks/bench_levers.py, docs/measurements.md).
+@register_model("pixel-resnet", schema=PIXEL_SCHEMA,
+                train_defaults={"cpu": {"channels_last": True}})
 def build_pixel_resnet(preset: str = "cpu", image_size: Optional[int] = None,
                        channels: Optional[tuple] = None,
                        pretrained: Optional[str] = None) -> nn.Module:

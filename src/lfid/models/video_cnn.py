@@ -86,8 +86,11 @@ SCHEMA = {"preset": PRESET, "num_frames": integer(1, 64), "image_size": IMAGE_SI
 
 # One video-CNN step costs about twice a tiny TimeSformer's
 # (benchmarks/bench_models.py), so at the cpu recipe it trains half the steps:
-# the equal training time it was measured at on dev (tune-video.yaml).
-@register_model("video-resnet", schema=SCHEMA, train_defaults={"cpu": dict(max_steps=1500)})
+# the equal training time it was measured at on dev (tune-video.yaml); in
+# channels-last order, 1.33x the steps/s and 1.67x the scored candidates/s at
+# 4 frames on 2 cores (benchmarks/bench_levers.py, docs/measurements.md).
+@register_model("video-resnet", schema=SCHEMA,
+                train_defaults={"cpu": dict(max_steps=1500, channels_last=True)})
 def build_video_resnet(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                        channels: Optional[tuple] = None, temporal_kernel: int = 3,
                        pretrained: Optional[str] = None) -> nn.Module:
