@@ -32,10 +32,18 @@ def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache
     text = "\n".join(lines)
     cells = {c.id: c for c in load_experiment(DEMO_EXPERIMENT).cells}
     assert cells["vit"].model == "vit" and cells["vit"].input == "image"
-    assert cells["gd-nf4"].model == "timesformer" and cells["gd-nf4"].num_frames == 4
+    assert cells["gd-nf8"].model == "timesformer" and cells["gd-nf8"].num_frames == 8
     assert cells["random"].scorer == "random"
+    # 3 seeds of each learned cell, at the 32 px it was sized at on dev (tune-demo.yaml).
+    tuned = {c.id: c for c in load_experiment("tune-demo").cells}
+    for cell, sized in (("vit", "lfi"), ("gd-nf8", "gd8")):
+        assert [c.seed for c in cells.values() if c.group == cell] == [0, 1, 2]
+        assert cells[cell].model_config == tuned[sized].model_config == {"image_size": 32}
+        assert cells[cell].data == tuned[sized].data
+        assert cells[cell].train["cpu"]["max_steps"] == tuned[sized].train["cpu"]["max_steps"]
     # The cpu scale trains its CNN set for them (SCALES["cpu"].families).
     for stage in ("would evaluate: random-within0-", "would train: pixel-resnet-within0-",
-                  "would train: video-resnet-nf4-within0-", "would build data: within0-traindev-"):
+                  "would train: video-resnet-nf8-within0-", "would build data: within0-traindev-"):
         assert stage in text
+    assert text.count("would train:") == 6
     assert not any(tmp_path.iterdir())  # a dry run writes nothing

@@ -263,7 +263,7 @@ def test_a_family_set_replaces_the_files_models_and_its_record_is_its_own(tmp_pa
     demo, _ = trained("demo", cnn)
     assert demo["vit"][0].model == "pixel-resnet" and demo["vit"][1] == "pixel ResNet (LfI)"
     as_named, _ = trained("demo", named)
-    assert as_named["vit"][0].model == "vit" and as_named["gd-nf4"][0].model == "timesformer"
+    assert as_named["vit"][0].model == "vit" and as_named["gd-nf8"][0].model == "timesformer"
     # A file that compares families by name keeps them under any set.
     kept, kept_plan = trained("exp4", cnn)
     assert {c.model for c, _ in kept.values()} >= {"vit", "swin", "beit"}

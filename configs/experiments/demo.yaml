@@ -1,12 +1,12 @@
-# The CPU demo (`make demo`): LfI and GD against random on within fold 0, at
-# the cpu scale (the CPU miniature: 10 train and 2 test tasks of each of the
-# 25 templates). Its cells are exp1's ViT and exp2's 4-frame TimeSformer (at
-# the cpu scale, whose families are the CNN set, the pixel ResNet and the
-# video CNN), so the experiments reuse what the demo trained. The LfI cell
-# runs 3 seeds; the GD cell one, since a video-CNN GD-4 seed costs about 17
-# of the demo's 42 minutes on 2 cores (results/demo-cpu-cnn).
+# The CPU demo (`make demo`): LfI and GD on 8 frames against random on
+# within fold 0, on the cpu scale's tasks (10 train + dev and 2 test tasks
+# of each of the 25 templates), 3 seeds of each learned cell. To fit a
+# laptop's coffee break its cells train the cpu scale's families (the pixel
+# ResNet and the video CNN) on 32 px frames for 2,000 steps a seed, sized on
+# fold 0's dev split, never on test (tune-demo.yaml, docs/cpu-miniature.md);
+# the cpu experiments train at 64 px, so they do not reuse the demo's runs.
 name: demo
-title: "lfid CPU demo: LfI (ViT) and GD (TimeSformer, 4 frames) against random"
+title: "lfid CPU demo: LfI and GD (8 simulator frames) against random, at 32 px"
 question: >-
   The whole pipeline on a laptop: status cache, datasets, training, the
   official AUCCESS protocol, heat maps.
@@ -21,11 +21,18 @@ cells:
     label: ViT (LfI)
     published: ViT
     model: vit
+    model_config: {image_size: 32}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000}}
     heatmaps: true
     seeds: [0, 1, 2]
-  - id: gd-nf4
-    label: TimeSformer, 4 simulator frames (GD)
-    published: TimeSformer, 4 simulator frames
+  - id: gd-nf8
+    label: TimeSformer, 8 simulator frames (GD)
+    published: TimeSformer, 8 simulator frames
     model: timesformer
     input: clip
-    num_frames: 4
+    num_frames: 8
+    model_config: {image_size: 32}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000}}
+    seeds: [0, 1, 2]

@@ -2,12 +2,14 @@
 
 It is the experiment ``configs/experiments/demo.yaml`` at the ``cpu`` scale:
 on ``ball_within_template`` fold 0, the first 10 train + dev tasks and the
-first 2 test tasks of each of the 25 templates (250 and 50). It builds the status cache and the
-datasets, trains the CPU LfI ViT and the CPU GD TimeSformer (4 frames),
-evaluates them and the random baseline with the official protocol, and
-writes a report with the AUCCESS table, heat maps and sample frames. Its
-artifacts live in the same store as the experiments', so a second run (and
-exp1 / exp2 afterwards) reuse them.
+first 2 test tasks of each of the 25 templates (250 and 50). It builds the
+status cache and the datasets, trains 3 seeds each of LfI (the ViT cell: the
+pixel ResNet at the cpu scale) and GD on 8 simulator frames (the TimeSformer
+cell: the video CNN) on 32 px frames, evaluates them and the random baseline
+with the official protocol, and writes a report with the AUCCESS table, heat
+maps and sample frames. Its artifacts live in the same store as the
+experiments', so a second run reuses them (the cpu experiments train at
+64 px, so they train their own).
 """
 
 from __future__ import annotations
@@ -37,19 +39,21 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     if dry_run:
         return None
     record = ExperimentRecord(folder / RECORD)
+    trained = [r for r in record.records if r.train_data is not None]
     samples = folder / "samples.png"
     if not samples.exists():
         # A clip cell's data shows the rollouts too; an image cell's only first frames.
         clips = {c["id"] for c in record.experiment["cells"] if c.get("input") == "clip"}
-        trained = [r for r in record.records if r.train_data is not None]
         train_data = next((r.train_data for r in trained if r.cell in clips),
                           trained[0].train_data)
         write_sample_grid(Path(train_data), samples, rows=6)
     lines = ["# lfid CPU demo", "", "The ordering (AUCCESS, best first):", ""]
     lines += ordering_lines(record)
-    lines += ["", "Tiny models at 64 px from random init on a fixed subset of "
-              "`ball_within_template` fold 0 (the CPU miniature: `lfid.experiment.SCALES"
-              "[\"cpu\"]`), not the paper's pretrained models at 224 px.", ""]
+    sizes = sorted({r.resolution for r in trained if r.resolution})
+    lines += ["", f"Small models at {' and '.join(map(str, sizes))} px from random init on a "
+              "fixed subset of `ball_within_template` fold 0 (the CPU miniature's tasks: "
+              "`lfid.experiment.SCALES[\"cpu\"]`), not the paper's pretrained models at "
+              "224 px.", ""]
     lines += experiment_section(record, folder, ordering=False)
     lines += ["", "Sample frames of the training data (the first frame with the red ball, then "
               "1 s steps of the rollout; each row's title gives its task, action and label):", "", f"![samples]({samples.name})", ""]
