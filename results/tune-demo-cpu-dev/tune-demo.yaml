@@ -1,34 +1,37 @@
 # Sizing the CPU demo (issue 44) on dev, run with `lfid experiment tune-demo
 # --tune`: trained on fold 0's train split, scored on its dev split, so no
-# test task is seen. The demo must fit 20 minutes on 2 cores, set-up
-# included, with 3 seeds of every learned cell, and show GD above LfI: the
-# cpu scale's 64 px cells take most of an hour, so these cells train the
-# same families on 32 px frames (a quarter of the pixels) for fewer steps,
-# in channels-last order (benchmarks/bench_levers.py).
+# test task is seen. The demo must train 3 seeds of every learned cell on 2
+# cores and show GD above LfI; the cpu scale's 64 px cells take most of an
+# hour, so these train the same families on 32 px frames (a quarter of the
+# pixels). Two earlier passes on dev chose the sizes (results/tune-demo-cpu-dev,
+# results/tune-demo-b-cpu-dev): with 500 standard actions a task and 1,000
+# steps, GD-8 at 32 px was level with LfI (30.70 against 28.96, 3 seeds
+# each); one seed each gave 35.08 with 1,000 actions, 38.58 with 2,000 steps
+# and 42.20 with both, which these cells keep.
 name: tune-demo
 title: "Sizing the CPU demo: LfI and GD on 8 frames at 32 px (train split against dev split)"
 question: >-
-  At 32 px and a few minutes of training a seed, does GD on 8 frames still
-  stand above LfI, and LfI above RAND, on dev?
+  At 32 px, 1,000 standard actions a task and 2,000 steps a seed, does GD on
+  8 frames stand above LfI, and LfI above RAND, on dev?
 setups: [within]
 folds: [0]
 cells:
   - id: random
     label: random
     scorer: random
-  - id: lfi-32
+  - id: lfi
     label: pixel ResNet (LfI), 32 px, 2,000 steps
     model: vit
     model_config: {image_size: 32}
-    data: {cpu: {resolution: 32, num_actions: 500}}
+    data: {cpu: {resolution: 32}}
     train: {cpu: {max_steps: 2000, channels_last: true}}
     seeds: [0, 1, 2]
-  - id: gd8-32
-    label: video CNN, 8 simulator frames (GD), 32 px, 1,000 steps
+  - id: gd8
+    label: video CNN, 8 simulator frames (GD), 32 px, 2,000 steps
     model: timesformer
     input: clip
     num_frames: 8
     model_config: {image_size: 32}
-    data: {cpu: {resolution: 32, num_actions: 500}}
-    train: {cpu: {max_steps: 1000, channels_last: true}}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000, channels_last: true}}
     seeds: [0, 1, 2]
