@@ -26,7 +26,7 @@ def test_experiment_names_resolve_to_one_file_or_fail_with_one_sentence():
     assert experiment_file("tune-video").name == "tune-video.yaml"
     assert experiment_file("tune-video-lev").name == "tune-video-levers.yaml"
     assert load_experiment("exp2").name == "exp2"
-    with pytest.raises(LfidError, match=r"begins \d+ files \(tune-cpu, tune-resnets, "
+    with pytest.raises(LfidError, match=r"begins \d+ files \(tune-cpu, tune-demo, tune-resnets, "
                                         r"tune-video, tune-video-levers\); pass one"):
         experiment_file("tune")
     with pytest.raises(LfidError, match="No experiment file 'exp9'"):
