@@ -9,11 +9,16 @@ import numpy as np
 
 
 class PoolCalls:
-    """``pool`` with each method call recorded in ``calls`` (its name) and
-    ``keys`` (its name and a digest of its arguments)."""
+    """``pool`` with each method call recorded in ``keys``: its name and a
+    digest of its arguments."""
 
     def __init__(self, pool):
-        self.pool, self.calls, self.keys = pool, [], []
+        self.pool, self.keys = pool, []
+
+    @property
+    def calls(self) -> list:
+        """The names of the calls, in order."""
+        return [name for name, _ in self.keys]
 
     def __getattr__(self, name):
         method = getattr(self.pool, name)
@@ -23,10 +28,8 @@ class PoolCalls:
         def counted(*args, **kwargs):
             digest = hashlib.sha256(repr(kwargs).encode())
             for arg in args:
-                digest.update(np.asarray(arg).tobytes() if not isinstance(arg, (list, tuple))
-                              or not arg or not isinstance(arg[0], str) else
-                              "\0".join(arg).encode())
-            self.calls.append(name)
+                task_ids = isinstance(arg, (list, tuple)) and arg and isinstance(arg[0], str)
+                digest.update("\0".join(arg).encode() if task_ids else np.asarray(arg).tobytes())
             self.keys.append((name, digest.hexdigest()))
             return method(*args, **kwargs)
         return counted

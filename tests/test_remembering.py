@@ -54,7 +54,11 @@ def test_beyond_its_budget_it_forgets_the_least_recently_used(pool):
         remembering.first_frames([task] * 10, actions, resolution=32)
     # Kept at most two: 00002 was the least recently used when 00013 came.
     assert reached.calls == ["first_frames"] * 4
-    assert RememberingSimulator(pool, max_bytes=0).first_frames([TASKS[0]] * 10, actions, 32)
+    reached = PoolCalls(pool)  # a budget of 0 keeps nothing: every call reaches the pool
+    keeping_nothing = RememberingSimulator(reached, max_bytes=0)
+    for _ in range(2):
+        keeping_nothing.first_frames([TASKS[0]] * 10, actions, resolution=32)
+    assert reached.calls == ["first_frames"] * 2
 
 
 class LastFrameRed:

@@ -84,7 +84,8 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     from lfid.data.build import balance_table, build_dataset, preset
     from lfid.data.cache import StatusCache
     from lfid.evaluate import parse_shard
-    from lfid.experiment.plan import data_folder_name
+    from lfid.experiment.plan import data_folder
+    from lfid.experiment.stages import samples_root, store_of
     from lfid.tasks import tier_of_setup
 
     cache_dir = args.cache_dir or default_cache_dir()
@@ -97,11 +98,11 @@ def cmd_data_build(args: argparse.Namespace) -> None:
         status_cache = StatusCache(args.status_cache or cache_dir / "status", config.num_actions,
                                    tier=tier_of_setup(config.eval_setup))
         # The store, named as the experiments name datasets: they find it.
-        store = cache_dir.parent / "store"
-        out = args.out or store / "data" / data_folder_name(config)
+        store = store_of(cache_dir.parent)
+        out = args.out or data_folder(store, config)
         manifest = build_dataset(config, out, status_cache, pool,
                                  shard=parse_shard(args.shard), progress=not args.quiet,
-                                 samples_root=args.samples or store / "samples")
+                                 samples_root=args.samples or samples_root(store))
     if manifest is None:
         print(f"this shard's tasks are done; the dataset at {out} is complete when every "
               f"shard's are")
@@ -217,20 +218,24 @@ def cmd_train(args: argparse.Namespace) -> None:
     fields.setdefault("num_frames", 1)
     config = preset_config(args.recipe, train_data=str(args.train_data), model=args.model,
                            model_config=model_config, **fields)
-    if args.out is None:  # the store, named as the experiments name runs: they find it
-        from lfid.data.dataset import load_manifest
-        from lfid.experiment.plan import run_folder_name
-
-        trained_on = load_manifest(args.train_data)["config"]
-        out = (default_cache_dir().parent / "store" / "runs"
-               / run_folder_name(config, trained_on["eval_setup"], trained_on["fold"]))
-    else:
-        out = args.out
+    out = args.out or _store_run(config)
     summary = train(config, out, resume=args.resume, progress=not args.quiet,
                     loader_workers=args.loader_workers)
     state = "interrupted; run the same command to resume" if summary["interrupted"] else "done"
     print(f"{state}: {summary['steps']}/{summary['total_steps']} steps in {summary['seconds']} s "
           f"on {summary['device']}; run: {out}")
+
+
+def _store_run(config) -> Path:
+    """Where ``lfid train`` puts a run by default: the store, named as the
+    experiments name runs (its training data's setup and fold), so they find it."""
+    from lfid.data.dataset import load_manifest
+    from lfid.experiment.plan import run_folder
+    from lfid.experiment.stages import store_of
+
+    trained_on = load_manifest(config.train_data)["config"]
+    return run_folder(store_of(default_cache_dir().parent), config, trained_on["eval_setup"],
+                      trained_on["fold"])
 
 
 def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
@@ -267,7 +272,7 @@ def _model_scorer(args: argparse.Namespace):
 
 def cmd_evaluate(args: argparse.Namespace) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
-    from lfid.experiment.stages import eval_folder_name
+    from lfid.experiment.stages import eval_folder, store_of
     from lfid.export import record_evaluation
     from lfid.tasks import get_fold
 
@@ -288,7 +293,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
                                               config.candidates)
         # Named as the runner names its evaluations, in the same store: an
         # experiment that needs this one finds it done, and this finds theirs.
-        out = args.out or cache_dir.parent / "store" / "eval" / eval_folder_name(scorer, config)
+        out = args.out or eval_folder(store_of(cache_dir.parent), scorer, config)
         results = evaluate(scorer, config, pool, out, progress=not args.quiet)
     if model_scorer is not None:  # noted in a run folder, for `lfid export`
         record_evaluation(model_scorer.run, Path(out) / "results.json")

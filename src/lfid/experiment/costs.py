@@ -15,7 +15,8 @@ from typing import Optional
 
 from lfid.data.codec import PLANNING_RATIO
 from lfid.evaluate import NEEDS_FIRST_FRAMES, NEEDS_NOTHING, NEEDS_ROLLOUTS, model_needs
-from lfid.experiment.stages import DATA, EVALUATE, STATUS_CACHE, Stage, status_cache
+from lfid.experiment.stages import (DATA, EVALUATE, STATUS_CACHE, Stage, samples_root,
+                                    status_cache)
 from lfid.metrics import MAX_ATTEMPTS
 
 
@@ -58,7 +59,7 @@ class CostModel:
         # Tasks that are in the sample store (or counted already) cost
         # nothing; the rest exactly where the statuses are cached, else at
         # the per-task caps; bytes at the codec's planning ratio.
-        store = self.store / "samples" / sampling_key(config)
+        store = samples_root(self.store) / sampling_key(config)
         new = [t for t in stage.tasks if (store, t) not in self.planned
                and not (task_folder(store, t) / "meta.json").exists()]
         self.planned.update((store, t) for t in new)

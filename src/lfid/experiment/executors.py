@@ -37,7 +37,7 @@ from lfid.experiment.records import (RECORD, STAGE_TIMES, CellRecord, experiment
                                      stored_rows, write_record)
 from lfid.experiment.resources import Job, Resources, run_job
 from lfid.experiment.spec import SHORT, Experiment, Scale
-from lfid.experiment.stages import EVAL_FIELDS, Workspace
+from lfid.experiment.stages import EVAL_FIELDS, Workspace, store_of
 from lfid.files import read_json
 from lfid.locks import claim
 from lfid.sim.remembering import RememberingSimulator
@@ -50,9 +50,11 @@ TRAIN_RETRIES = 3
 class Executor(Protocol):
     """Runs a plan's missing stages, handing each finished cell's record to
     ``on_record``. stages_run: (kind, name) of each stage it ran (or, for a
-    dry run, would run)."""
+    dry run, would run); seconds: the wall seconds of those it ran here, by
+    kind."""
 
     stages_run: list
+    seconds: dict
 
     def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None: ...
 
@@ -138,6 +140,7 @@ class DryRunExecutor:
     def __init__(self, store: Path, pool: Simulator, log: Callable[[str], None] = print):
         self.store, self.pool, self.log = Path(store), pool, log
         self.stages_run: list = []  # what would run
+        self.seconds: dict = {}  # it runs nothing
         self.costs: dict = {}
 
     def run(self, plan: Plan, on_record: Optional[Callable] = None) -> None:
@@ -317,11 +320,11 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     folder = experiment_folder(home, plan.experiment, scale, holdout)
     started = time.perf_counter()
     if options.dry_run:
-        executor = DryRunExecutor(home / "store", pool, log)
+        executor = DryRunExecutor(store_of(home), pool, log)
         executor.run(plan)
     else:
         folder.mkdir(parents=True, exist_ok=True)
-        workspace = Workspace(pool=pool, store=home / "store", log=log, progress=options.progress,
+        workspace = Workspace(pool=pool, store=store_of(home), log=log, progress=options.progress,
                               timings=folder / STAGE_TIMES,
                               scoring_pool=RememberingSimulator(pool))
         gpus = options.gpus_per_cell
@@ -337,8 +340,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
 
         executor.run(plan, on_record)
     verb = "would run" if options.dry_run else "run"
-    spent = getattr(executor, "seconds", {})
-    by_kind = "".join(f"; {kind} {seconds:.0f} s" for kind, seconds in spent.items())
+    by_kind = "".join(f"; {kind} {seconds:.0f} s" for kind, seconds in executor.seconds.items())
     log(f"{plan.experiment.name}: {len(executor.stages_run)} stages {verb}, the rest reused, "
         f"{time.perf_counter() - started:.0f} s{by_kind}")
     return folder, executor.stages_run

@@ -37,7 +37,7 @@ from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, cand
 from lfid.experiment.stages import (DATA, DYNAMICS_ERROR, EVALUATE, HEATMAPS,  # noqa: F401
                                     STATUS_CACHE, TRAIN, DataStage, DynamicsErrorStage,
                                     EvaluateStage, HeatmapsStage, Stage, StatusCacheStage,
-                                    TrainStage)
+                                    TrainStage, store_of)
 from lfid.scorers import scorer_entry
 from lfid.tasks import BALL, get_fold, tier_of_setup
 from lfid.recipes import preset_config
@@ -123,10 +123,14 @@ def data_config(scale: Scale, cell: Cell, eval_setup: str, fold: int, split: str
     return config
 
 
-def data_folder_name(config: DataConfig, degradation=None) -> str:
+def data_folder(store: Path, config: DataConfig, degradation=None) -> Path:
+    """A dataset's folder in the store (``store/data/``): the setup, fold and
+    split, exp5's degradation, a digest of its config. The experiments and
+    ``lfid data build`` name datasets so, and find each other's."""
     label = config.split.replace("+", "") + ("" if degradation is None else
                                              f"-{degradation.kind}{degradation.level:g}")
-    return f"{SHORT[config.eval_setup]}{config.fold}-{label}-{digest(config.to_json())}"
+    return (Path(store) / "data"
+            / f"{SHORT[config.eval_setup]}{config.fold}-{label}-{digest(config.to_json())}")
 
 
 def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
@@ -156,13 +160,13 @@ def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
                          **{**extra, **cell.train.get(scale.name, {})})
 
 
-def run_folder_name(config: TrainConfig, eval_setup: str, fold: int) -> str:
+def run_folder(store: Path, config: TrainConfig, eval_setup: str, fold: int) -> Path:
     """A run's folder in the store (``store/runs/``): the family, the clip
     length, the setup and fold it trains on, a digest of its config. The
     experiments and ``lfid train`` name runs so, and find each other's."""
     frames = f"-nf{config.num_frames}" if config.input == "clip" else ""
-    return (f"{config.model.replace(':', '-')}{frames}-{SHORT[eval_setup]}{fold}-"
-            f"{digest(config.identity())}")
+    return (Path(store) / "runs" / f"{config.model.replace(':', '-')}{frames}-"
+            f"{SHORT[eval_setup]}{fold}-{digest(config.identity())}")
 
 
 class _Builder:
@@ -190,7 +194,7 @@ class _Builder:
     def data(self, config: DataConfig, selected: tuple, degradation=None) -> str:
         """The status cache and dataset stages of one dataset; its name."""
         cache_stage = self.status_cache(config, selected)
-        folder = self.store / "data" / data_folder_name(config, degradation)
+        folder = data_folder(self.store, config, degradation)
         return self.add(DataStage(folder.name, folder, (cache_stage,), config, selected,
                               {"status_root": self.status_root}))
 
@@ -206,7 +210,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
     experiment = with_families(experiment, scale)
     train_split, test_split = HOLDOUTS[holdout]
-    build = _Builder(Path(home) / "store", Path(status_root))
+    build = _Builder(store_of(home), Path(status_root))
     cells = []
     for eval_setup in setups:
         for fold in folds:
@@ -262,7 +266,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                 config = train_config(scale, cell, build.stages[train_data].output,
                                       build.stages[test_data].output, predictor, pretrained,
                                       compile)
-                run = build.store / "runs" / run_folder_name(config, eval_setup, fold)
+                run = run_folder(build.store, config, eval_setup, fold)
                 train = build.add(TrainStage(run.name, run, tuple(needs), config,
                                              resources=scale.train_resources))
                 runs[cell.id] = train

@@ -160,16 +160,14 @@ def write_record(path: Path, experiment: Experiment, scale: Scale, rows: dict,
     experiment no longer has (its file was edited) are dropped, so the record
     never mixes two versions of the file; their outputs stay in the store."""
     with claim(path, f"the record {path.parent.name}", lambda: False, log):
-        merged = stored_rows(path)
-        merged.update(rows)
         cells = {cell.id for cell in experiment.cells}
-        dropped = sorted({key[0] for key in merged if key[0] not in cells})
+        every = {**stored_rows(path), **rows}
+        dropped = sorted({key[0] for key in every} - cells)
         if dropped:
             log(f"  the record drops the rows of cells the experiment file no longer has: "
                 f"{', '.join(dropped)}")
-            merged = {key: row for key, row in merged.items() if key[0] in cells}
-            for key in [key for key in rows if key[0] not in cells]:
-                del rows[key]
+        merged = {key: row for key, row in every.items() if key[0] in cells}
+        rows.clear()  # the caller's view is the record's
         rows.update(merged)
         record = {"experiment": json.loads(json.dumps(asdict(experiment), default=list)),
                   "scale": asdict(scale), "records": [r.to_json() for r in merged.values()],

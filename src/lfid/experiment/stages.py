@@ -117,15 +117,28 @@ class Stage:
         return None
 
 
-def eval_folder_name(scorer, config) -> str:
-    """An evaluation's folder name in a store's eval/, from what is scored
-    (the scorer's kind and the config's fingerprint of it): the runner's
-    stages and ``lfid evaluate`` name one evaluation alike, so each finds the
-    other's. A shard of an evaluation is named apart."""
+def store_of(home: Path) -> Path:
+    """An lfid home's store: ``data/``, ``runs/``, ``eval/`` and ``samples/``
+    under it, each output named by what made it (``data_folder`` and
+    ``run_folder`` in ``lfid.experiment.plan``, ``eval_folder`` here), so the
+    runner's stages and the command line find each other's."""
+    return Path(home) / "store"
+
+
+def samples_root(store: Path) -> Path:
+    """The sample store every dataset of ``store`` is a list of tasks over."""
+    return Path(store) / "samples"
+
+
+def eval_folder(store: Path, scorer, config) -> Path:
+    """An evaluation's folder in the store, from what is scored (the
+    scorer's kind and the config's fingerprint of it). A shard of an
+    evaluation is named apart."""
     kind = scorer.name.split(":")[0]
     index, count = config.shard
-    return (f"{kind}-{SHORT[config.eval_setup]}{config.fold}-{config.fingerprint(scorer)}"
-            + (f"-shard{index}of{count}" if count > 1 else ""))
+    return Path(store) / "eval" / (
+        f"{kind}-{SHORT[config.eval_setup]}{config.fold}-{config.fingerprint(scorer)}"
+        + (f"-shard{index}of{count}" if count > 1 else ""))
 
 
 def trained(run: Path) -> bool:
@@ -196,7 +209,7 @@ class DataStage(Stage):
                             f"{self.options['status_root']}; run the experiment again to "
                             f"build it.")
         build_dataset(self.config, self.output, cache, ws.pool,
-                      progress=ws.progress, samples_root=ws.store / "samples", log=ws.log)
+                      progress=ws.progress, samples_root=samples_root(ws.store), log=ws.log)
 
     def cost(self, costs):
         return costs.data(self)
@@ -298,7 +311,7 @@ class EvaluateStage(Stage):
             scorer = self.scorer(must_exist=False)
             if scorer is None:  # its training tasks' statuses are still to be cached
                 return None
-        folder = Path(store) / "eval" / eval_folder_name(scorer, self.config)
+        folder = eval_folder(store, scorer, self.config)
         self._folders[key] = folder
         return folder
 

@@ -69,9 +69,12 @@ class RememberingSimulator:
         self.misses += 1
         return None
 
-    def _keep(self, key: str, result, size: int):
+    def _keep(self, key: str, made, size: int, frozen):
+        """``frozen(made)`` kept under ``key``; ``made`` itself (not copied)
+        where it alone is over the budget."""
         if size > self.max_bytes:
-            return result
+            return made
+        result = frozen(made)
         self._kept[key] = (result, size)
         self._bytes += size
         while self._bytes > self.max_bytes:
@@ -86,8 +89,8 @@ class RememberingSimulator:
         if kept is not None:
             return kept
         made = self._pool.first_frames(task_ids, actions, resolution=resolution)
-        result = FirstFrames(_frozen(made.frames), _frozen(made.valid))
-        return self._keep(key, result, result.frames.nbytes + result.valid.nbytes)
+        return self._keep(key, made, made.frames.nbytes + made.valid.nbytes,
+                          lambda m: FirstFrames(_frozen(m.frames), _frozen(m.valid)))
 
     def rollouts(self, task_ids: Sequence[str], actions, stride: int = 60,
                  max_frames: Optional[int] = None, resolution: Optional[int] = None,
@@ -99,6 +102,6 @@ class RememberingSimulator:
             return kept
         made = self._pool.rollouts(task_ids, actions, stride=stride, max_frames=max_frames,
                                    resolution=resolution, truncate=truncate)
-        result = Rollouts(_frozen(made.statuses), [_frozen(f) for f in made.frames])
-        size = result.statuses.nbytes + sum(f.nbytes for f in result.frames)
-        return self._keep(key, result, size)
+        size = made.statuses.nbytes + sum(np.asarray(f).nbytes for f in made.frames)
+        return self._keep(key, made, size,
+                          lambda m: Rollouts(_frozen(m.statuses), [_frozen(f) for f in m.frames]))
