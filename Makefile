@@ -17,16 +17,22 @@ PYTEST_WORKERS ?= 2
 .PHONY: setup demo test test-slow bench mutants clean
 setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 
-$(VENV)/.installed: pyproject.toml
+# lfid and what it needs to run; the demo needs no more.
+$(VENV)/.installed-core: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(BIN)/pip install --quiet --disable-pip-version-check $(TORCH)
+	$(BIN)/pip install --quiet --disable-pip-version-check -e .
+	touch $@
+
+# With the tests' tools and the cluster extras (Ray, submitit).
+$(VENV)/.installed: $(VENV)/.installed-core
 	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev,ray,slurm]'
 	touch $@
 
-$(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed
+$(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed-core
 	$(BIN)/lfid setup
 
-demo: setup
+demo: $(VENV)/.installed-core $(LFID_SIM_VENV)/lfid-sim.json
 	$(BIN)/lfid demo
 
 test: setup

@@ -11,6 +11,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from lfid.experiment import RECORD, SCALES, experiment_from_dict, run_experiment
+from lfid.experiment.options import ExperimentOptions
 from lfid.paths import default_cache_dir
 from lfid.sim.pool import SimulatorPool
 
@@ -35,7 +36,7 @@ def main() -> None:
     home, status, steps, every = Path(sys.argv[1]), Path(sys.argv[2]), *map(int, sys.argv[3:5])
     with SimulatorPool(num_workers=1) as pool:
         folder, stages = run_experiment(experiment(steps, every), SCALE, home, default_cache_dir(),
-                                        pool, progress=False, status_root=status,
+                                        pool, ExperimentOptions(progress=False, status_root=status),
                                         log=lambda line: print(line, flush=True))
     print("STAGES " + json.dumps(stages), flush=True)
     print("RECORD " + json.dumps(json.loads((folder / RECORD).read_text())["records"]),

@@ -4,6 +4,8 @@ at the tiny scale, its attempts replayed against the true statuses."""
 
 from __future__ import annotations
 
+from lfid.experiment.options import ExperimentOptions
+
 import json
 from pathlib import Path
 
@@ -161,8 +163,9 @@ def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
     experiment = experiment_from_dict(TINY5, "tiny5.yaml")
     home = tmp_path / "home"
     folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
-                                    log=lambda _: None, progress=False,
-                                    status_root=tmp_path / "status")
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status"),
+                                    log=lambda _: None)
     # Trained: ViT, GD, and one GD per rung of the train regime; the test
     # regime reuses the GD run.
     assert [s for s, _ in stages].count("train") == 5
@@ -194,8 +197,9 @@ def test_exp5_end_to_end_on_the_tiny_scale(tmp_path, pool, cache_dir):
     assert "| still | 1 | test | 0." in report
 
     again, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
-                                   log=lambda _: None, progress=False,
-                                   status_root=tmp_path / "status")
+                                   ExperimentOptions(progress=False,
+                                                     status_root=tmp_path / "status"),
+                                   log=lambda _: None)
     assert stages == []
 
 

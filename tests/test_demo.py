@@ -34,11 +34,13 @@ def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache
     assert cells["vit"].model == "vit" and cells["vit"].input == "image"
     assert cells["gd-nf8"].model == "timesformer" and cells["gd-nf8"].num_frames == 8
     assert cells["random"].scorer == "random"
-    # 3 seeds of each learned cell, at the 32 px it was sized at on dev (tune-demo.yaml).
+    # 3 seeds of each learned cell, at the 32 px, stem and steps it was sized at on dev
+    # (tune-demo.yaml's pass 4).
     tuned = {c.id: c for c in load_experiment("tune-demo").cells}
-    for cell, sized in (("vit", "lfi"), ("gd-nf8", "gd8")):
+    for cell, sized in (("vit", "lfi-deep"), ("gd-nf8", "gd8-deep")):
         assert [c.seed for c in cells.values() if c.group == cell] == [0, 1, 2]
-        assert cells[cell].model_config == tuned[sized].model_config == {"image_size": 32}
+        assert cells[cell].model_config == tuned[sized].model_config == {"image_size": 32,
+                                                                         "stem": "deep"}
         assert cells[cell].data == tuned[sized].data
         assert cells[cell].train["cpu"]["max_steps"] == tuned[sized].train["cpu"]["max_steps"]
     # The cpu scale trains its CNN set for them (SCALES["cpu"].families).

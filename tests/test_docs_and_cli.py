@@ -5,7 +5,6 @@ then refuses."""
 
 from __future__ import annotations
 
-import argparse
 import re
 import subprocess
 import sys
@@ -14,7 +13,8 @@ from pathlib import Path
 import pytest
 
 import lfid
-from lfid.cli import build_parser
+from lfid.cli.parsing import COMMANDS, option_help, parse
+from lfid.errors import LfidError
 
 REPO = Path(__file__).resolve().parents[1]
 PACKAGE = Path(lfid.__file__).parent
@@ -65,37 +65,19 @@ def test_nothing_cites_a_file_the_repository_lacks():
     assert not bad, bad
 
 
-def _actions(parser: argparse.ArgumentParser, prefix: str = "lfid"):
-    for action in parser._actions:
-        if isinstance(action, argparse._SubParsersAction):
-            for name, sub in action.choices.items():
-                yield from _actions(sub, f"{prefix} {name}")
-        elif not isinstance(action, argparse._HelpAction):
-            yield prefix, action
-
-
-def test_every_flag_has_help():
-    missing = [f"{command} {'/'.join(a.option_strings) or a.dest}"
-               for command, a in _actions(build_parser())
-               if a.help != argparse.SUPPRESS and not (a.help or "").strip()]
+def test_every_option_has_help():
+    missing = [f"lfid {' '.join(c.words)} --{name}" for c in COMMANDS
+               for name, text in option_help(c.options).items() if not (text or "").strip()]
     assert not missing, missing
 
 
 def test_each_meaning_has_its_own_flag():
     """--preset meant a scale, a recipe, a data preset and a model size."""
-    flags = {command: {s for a in group for s in a.option_strings if a.help != argparse.SUPPRESS}
-             for command, group in _by_command(build_parser()).items()}
-    assert "--scale" in flags["lfid experiment"]
-    assert {"--recipe", "--model-size"} <= flags["lfid train"]
-    assert "--data-preset" in flags["lfid data build"]
-    assert not any("--preset" in shown for shown in flags.values())
-
-
-def _by_command(parser) -> dict:
-    out: dict = {}
-    for command, action in _actions(parser):
-        out.setdefault(command, []).append(action)
-    return out
+    flags = {" ".join(c.words): set(option_help(c.options)) for c in COMMANDS}
+    assert "scale" in flags["experiment"]
+    assert {"recipe", "model_size"} <= flags["train"]
+    assert "data_preset" in flags["data build"]
+    assert not any("preset" in shown for shown in flags.values())
 
 
 @pytest.mark.parametrize("argv, dest, value", [
@@ -104,7 +86,7 @@ def _by_command(parser) -> dict:
     (["train", "--train-data", "x", "--preset", "paper"], "recipe", "paper"),
 ])
 def test_old_spellings_work_for_a_release_with_a_notice(argv, dest, value, capsys):
-    args = build_parser().parse_args(argv)
+    _, args = parse(argv)
     assert getattr(args, dest) == value
     notice = capsys.readouterr().err.strip()
     assert notice.count("\n") == 0 and "--preset is now" in notice
@@ -113,14 +95,55 @@ def test_old_spellings_work_for_a_release_with_a_notice(argv, dest, value, capsy
 
 
 def test_flags_from_the_configs_reach_the_configs():
-    from lfid.cli_flags import config_values
-    from lfid.cli import DATA_FLAGS, TRAIN_FLAGS
+    from lfid.cli.options import DATA_FIELDS, TRAIN_FIELDS, flag_values
 
-    args = build_parser().parse_args(["train", "--train-data", "x", "--lr", "0.5",
-                                      "--no-balanced", "--warmup", "0"])
-    assert config_values(args, TRAIN_FLAGS) == {"lr": 0.5, "balanced": False, "warmup": 0.0}
-    args = build_parser().parse_args(["data", "build", "--actions", "300", "--near-sigma", "0.1"])
-    assert config_values(args, DATA_FLAGS) == {"num_actions": 300, "near_sigma": 0.1}
+    _, args = parse(["train", "--train-data", "x", "--lr", "0.5", "--no-balanced",
+                     "--warmup", "0"])
+    assert flag_values(args, TRAIN_FIELDS) == {"lr": 0.5, "balanced": False, "warmup": 0.0}
+    _, args = parse(["data", "build", "--actions", "300", "--near-sigma", "0.1"])
+    assert flag_values(args, DATA_FIELDS) == {"num_actions": 300, "near_sigma": 0.1}
+
+
+def test_a_yaml_file_of_options_works_where_flags_do(tmp_path):
+    """--config FILE: its keys are the command's options; a flag given goes
+    over the file's value; the file's values pass the flags' own checks."""
+    options = tmp_path / "train.yaml"
+    options.write_text("train-data: runs/data\nlr: 0.5\naugment: false\nmax_steps: 7\n")
+    _, args = parse(["train", "--config", str(options), "--max-steps", "9"])
+    assert (args.train_data, args.lr, args.augment, args.max_steps) == (
+        Path("runs/data"), 0.5, False, 9)
+    experiment = tmp_path / "experiment.yaml"
+    experiment.write_text("pretrained: [vit=hub, timesformer=none]\ndry_run: true\n"
+                          "folds: '0,1'\nslurm: gpu\n")
+    _, args = parse(["experiment", "exp1", "--config", str(experiment)])
+    assert (args.pretrained, args.dry_run, args.folds, args.slurm) == (
+        ("vit=hub", "timesformer=none"), True, "0,1", "gpu")
+    for text, words in (("lr: fast\n", "--lr"), ("bogus: 1\n", "'bogus' is not an option"),
+                        ("augment: 3\n", "true or false"), ("[1, 2]\n", "mapping"),
+                        ("lr: [\n", "not valid YAML")):
+        options.write_text(text)
+        with pytest.raises(LfidError, match=re.escape(words)):
+            parse(["train", "--train-data", "x", "--config", str(options)])
+
+
+def test_a_bad_command_line_is_answered_in_one_line():
+    for argv, words in ((["train", "--train-data", "x", "--lr", "fast"], "--lr"),
+                        (["train"], "--train-data"),
+                        (["evaluate", "--fold", "12"], "--fold"),
+                        (["evaluate", "--workers", "0"], "--workers takes a positive"),
+                        (["evaluate", "--bogus"], "--bogus"),
+                        (["frobnicate"], "not an lfid command"),
+                        (["cache", "frob"], "build, info")):
+        with pytest.raises(LfidError) as raised:
+            parse(argv)
+        message = str(raised.value)
+        assert words in message and "\n" not in message and "│" not in message, message
+
+
+def test_flags_that_may_stand_alone():
+    assert parse(["experiment", "exp1", "--ray"])[1].ray == "auto"
+    assert parse(["experiment", "exp1", "--ray", "10.0.0.1:6379"])[1].ray == "10.0.0.1:6379"
+    assert parse(["experiment", "exp1", "--slurm", "--dry-run"])[1].slurm == ""
 
 
 def test_data_build_offers_no_split_it_refuses():

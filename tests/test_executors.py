@@ -14,6 +14,7 @@ from typing import ClassVar
 import pytest
 
 from lfid.experiment import SCALES, experiment_from_dict, plan_experiment
+from lfid.experiment.options import ExperimentOptions
 from lfid.experiment.executors import DryRunExecutor, LocalExecutor
 from lfid.experiment.resources import Resources
 from lfid.experiment.stages import STAGE_KINDS, TRAIN, Stage, Workspace
@@ -112,8 +113,10 @@ def test_an_experiment_through_submitit_gives_the_local_record(pool, cache_dir, 
     lines = []
     slurm = SlurmSettings(folder=tmp_path / "jobs", cluster="local")
     remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "slurm", cache_dir, pool,
-                                    progress=False, status_root=tmp_path / "status-slurm",
-                                    log=lines.append, slurm=slurm)
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status-slurm",
+                                                      slurm=slurm),
+                                    log=lines.append)
     kinds = [kind for kind, _ in stages]
     assert kinds.count("train on Slurm") == 1 and "train" not in kinds
     assert any(line.startswith("  waiting for Slurm job ") for line in lines)
@@ -140,7 +143,7 @@ def test_a_command_line_evaluation_is_the_experiments_own(pool, cache_dir, tmp_p
     found = list((tmp_path / "store" / "eval").glob("*/results.json"))
     assert [p.parent for p in found] == [stage.folder(tmp_path / "store")]
     _, stages = run_experiment(experiment, TINY_SCALE, tmp_path, cache_dir, pool,
-                               progress=False, status_root=tmp_path / "status",
+                               ExperimentOptions(progress=False, status_root=tmp_path / "status"),
                                log=lambda _: None)
     assert stages == [], "the experiment evaluated again what the command line had"
 
@@ -151,7 +154,7 @@ def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir,
     runner's stages would, named the same way, so the experiment that needs
     them finds them done and only evaluates."""
     import lfid.cli
-    from lfid.cli.shared import DATA_FLAGS
+    from lfid.cli.options import DATA_FIELDS
     from lfid.experiment import run_experiment
     from lfid.experiment.executors import LocalExecutor
     from lfid.experiment.stages import DATA, STATUS_CACHE
@@ -169,7 +172,7 @@ def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir,
     for stage in (s for s in plan.stages.values() if s.kind == DATA):
         config = stage.config
         flags = [f"--{'actions' if name == 'num_actions' else name.replace('_', '-')}="
-                 f"{getattr(config, name)}" for name in DATA_FLAGS]
+                 f"{getattr(config, name)}" for name in DATA_FIELDS]
         assert lfid.cli.main(["data", "build", "--data-preset", presets[config.split],
                               "--split", config.split, "--task-ids", ",".join(config.tasks),
                               "--status-cache", str(tmp_path / "status"), "--workers", "1",
@@ -183,6 +186,6 @@ def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir,
                           "--log-every", "1", "--quiet"]) == 0
     assert (train.output / "summary.json").is_file(), sorted((tmp_path / "store" / "runs").iterdir())
     _, stages = run_experiment(experiment, TINY_SCALE, tmp_path, cache_dir, pool,
-                               progress=False, status_root=tmp_path / "status",
+                               ExperimentOptions(progress=False, status_root=tmp_path / "status"),
                                log=lambda _: None)
     assert {kind for kind, _ in stages} == {"evaluate", "draw heat maps"}

@@ -13,8 +13,9 @@ import pytest
 import lfid.cli
 from lfid.data.codec import PLANNING_RATIO
 from lfid.errors import LfidError
-from lfid.experiment import (RECORD, SCALES, STAGE_TIMES, experiment_folder, experiment_from_dict,
-                             experiments_folder, load_experiment, run_experiment)
+from lfid.experiment import (RECORD, SCALES, STAGE_TIMES, ExperimentOptions, experiment_folder,
+                             experiment_from_dict, experiments_folder, load_experiment,
+                             run_experiment)
 from lfid.report.experiments import write_report
 from pool_calls import PoolCalls
 
@@ -44,7 +45,8 @@ def tiny_record_here(pool, cache_dir, home: Path) -> Path:
     torch.set_num_threads(TINY_SCALE.train_resources.cpus)
     try:
         folder, _ = run_experiment(experiment_from_dict(TINY, "tiny.yaml"), TINY_SCALE, home,
-                                   cache_dir, pool, progress=False, status_root=home / "status",
+                                   cache_dir, pool,
+                                   ExperimentOptions(progress=False, status_root=home / "status"),
                                    log=lambda _: None)
     finally:
         torch.set_num_threads(threads)
@@ -144,8 +146,9 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
     status = tmp_path / "status"
     log = []
     scale = replace(TINY_SCALE, families=SCALES["cpu"].families)
-    folder, stages = run_experiment(experiment, scale, home, cache_dir, pool, log=log.append,
-                                    progress=False, status_root=status)
+    folder, stages = run_experiment(experiment, scale, home, cache_dir, pool,
+                                    ExperimentOptions(progress=False, status_root=status),
+                                    log=log.append)
     kinds = [s for s, _ in stages]
     assert kinds.count("build data") == 2 and kinds.count("train") == 1
     assert kinds.count("evaluate") == 2 and kinds.count("draw heat maps") == 1
@@ -185,7 +188,8 @@ def test_tiny_experiment_end_to_end_rerun_and_report(tmp_path, pool, cache_dir, 
 
     before = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
     again, stages = run_experiment(experiment, scale, home, cache_dir, pool,
-                                   log=log.append, progress=False, status_root=status)
+                                   ExperimentOptions(progress=False, status_root=status),
+                                   log=log.append)
     assert again == folder and stages == []
     assert len((folder / STAGE_TIMES).read_text().splitlines()) == len(timed)  # nothing ran
     after = {p: p.stat().st_mtime_ns for p in (home / "store").rglob("*") if p.is_file()}
@@ -214,8 +218,9 @@ def test_tuning_trains_on_train_and_tests_on_dev_never_on_test(tmp_path, pool, c
                                 "data": {"cpu": {"near_solved": 5, "near_sigma": 0.02}}}]
     experiment = experiment_from_dict({**TINY, "cells": cells}, "tiny.yaml")
     home, status = tmp_path / "home", tmp_path / "status"
-    folder, _ = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, progress=False,
-                               status_root=status, holdout="dev", log=lambda line: None)
+    folder, _ = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                               ExperimentOptions(progress=False, status_root=status, holdout="dev"),
+                               log=lambda line: None)
     assert folder == experiment_folder(home, experiment, TINY_SCALE, "dev")
     assert folder.name == "tiny-cpu-dev"
     record = json.loads((folder / RECORD).read_text())
@@ -244,7 +249,8 @@ def test_a_cell_with_seeds_runs_once_per_seed_and_reports_the_spread(tmp_path, p
     home = tmp_path / "home"
     reached = PoolCalls(pool)
     folder, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, reached,
-                                    progress=False, status_root=tmp_path / "status",
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status"),
                                     log=lambda line: None)
     assert [s for s, _ in stages].count("train") == 2
     # The second seed's evaluation read the first's scoring inputs from memory
@@ -280,8 +286,9 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
     experiment = experiment_from_dict(TINY, "tiny.yaml")
     lines = []
     _, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "home", cache_dir, pool,
-                               log=lines.append, progress=False, dry_run=True,
-                               status_root=tmp_path / "status")
+                               ExperimentOptions(progress=False, dry_run=True,
+                                                 status_root=tmp_path / "status"),
+                               log=lines.append)
     rows = {line.split("  ")[1].strip(): line.split()[-5:] for line in lines
             if line.startswith("  ") and line.split()[-1].replace(".", "").isdigit()}
     number = lambda text: int(text.replace(",", ""))  # noqa: E731
@@ -358,13 +365,14 @@ def test_interrupted_training_resumes_in_the_rerun(tmp_path, pool, cache_dir, mo
     monkeypatch.setattr(runner, "train", lambda config, out, progress, log: real_train(
         config, out, progress=progress, stop_after_steps=2, log=log))
     with pytest.raises(KeyboardInterrupt):
-        run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=lambda _: None,
-                       progress=False, status_root=status)
+        run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                       ExperimentOptions(progress=False, status_root=status), log=lambda _: None)
     record = json.loads((experiment_folder(home, experiment, TINY_SCALE) / RECORD).read_text())
     assert [r["cell"] for r in record["records"]] == ["random"]
     monkeypatch.setattr(runner, "train", real_train)
-    _, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool, log=lambda _: None,
-                               progress=False, status_root=status)
+    _, stages = run_experiment(experiment, TINY_SCALE, home, cache_dir, pool,
+                               ExperimentOptions(progress=False, status_root=status),
+                               log=lambda _: None)
     assert [s for s, _ in stages] == ["train", "evaluate"]
     run = next(r for r in json.loads((experiment_folder(home, experiment, TINY_SCALE) / RECORD)
                                      .read_text())["records"] if r["cell"] == "vit")["run"]

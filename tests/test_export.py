@@ -88,10 +88,10 @@ def test_an_exported_run_evaluates_the_same_from_a_fresh_home(trained, sim_venv,
     assert card.startswith("---\n") and "84.16 ± 0.30 (paper Tables 1, 4)" in card \
         and f"{stored['auccess']:.2f}" in card
     # The rebuild of a run made by `lfid train`: every setting spelled out, as the parser reads it.
-    from lfid.cli import build_parser
+    from lfid.cli.parsing import parse
 
     line = next(l for l in card.splitlines() if l.startswith("lfid train "))
-    args = build_parser().parse_args(line.split("  #")[0].split()[1:])
+    _, args = parse(line.split("  #")[0].split()[1:])
     train_config = json.loads((out / "training_config.json").read_text())
     assert (args.model, args.max_steps, args.batch_size, args.lr, args.augment) == (
         "vit", 3, 8, train_config["lr"], train_config["augment"])

@@ -112,7 +112,7 @@ LAYERS = (
                             "lfid.report.heatmap")),
     ("experiment", ("lfid.experiment",)),
     ("report", ("lfid.report", "lfid.statistics")),
-    ("front", ("lfid.export", "lfid.demo", "lfid.cli", "lfid.cli_flags")),
+    ("front", ("lfid.export", "lfid.demo", "lfid.cli")),
 )
 MAX_LINES = 700
 

@@ -19,6 +19,7 @@ import pytest
 import torch
 
 from lfid.experiment import RECORD, SCALES, experiment_from_dict, run_experiment
+from lfid.experiment.options import ExperimentOptions
 
 pytestmark = pytest.mark.slow
 
@@ -67,8 +68,9 @@ def test_the_paper_preset_runs_end_to_end_on_cpu(tmp_path, pool, cache_dir, loca
     experiment = experiment_from_dict(EXPERIMENT, "paper-piece.yaml")
     sources = {k: v for k, v in local_weights.items() if k != "state"}
     folder, stages = run_experiment(experiment, PAPER_PIECE, tmp_path / "home", cache_dir, pool,
-                                    progress=False, status_root=tmp_path / "status",
-                                    pretrained=sources)
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status",
+                                                      pretrained=sources))
     assert [s for s, _ in stages].count("train") == 3
     rows = {r["cell"]: r for r in json.loads((folder / RECORD).read_text())["records"]}
     for cell in ("vit", "gd-nf4", "ad-parallel"):

@@ -6,6 +6,8 @@ Skipped, with the reason, where the ``ray`` extra is not installed."""
 
 from __future__ import annotations
 
+from lfid.experiment.options import ExperimentOptions
+
 import json
 import os
 import subprocess
@@ -105,9 +107,11 @@ def test_an_experiment_through_ray_gives_the_local_record(ray_pool, pool, cache_
 
     experiment = experiment_from_dict(TINY, "tiny.yaml")
     local = tiny_record_here(pool, cache_dir, tmp_path / "local")
-    remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "ray", cache_dir,
-                                    ray_pool, progress=False, status_root=tmp_path / "status-ray",
-                                    log=lambda _: None, ray=True)
+    remote, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "ray", cache_dir, ray_pool,
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status-ray",
+                                                      ray=True),
+                                    log=lambda _: None)
     assert [s for s, _ in stages].count("train on Ray") == 1
     assert "train" not in [s for s, _ in stages]
     assert record_essentials(remote) == record_essentials(local)

@@ -4,6 +4,8 @@ against plain phyre (``phyre_direct``) on a few tasks."""
 
 from __future__ import annotations
 
+from lfid.experiment.options import ExperimentOptions
+
 import json
 import os
 import subprocess
@@ -190,7 +192,8 @@ def test_every_family_runs_on_the_two_ball_tier_through_an_experiment(pool, cach
     }, "tiers.yaml")
     scale = replace(TINY_SCALE, templates=("00100", "00102"))
     folder, stages = run_experiment(experiment, scale, tmp_path / "home", cache_dir, pool,
-                                    progress=False, status_root=tmp_path / "status",
+                                    ExperimentOptions(progress=False,
+                                                      status_root=tmp_path / "status"),
                                     log=lambda _: None)
     kinds = [kind for kind, _ in stages]
     assert kinds.count("train") == 5 and "draw heat maps" not in kinds

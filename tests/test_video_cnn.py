@@ -75,3 +75,24 @@ def test_an_experiment_cell_gives_the_video_cnn_its_frames(tmp_path):
     assert config.model_config == {"preset": "cpu", "num_frames": 8}
     assert config.num_frames == 8 and config.input == "clip"
     assert build_model("video-resnet", **config.model_config).lfid_config["num_frames"] == 8
+
+
+def test_the_deep_stem_is_timms_and_survives_a_checkpoint():
+    """stem="deep": three 3x3 convolutions ending at the first stage's width
+    (no 64-wide 7x7, no projection into layer1), recorded for the rebuild;
+    the default keeps the wide stem and records nothing new."""
+    for family, inputs in (("video-resnet", torch.rand(2, 3, 3, 32, 32)),
+                           ("pixel-resnet", torch.rand(2, 3, 32, 32))):
+        deep = build_model(family, preset="cpu", image_size=32, stem="deep")
+        wide = build_model(family, preset="cpu", image_size=32)
+        kernels = [m.kernel_size for m in deep.trunk.conv1.modules()
+                   if isinstance(m, torch.nn.Conv2d)]
+        assert kernels == [(3, 3)] * 3 and deep.trunk.conv1[-1].out_channels == 16
+        assert deep.trunk.layer1[0].downsample is None
+        assert wide.trunk.conv1.kernel_size == (7, 7) and wide.trunk.conv1.out_channels == 64
+        assert deep.resolved_config["stem"] == "deep" and "stem" not in wide.resolved_config
+        assert deep.lfid_config["stem"] == "deep"  # what a checkpoint is loaded into
+        twin = rebuild(deep.lfid_config)
+        twin.load_state_dict(deep.state_dict())
+        with torch.no_grad():
+            torch.testing.assert_close(twin.eval()(inputs), deep.eval()(inputs))

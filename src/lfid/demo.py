@@ -20,6 +20,7 @@ from typing import Optional
 
 from lfid.report.samples import write_sample_grid
 from lfid.experiment import RECORD, SCALES, Scale, load_experiment, run_experiment
+from lfid.experiment.options import ExperimentOptions
 from lfid.files import write_json_atomic
 from lfid.report.experiments import ExperimentRecord, experiment_section, ordering_lines
 from lfid.sim.pool import SimulatorPool
@@ -35,7 +36,8 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     experiment, scale = load_experiment(DEMO_EXPERIMENT), scale or SCALES[DEMO_SCALE]
     with SimulatorPool(num_workers=num_workers) as pool:
         folder, stages = run_experiment(experiment, scale, Path(home), Path(cache_dir), pool,
-                                        log=log, progress=progress, dry_run=dry_run)
+                                        ExperimentOptions(progress=progress, dry_run=dry_run),
+                                        log=log)
     if dry_run:
         return None
     record = ExperimentRecord(folder / RECORD)

@@ -1,7 +1,9 @@
 """The ``lfid`` command line: one console script, one subcommand per stage.
 
-Arguments are validated here, at the boundary; an LfidError is printed as one
-sentence (no traceback) and exits with status 2.
+Each command's options are a dataclass (``lfid.cli.options``) that tyro
+fills from the flags (``lfid.cli.parsing``); they are validated here, at the
+boundary: an LfidError is printed as one sentence (no traceback) and exits
+with status 2.
 """
 
 from __future__ import annotations
@@ -12,18 +14,18 @@ import time
 from pathlib import Path
 from typing import Optional, Sequence
 
-from lfid.cli.parser import build_parser
-from lfid.cli.shared import DATA_FLAGS, TRAIN_FLAGS
 from lfid.errors import LfidError
 from lfid.paths import default_cache_dir
 
-__all__ = ["DATA_FLAGS", "TRAIN_FLAGS", "build_parser", "main"]
+__all__ = ["main"]
 
 
 def main(argv: Optional[Sequence[str]] = None) -> int:
-    args = build_parser().parse_args(argv)
+    from lfid.cli.parsing import parse
+
     try:
-        args.handler(args)
+        command, options = parse(sys.argv[1:] if argv is None else argv)
+        command.handler(options)
     except LfidError as error:
         print(f"lfid: error: {error}", file=sys.stderr)
         return 2

@@ -1,28 +1,27 @@
-"""What each command does, given its parsed options (``lfid.cli.parser``)."""
+"""What each command does, given its options object (``lfid.cli.options``)."""
 
 from __future__ import annotations
 
-import argparse
-import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
-from lfid.cli.shared import (DATA_FLAGS, TRAIN_FLAGS, _csv, _family_sources, _model_options,
-                             _open_pool, _scale, _select_tasks)
-from lfid.cli_flags import config_values
+from lfid.cli import options as o
+from lfid.cli.options import DATA_FIELDS, EVAL_FIELDS, TRAIN_FIELDS, flag_values
+from lfid.cli.shared import (_csv, _family_sources, _model_options, _open_pool, _scale,
+                             _select_tasks)
 from lfid.errors import LfidError
 from lfid.paths import default_cache_dir, default_sim_venv
 
 
-def cmd_setup(args: argparse.Namespace) -> None:
+def cmd_setup(args: o.SetupOptions) -> None:
     from lfid.sim.setup import setup_sim_env
 
     setup_sim_env(args.venv or default_sim_venv(), force=args.force)
 
 
-def cmd_showcase(args: argparse.Namespace) -> None:
+def cmd_showcase(args: o.ShowcaseOptions) -> None:
     """Real PHYRE results through the pool: the first standard actions on a few
     test tasks of each template, and how often they solve them."""
     from lfid.tasks import get_fold, group_by_template, standard_actions, tier_of_setup
@@ -52,7 +51,7 @@ def cmd_showcase(args: argparse.Namespace) -> None:
           f"({statuses.size / seconds:.0f}/s on {pool.num_workers} workers)")
 
 
-def cmd_cache_build(args: argparse.Namespace) -> None:
+def cmd_cache_build(args: o.CacheBuildOptions) -> None:
     from lfid.data.cache import StatusCache, build_status_cache, describe_cache
     from lfid.evaluate import parse_shard
     from lfid.tasks import tier_of_tasks
@@ -73,14 +72,14 @@ def cmd_cache_build(args: argparse.Namespace) -> None:
     print(describe_cache(cache, record["tasks"]))
 
 
-def cmd_cache_info(args: argparse.Namespace) -> None:
+def cmd_cache_info(args: o.CacheInfoOptions) -> None:
     from lfid.data.cache import StatusCache, describe_cache
 
     root = args.out or (args.cache_dir or default_cache_dir()) / "status"
     print(describe_cache(StatusCache(root, args.actions, tier=args.tier)))
 
 
-def cmd_data_build(args: argparse.Namespace) -> None:
+def cmd_data_build(args: o.DataBuildOptions) -> None:
     from lfid.data.build import balance_table, build_dataset, preset
     from lfid.data.cache import StatusCache
     from lfid.evaluate import parse_shard
@@ -89,7 +88,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     from lfid.tasks import tier_of_setup
 
     cache_dir = args.cache_dir or default_cache_dir()
-    overrides = config_values(args, DATA_FLAGS)
+    overrides = flag_values(args, DATA_FIELDS)
     with _open_pool(args) as pool:
         tasks = tuple(_select_tasks(args, pool)) if (
             args.tasks_per_template or args.templates or args.task_ids) else None
@@ -111,7 +110,7 @@ def cmd_data_build(args: argparse.Namespace) -> None:
     print(f"dataset: {out}")
 
 
-def cmd_demo(args: argparse.Namespace) -> None:
+def cmd_demo(args: o.DemoOptions) -> None:
     from lfid.demo import DEMO_SCALE, run_demo
 
     cache_dir = args.cache_dir or default_cache_dir()
@@ -122,7 +121,9 @@ def cmd_demo(args: argparse.Namespace) -> None:
         print(f"report: {report}")
 
 
-def cmd_experiment(args: argparse.Namespace) -> None:
+def cmd_experiment(args: o.ExperimentCommand) -> None:
+    from dataclasses import replace
+
     from lfid.experiment import load_experiment, run_experiment
     from lfid.experiment.options import ExperimentOptions, SlurmSettings, load_options
     from lfid.report.experiments import write_report
@@ -147,7 +148,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
         compile=args.compile or None, ray=(args.ray is not None) or None,
         gpus_per_cell=args.gpus_per_cell, holdout="dev" if args.tune else None, slurm=slurm)
     if options.ray and args.ray is None:  # the file asks for Ray: simulate there too
-        args.ray = "auto"
+        args = replace(args, ray="auto")
     cache_dir = args.cache_dir or default_cache_dir()
     home = args.home or cache_dir.parent
     with _open_pool(args) as pool:
@@ -158,7 +159,7 @@ def cmd_experiment(args: argparse.Namespace) -> None:
         print(f"report: {report}")
 
 
-def cmd_report(args: argparse.Namespace) -> None:
+def cmd_report(args: o.ReportOptions) -> None:
     from lfid.report.experiments import write_report
 
     home = args.home or default_cache_dir().parent
@@ -170,7 +171,7 @@ def cmd_report(args: argparse.Namespace) -> None:
     print(f"report: {report}")
 
 
-def cmd_heatmap(args: argparse.Namespace) -> None:
+def cmd_heatmap(args: o.HeatmapOptions) -> None:
     from lfid.report.heatmap import task_map, write_heatmaps
 
     scorer = None
@@ -186,7 +187,7 @@ def cmd_heatmap(args: argparse.Namespace) -> None:
     print(f"heat maps: {write_heatmaps(maps, out, threshold=args.threshold)}")
 
 
-def cmd_strip(args: argparse.Namespace) -> None:
+def cmd_strip(args: o.StripOptions) -> None:
     from lfid.report.samples import write_prediction_strip
 
     path = write_prediction_strip(args.run, args.dataset,
@@ -195,7 +196,7 @@ def cmd_strip(args: argparse.Namespace) -> None:
     print(f"prediction strip: {path}")
 
 
-def cmd_data_show(args: argparse.Namespace) -> None:
+def cmd_data_show(args: o.DataShowOptions) -> None:
     from lfid.report.samples import write_sample_grid
 
     path = write_sample_grid(args.dataset, args.out or Path(args.dataset) / "samples.png",
@@ -203,13 +204,13 @@ def cmd_data_show(args: argparse.Namespace) -> None:
     print(f"sample grid: {path}")
 
 
-def cmd_train(args: argparse.Namespace) -> None:
+def cmd_train(args: o.TrainOptions) -> None:
     from lfid.train import preset_config, train
 
     model_config = {"preset": args.model_size or args.recipe, **_model_options(args)}
     if args.pretrained is not None:
         model_config["pretrained"] = None if args.pretrained == "none" else args.pretrained
-    fields = config_values(args, TRAIN_FLAGS)
+    fields = flag_values(args, TRAIN_FIELDS)
     if fields.get("grad_clip") == "none":  # a number, or "none": no clipping
         fields["grad_clip"] = None
     for name in ("dev_data", "test_data"):
@@ -238,7 +239,7 @@ def _store_run(config) -> Path:
                       trained_on["fold"])
 
 
-def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks, candidates: int):
+def _baseline_scorer(args: o.EvaluateOptions, cache_dir: Path, fold, test_tasks, candidates: int):
     """The registered scorer ``--scorer`` (lfid.scorers), given the training
     tasks' statuses where it learns from them."""
     from lfid.evaluate import memorize_training_split
@@ -258,7 +259,7 @@ def _baseline_scorer(args: argparse.Namespace, cache_dir: Path, fold, test_tasks
     return build_scorer(args.scorer, context)
 
 
-def _model_scorer(args: argparse.Namespace):
+def _model_scorer(args: o.EvaluateOptions):
     """The scorer of ``--run``: DQN-O where ``--online`` asks for it."""
     from lfid.scoring import ModelScorer, OnlineDqnScorer
 
@@ -270,7 +271,7 @@ def _model_scorer(args: argparse.Namespace):
     return OnlineDqnScorer(args.run, finetune_iterations=int(args.online))
 
 
-def cmd_evaluate(args: argparse.Namespace) -> None:
+def cmd_evaluate(args: o.EvaluateOptions) -> None:
     from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
     from lfid.experiment.stages import eval_folder, store_of
     from lfid.export import record_evaluation
@@ -286,7 +287,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
         # The same selectors as every command; a subset must lie in the split.
         narrowed = args.task_ids or args.templates or args.tasks_per_template
         config = EvalConfig(eval_setup=args.eval_setup, fold=args.fold, split=args.split,
-                            **config_values(args, ("candidates", "lookahead")),
+                            **flag_values(args, EVAL_FIELDS),
                             tasks=tuple(_select_tasks(args, pool)) if narrowed else None,
                             shard=parse_shard(args.shard))
         scorer = model_scorer or _baseline_scorer(args, cache_dir, fold, config.tasks or split,
@@ -301,7 +302,7 @@ def cmd_evaluate(args: argparse.Namespace) -> None:
     print(f"results: {Path(out) / 'results.json'}")
 
 
-def cmd_merge(args: argparse.Namespace) -> None:
+def cmd_merge(args: o.MergeOptions) -> None:
     from lfid.evaluate import RESULTS_NAME, merge_results, summary_table
     from lfid.files import write_json_atomic
 
@@ -311,7 +312,7 @@ def cmd_merge(args: argparse.Namespace) -> None:
     print(f"results: {args.out / RESULTS_NAME}")
 
 
-def cmd_archive(args: argparse.Namespace) -> None:
+def cmd_archive(args: o.ArchiveOptions) -> None:
     from lfid.experiment.archive import archive_record
 
     out = archive_record(args.record, args.out)
@@ -319,7 +320,7 @@ def cmd_archive(args: argparse.Namespace) -> None:
           f"--against {out}:OTHER)")
 
 
-def cmd_export(args: argparse.Namespace) -> None:
+def cmd_export(args: o.ExportOptions) -> None:
     from lfid.export import export_run, push_export
     from lfid.hub import upload_command
 
@@ -333,7 +334,7 @@ def cmd_export(args: argparse.Namespace) -> None:
     print(f"exported {args.run} -> {out}, pushed to {args.push}: {url}")
 
 
-def cmd_models(args: argparse.Namespace) -> None:
+def cmd_models(args: o.ModelsOptions) -> None:
     from lfid.models.registry import describe_families
 
     rows = describe_families()
@@ -343,7 +344,7 @@ def cmd_models(args: argparse.Namespace) -> None:
               f"{', '.join(options) or '(none declared)'}")
 
 
-def cmd_scorers(args: argparse.Namespace) -> None:
+def cmd_scorers(args: o.ScorersOptions) -> None:
     from lfid.scorers import scorer_entry, scorer_names
 
     entries = [scorer_entry(name) for name in scorer_names()]
@@ -356,12 +357,9 @@ def cmd_scorers(args: argparse.Namespace) -> None:
               f"\n{'':<{width}}  {entry.summary}")
 
 
-def cmd_compare(args: argparse.Namespace) -> None:
+def cmd_compare(args: o.CompareOptions) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
-    if args.resamples is not None or args.seed is not None:
-        print("lfid: note: --resamples and --seed are no longer used (the interval is a closed "
-              "form, the same every run); they go after this release.", file=sys.stderr)
     a = load_side(args.name or "A", args.evaluations)
     b = load_side(args.against_name or "B", args.against)
     lenders = [load_side(str(spec), [spec]) for spec in args.borrow_seed_variance or ()]

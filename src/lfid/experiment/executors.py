@@ -301,15 +301,14 @@ class SubmititExecutor(OffloadingExecutor):
 
 def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: Path,
                    pool: Simulator, options: Optional[ExperimentOptions] = None,
-                   log: Callable = print, **fields) -> tuple:
+                   log: Callable = print) -> tuple:
     """Plan the experiment and run every missing stage; returns (the
     experiment's folder, the (kind, name) of the stages run).
 
     options: how it runs (``ExperimentOptions``: setups, folds, holdout, dry
-        run, executor, ...); ``fields`` are ExperimentOptions fields given as
-        keywords, over ``options``'s (or the defaults).
+        run, executor, ...); None: the defaults.
     """
-    options = replace(options or ExperimentOptions(), **fields)
+    options = options or ExperimentOptions()
     # Absolute, so that the record's paths mean the same from any folder
     # (lfid.files.stored_path reads a relative one as an archive's).
     home = Path(home).absolute()

@@ -38,7 +38,7 @@ import torch.nn.functional as F
 
 from lfid.errors import LfidError
 from lfid.models.registry import register_model
-from lfid.models.schema import (IMAGE_SIZE, PRESET, RESNET_CHANNELS, choice, flag, integer,
+from lfid.models.schema import (IMAGE_SIZE, PRESET, RESNET_CHANNELS, STEM, choice, flag, integer,
                                 weights_source)
 from lfid.models.resnet_trunk import resnet18_architecture, resnet18_trunk, with_resolved_config
 from lfid.sim.frames import PALETTE
@@ -126,9 +126,9 @@ class PixelResNet(nn.Module):
 
     input_kind = "image"
 
-    def __init__(self, image_size: int, channels: tuple):
+    def __init__(self, image_size: int, channels: tuple, stem: str = "wide"):
         super().__init__()
-        self.trunk = resnet18_trunk(3, channels)
+        self.trunk = resnet18_trunk(3, channels, stem)
         self.reason = nn.Linear(channels[3], 1)
         self.image_size = int(image_size)
 
@@ -137,9 +137,10 @@ class PixelResNet(nn.Module):
         return self.reason(F.adaptive_max_pool2d(features, 1).flatten(1)).squeeze(-1)
 
 
-PIXEL_SCHEMA = {"preset": PRESET, "image_size": IMAGE_SIZE, "channels": RESNET_CHANNELS,
+TRUNK_SCHEMA = {"preset": PRESET, "image_size": IMAGE_SIZE, "channels": RESNET_CHANNELS,
                 "pretrained": weights_source()}
-DQN_SCHEMA = {**PIXEL_SCHEMA, "action_hidden": integer(1, 4096), "action_layers": integer(0, 16),
+PIXEL_SCHEMA = {**TRUNK_SCHEMA, "stem": STEM}
+DQN_SCHEMA = {**TRUNK_SCHEMA, "action_hidden": integer(1, 4096), "action_layers": integer(0, 16),
               "action_dims": choice(3, 6), "phyre_stem": flag(nullable=True)}
 
 
@@ -185,9 +186,11 @@ def build_dqn(preset: str = "cpu", image_size: Optional[int] = None,
                 train_defaults={"cpu": {"channels_last": True}})
 def build_pixel_resnet(preset: str = "cpu", image_size: Optional[int] = None,
                        channels: Optional[tuple] = None,
-                       pretrained: Optional[str] = None) -> nn.Module:
+                       pretrained: Optional[str] = None, stem: Optional[str] = None) -> nn.Module:
     """pixel-resnet: the DQN's ResNet-18 on the first frame with the ball drawn
-    in (the action as pixels, LfI); presets as dqn's."""
+    in (the action as pixels, LfI); presets as dqn's. stem: "wide" (the
+    default, the DQN's) or "deep" (``lfid.models.resnet_trunk``)."""
     chosen = resnet18_architecture("pixel-resnet", PRESETS, preset, image_size, channels,
                                    pretrained)
-    return with_resolved_config(PixelResNet(**chosen), chosen)
+    stem = stem or "wide"
+    return with_resolved_config(PixelResNet(stem=stem, **chosen), chosen, stem)

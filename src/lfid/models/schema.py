@@ -89,6 +89,8 @@ def nested(family_key: str, default: str) -> Option:
 IMAGE_SIZE = integer(8, 512, nullable=True)
 PRESET = choice("paper", "cpu")
 RESNET_CHANNELS = integers(1, 2048, lengths=(4, 4))
+# A ResNet-18 trunk's stem (lfid.models.resnet_trunk.STEMS); null: "wide".
+STEM = choice("wide", "deep", nullable=True)
 # A bound on any stored model: 1e9 parameters (4 GB in fp32), five times the
 # largest paper model (AD at the paper preset: 201 M).
 MAX_PARAMETERS = 1_000_000_000

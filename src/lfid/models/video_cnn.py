@@ -34,7 +34,7 @@ import torch.nn.functional as F
 
 from lfid.errors import LfidError
 from lfid.models.registry import register_model
-from lfid.models.schema import IMAGE_SIZE, PRESET, RESNET_CHANNELS, integer, weights_source
+from lfid.models.schema import IMAGE_SIZE, PRESET, RESNET_CHANNELS, STEM, integer, weights_source
 from lfid.models.resnet_trunk import resnet18_architecture, resnet18_trunk, with_resolved_config
 
 PRESETS = {
@@ -64,9 +64,10 @@ class VideoResNet(nn.Module):
 
     input_kind = "clip"
 
-    def __init__(self, image_size: int, channels: tuple, temporal_kernel: int = 3):
+    def __init__(self, image_size: int, channels: tuple, temporal_kernel: int = 3,
+                 stem: str = "wide"):
         super().__init__()
-        self.trunk = resnet18_trunk(3, channels)
+        self.trunk = resnet18_trunk(3, channels, stem)
         self.temporal = TemporalMix(channels[3], temporal_kernel)
         self.reason = nn.Linear(channels[3], 1)
         self.image_size = int(image_size)
@@ -81,7 +82,7 @@ class VideoResNet(nn.Module):
 
 SCHEMA = {"preset": PRESET, "num_frames": integer(1, 64), "image_size": IMAGE_SIZE,
           "channels": RESNET_CHANNELS, "temporal_kernel": integer(1, 15),
-          "pretrained": weights_source()}
+          "pretrained": weights_source(), "stem": STEM}
 
 
 # One video-CNN step costs about twice a tiny TimeSformer's
@@ -93,13 +94,16 @@ SCHEMA = {"preset": PRESET, "num_frames": integer(1, 64), "image_size": IMAGE_SI
                 train_defaults={"cpu": dict(max_steps=1500, channels_last=True)})
 def build_video_resnet(preset: str = "cpu", num_frames: int = 4, image_size: Optional[int] = None,
                        channels: Optional[tuple] = None, temporal_kernel: int = 3,
-                       pretrained: Optional[str] = None) -> nn.Module:
+                       pretrained: Optional[str] = None, stem: Optional[str] = None) -> nn.Module:
     """video-resnet: a ResNet-18 per frame and a temporal convolution (LfD at
     the cpu scale); preset 'cpu' (a quarter of the widths, 64 px) or 'paper'
     (full widths, 224 px), random init. num_frames: the clips it is given
-    (any count; recorded for the checkpoint, the network takes any)."""
+    (any count; recorded for the checkpoint, the network takes any). stem:
+    "wide" (the default) or "deep" (``lfid.models.resnet_trunk``)."""
     if not isinstance(num_frames, int) or num_frames < 1:
         raise LfidError(f"num_frames must be a positive integer, got {num_frames!r}.")
     chosen = resnet18_architecture("video-resnet", PRESETS, preset, image_size, channels,
                                    pretrained)
-    return with_resolved_config(VideoResNet(temporal_kernel=temporal_kernel, **chosen), chosen)
+    stem = stem or "wide"
+    return with_resolved_config(VideoResNet(temporal_kernel=temporal_kernel, stem=stem, **chosen),
+                                chosen, stem)
