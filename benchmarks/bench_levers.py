@@ -4,7 +4,9 @@ For the pixel ResNet (LfI, first frames) and the video CNN on 4 frames (GD,
 clips), at the cpu preset: ``lfid.train.train`` for N steps on a small real
 dataset, and ``ModelScorer.score`` on frames in memory, each plain and with
 each lever of ``--levers`` (``channels_last``, ``compile``: torch.compile
-with inductor's CPU backend, ``both``), in rounds within one process whose
+with inductor's CPU backend, ``both``, ``deep_stem``: timm's deep stem in
+place of the 64-wide 7x7 convolution, ``deep_stem_cl``: it in channels-last
+order), in rounds within one process whose
 order rotates, since a process's first runs are slower than its later ones;
 each run's figures are printed, then the medians and their ratio to plain.
 Training is reported twice: the run's recorded steps over its recorded
@@ -15,7 +17,8 @@ The datasets are built first from a few real tasks (the simulator venv is
 needed), in FOLDER.
 
     python benchmarks/bench_levers.py FOLDER [--steps 200] [--candidates 2048] [--rounds 4]
-        [--levers channels_last,compile,both] [--only "pixel"]
+        [--levers channels_last,compile,both,deep_stem,deep_stem_cl] [--only "pixel"]
+        [--resolution 64] [--frames 4]
     python benchmarks/bench_levers.py FOLDER --scoring [--rounds 4]
 
 ``--scoring`` measures the scorer alone, on one channels-last run of each
@@ -44,12 +47,14 @@ from lfid.tasks import get_fold
 from lfid.train import TrainConfig, train
 
 # (label, family, model options, input, frames)
-FAMILIES = (("pixel ResNet (LfI)", "pixel-resnet", {}, "image", 1),
-            ("video CNN, 4 frames (GD)", "video-resnet", {"num_frames": 4}, "clip", 4))
+def families(frames: int) -> tuple:
+    return (("pixel ResNet (LfI)", "pixel-resnet", {}, "image", 1),
+            (f"video CNN, {frames} frames (GD)", "video-resnet", {"num_frames": frames}, "clip",
+             frames))
 
 
-def datasets(folder: Path) -> dict:
-    """A first-frame and a 4-frame clip dataset of 8 training tasks (64 px)."""
+def datasets(folder: Path, resolution: int = 64, frames: int = 4) -> dict:
+    """A first-frame and a clip dataset of 8 training tasks."""
     fold = get_fold("ball_within_template", 0)
     tasks = tuple(sorted(next(t for t in fold.train if t.startswith(f"{p:05d}"))
                          for p in range(8)))
@@ -58,18 +63,20 @@ def datasets(folder: Path) -> dict:
         cache = StatusCache(folder / "status", 500, create=True,
                             phyre_version=pool.versions()["phyre"])
         build_status_cache(cache, tasks, pool, progress=False)
-        for kind, frames in (("image", 1), ("clip", 4)):
+        for kind, length in (("image", 1), ("clip", frames)):
             config = DataConfig(split="train", tasks=tasks, num_actions=500, positives=32,
-                                negatives=32, resolution=64, frames=frames)
-            if not (folder / kind / "manifest.json").exists():
-                build_dataset(config, folder / kind, cache, pool, progress=False)
-            out[kind] = folder / kind
+                                negatives=32, resolution=resolution, frames=length)
+            where = folder / f"{kind}-{resolution}px-{length}"
+            if not (where / "manifest.json").exists():
+                build_dataset(config, where, cache, pool, progress=False)
+            out[kind] = where
     return out
 
 
-# Each lever as the TrainConfig fields it sets.
+# Each lever as the TrainConfig fields it sets ("stem": the model's).
 LEVERS = {"plain": {}, "channels_last": {"channels_last": True}, "compile": {"compile": True},
-          "both": {"channels_last": True, "compile": True}}
+          "both": {"channels_last": True, "compile": True}, "deep_stem": {"stem": "deep"},
+          "deep_stem_cl": {"stem": "deep", "channels_last": True}}
 
 
 def training_rates(config: TrainConfig, run: Path) -> tuple:
@@ -84,7 +91,7 @@ def training_rates(config: TrainConfig, run: Path) -> tuple:
 
 
 def scoring_rate(scorer: ModelScorer, frames: np.ndarray, repeats: int = 2) -> float:
-    """Candidates/s of ``scorer.score`` on uint8 frames (N, T, 64, 64) in memory."""
+    """Candidates/s of ``scorer.score`` on uint8 frames (N, T, R, R) in memory."""
     inputs = type("Inputs", (), {"frames": frames[:, 0] if frames.shape[1] == 1 else
                                  list(frames)})()
     scorer.score(None, None, None, inputs)  # warm-up
@@ -103,16 +110,18 @@ def scoring_levers(args, data: dict, rng) -> None:
     """Candidates/s of one trained channels-last run per family under each
     of ``SCORING``, in rounds whose order rotates; medians and ratios."""
     rows = []
-    for label, family, options, kind, frames in FAMILIES:
+    for label, family, options, kind, frames in families(args.frames):
         if args.only not in label:
             continue
-        run = args.folder / f"run-{family}-channels_last-scoring"
+        run = args.folder / f"run-{family}-channels_last-scoring-{args.resolution}px"
         if not (run / "summary.json").exists():
             train(TrainConfig(train_data=str(data[kind]), model=family,
-                              model_config={"preset": "cpu", **options}, input=kind,
+                              model_config={"preset": "cpu", **options,
+                                            "image_size": args.resolution}, input=kind,
                               num_frames=frames, max_steps=20, batch_size=32,
                               channels_last=True), run, resume="never", progress=False)
-        clips = rng.integers(0, 7, (args.candidates, frames, 64, 64)).astype(np.uint8)
+        side = args.resolution
+        clips = rng.integers(0, 7, (args.candidates, frames, side, side)).astype(np.uint8)
         rates = {lever[0]: [] for lever in SCORING}
         for number in range(args.rounds):
             shift = number % len(SCORING)
@@ -140,6 +149,10 @@ def main() -> None:
     parser.add_argument("--levers", default="channels_last",
                         help=f"comma-separated, of {', '.join(LEVERS)}; plain always runs")
     parser.add_argument("--only", default="", help="families whose label contains this")
+    parser.add_argument("--resolution", type=int, default=64,
+                        help="the frames' side in pixels (the demo's: 32)")
+    parser.add_argument("--frames", type=int, default=4,
+                        help="the video CNN's clip length (the demo's: 8)")
     parser.add_argument("--scoring", action="store_true",
                         help="the scorer's levers (batch size, inference_mode) instead")
     args = parser.parse_args()
@@ -147,14 +160,14 @@ def main() -> None:
     unknown = [name for name in levers if name not in LEVERS]
     if unknown:
         parser.error(f"unknown lever {unknown[0]!r}; the levers are {', '.join(LEVERS)}")
-    data = datasets(args.folder)
+    data = datasets(args.folder, args.resolution, args.frames)
     rng = np.random.default_rng(0)
     if args.scoring:
         return scoring_levers(args, data, rng)
     print(f"{torch.get_num_threads()} threads; batch 32 (cpu recipe); {args.rounds} rounds, the "
           f"order alternating; medians, and their ratio to the plain one")
     rows = []
-    for label, family, options, kind, frames in FAMILIES:
+    for label, family, options, kind, frames in families(args.frames):
         if args.only not in label:
             continue
         runs = {lever: [] for lever in levers}
@@ -163,14 +176,19 @@ def main() -> None:
             for lever in levers[shift:] + levers[:shift]:
                 fields = LEVERS[lever]
                 config = TrainConfig(train_data=str(data[kind]), model=family,
-                                     model_config={"preset": "cpu", **options}, input=kind,
+                                     model_config={"preset": "cpu", **options,
+                                                   "image_size": args.resolution,
+                                                   **({"stem": fields["stem"]}
+                                                      if "stem" in fields else {})},
+                                     input=kind,
                                      num_frames=frames, max_steps=args.steps, batch_size=32,
                                      log_every=25, checkpoint_every=10 * args.steps,
                                      channels_last=fields.get("channels_last", False),
                                      compile=fields.get("compile", False))
                 run = args.folder / f"run-{family}-{lever}-{number}"
                 recorded, steady = training_rates(config, run)
-                clips = rng.integers(0, 7, (args.candidates, frames, 64, 64)).astype(np.uint8)
+                side = args.resolution
+                clips = rng.integers(0, 7, (args.candidates, frames, side, side)).astype(np.uint8)
                 scorer = ModelScorer(run)
                 if fields.get("compile"):
                     scorer.model = torch.compile(scorer.model, dynamic=False)

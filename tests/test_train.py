@@ -494,9 +494,10 @@ def test_cli_trains_any_timm_model_and_sets_clipping_both_ways(tiny_data, tmp_pa
     assert config["model"] == model and config["grad_clip"] == clip
     assert json.loads((out / "summary.json").read_text())["steps"] == 1
     capsys.readouterr()
-    with pytest.raises(SystemExit) as bad:  # argparse refuses it before any work
-        main(["train", "--train-data", "x", "--grad-clip", "-1"])
-    assert bad.value.code == 2 and "positive number or none" in capsys.readouterr().err
+    # The config refuses it, in one line, before the missing dataset is even looked for.
+    assert main(["train", "--train-data", "x", "--grad-clip", "-1"]) == 2
+    assert capsys.readouterr().err.strip() == ("lfid: error: grad_clip must be positive or "
+                                               "None, got -1.0.")
 
 
 @pytest.mark.parametrize("name", ["vit", "swin", "beit"])

@@ -158,7 +158,7 @@ class ShowcaseOptions(PoolOptions):
 class EvaluateCommand(TaskOptions):
     """AUCCESS of a scorer with the official protocol"""
 
-    split: Literal["train", "dev", "test", "train+dev"] = "test"
+    split: Literal["train", "dev", "test"] = "test"
     """which tasks of the fold"""
     scorer: str = "random"
     """a registered scorer (`lfid scorers` lists them, outside packages' too): random: PHYRE's
