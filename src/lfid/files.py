@@ -67,3 +67,23 @@ def stored_path(record_path: Path, stored: str) -> Path:
     a live record, relative to the record's folder in an archive (``lfid
     archive``); joining handles both, since an absolute path replaces the base."""
     return Path(record_path).parent / stored
+
+
+def read_yaml(path: Path, max_bytes: int, what: str):
+    """The data of a small YAML file (``what``: "options file", ...), or one
+    sentence: the file is missing, larger than ``max_bytes``, not text, not YAML.
+    The size is checked before anything is read."""
+    import yaml
+
+    from lfid.errors import LfidError
+
+    path = Path(path)
+    if not path.is_file():
+        raise LfidError(f"The {what} {path} does not exist.")
+    if path.stat().st_size > max_bytes:
+        raise LfidError(f"{path} is larger than an {what} ({max_bytes:,} bytes).")
+    try:
+        return yaml.safe_load(path.read_text())
+    except (yaml.YAMLError, UnicodeDecodeError) as error:
+        first = str(error).splitlines()[0] if str(error) else type(error).__name__
+        raise LfidError(f"{path} is not valid YAML ({first}).") from None

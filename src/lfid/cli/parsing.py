@@ -28,6 +28,7 @@ import tyro
 from lfid.cli import commands as run
 from lfid.cli import options as o
 from lfid.errors import LfidError
+from lfid.files import read_yaml
 
 # A YAML file of options is a few lines; anything larger is not one.
 MAX_CONFIG_BYTES = 64 * 1024
@@ -156,18 +157,7 @@ def config_file_flags(cls, path: Path) -> list:
     """The flags a YAML file of ``cls``'s options stands for, checked: a
     mapping of its option names (dashes or underscores), no positional, each
     value a scalar (a list for options that take several)."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise ParseError(f"The options file {path} does not exist.")
-    if path.stat().st_size > MAX_CONFIG_BYTES:
-        raise ParseError(f"{path} is larger than an options file ({MAX_CONFIG_BYTES:,} bytes).")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as error:
-        first = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise ParseError(f"{path} is not valid YAML ({first}).") from None
+    data = read_yaml(path, MAX_CONFIG_BYTES, "options file")
     data = {} if data is None else data
     if not isinstance(data, dict):
         raise ParseError(f"{path} must hold a mapping of options, got {type(data).__name__}.")

@@ -11,6 +11,7 @@ from pathlib import Path
 from typing import Optional
 
 from lfid.errors import LfidError
+from lfid.files import read_yaml
 from lfid.experiment.spec import HOLDOUTS, SHORT, setup_names
 from lfid.tasks import EVAL_SETUPS, FOLDS
 from lfid.validate import dataclass_from_json
@@ -131,18 +132,5 @@ class ExperimentOptions:
 def load_options(path: Path) -> ExperimentOptions:
     """ExperimentOptions from a YAML file of its fields, checked before
     anything runs: a mapping, no unknown key, each value of its field's type."""
-    import yaml
-
-    path = Path(path)
-    if not path.is_file():
-        raise LfidError(f"The options file {path} does not exist.")
-    if path.stat().st_size > MAX_OPTIONS_BYTES:
-        raise LfidError(f"{path} is larger than an options file ({MAX_OPTIONS_BYTES:,} bytes); "
-                        f"pass the YAML file of experiment options.")
-    try:
-        data = yaml.safe_load(path.read_text())
-    except (yaml.YAMLError, UnicodeDecodeError) as error:
-        first = str(error).splitlines()[0] if str(error) else type(error).__name__
-        raise LfidError(f"{path} is not valid YAML ({first}).") from None
+    data = read_yaml(path, MAX_OPTIONS_BYTES, "options file")
     return dataclass_from_json(ExperimentOptions, data if data is not None else {}, str(path))
-

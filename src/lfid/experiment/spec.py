@@ -17,6 +17,7 @@ from typing import Optional
 
 from lfid.errors import LfidError
 from lfid.experiment.resources import Resources
+from lfid.files import read_yaml
 from lfid.published import PUBLISHED
 from lfid.scorers import scorer_entry, scorer_names
 from lfid.tasks import (EVAL_SETUPS, FOLDS, first_per_template, get_fold, template_of)
@@ -48,6 +49,9 @@ FAMILY_SETS = {
 }
 FIGURES = ("frames_curve", "losses", "dynamics_ladder")
 REGIMES = ("test", "train")  # exp5: degraded at test only, or in training and test
+
+# An experiment file is a few kilobytes; anything larger is not one.
+MAX_EXPERIMENT_BYTES = 1024 * 1024
 
 
 @dataclass(frozen=True)
@@ -549,16 +553,11 @@ def experiment_file(name: str) -> Path:
 
 def load_experiment(path_or_name: str) -> Experiment:
     """An experiment from a YAML path, or a name in configs/experiments (exp1 ... exp4, demo)."""
-    import yaml
-
     path = Path(path_or_name)
     if not path.exists():
         path = experiment_file(path_or_name)
-    try:
-        data = yaml.safe_load(path.read_text())
-    except yaml.YAMLError as error:
-        raise LfidError(f"{path} is not valid YAML ({str(error).splitlines()[0]}).") from None
-    return experiment_from_dict(data, str(path))
+    return experiment_from_dict(read_yaml(path, MAX_EXPERIMENT_BYTES, "experiment file"),
+                                str(path))
 
 
 def spread_over_templates(task_ids, total: Optional[int],
