@@ -569,10 +569,11 @@ def config_fields(cls, names: tuple, default_is: str) -> list:
             raise TypeError(f"{cls.__name__}.{name} has no entry in the class docstring, so it "
                             f"has no help text for its flag")
         kind = _FLAG_TYPES.get(name) or _plain(hints[name])
-        help_text = f"{docs[name].rstrip('.')} (default: {default_is})"
         flag = _FLAG_NAMES.get(name, name)
-        entries.append((flag, Annotated[Optional[kind], tyro.conf.arg(help=help_text)],
-                        field(default=None)))
+        # The hint in place of tyro's "(default: None)": None means the preset's value.
+        arg = tyro.conf.arg(help=docs[name].rstrip("."),
+                            help_behavior_hint=f"(default: {default_is})")
+        entries.append((flag, Annotated[Optional[kind], arg], field(default=None)))
     return entries
 
 
