@@ -5,6 +5,8 @@ then refuses."""
 
 from __future__ import annotations
 
+import contextlib
+import io
 import re
 import subprocess
 import sys
@@ -133,11 +135,36 @@ def test_a_bad_command_line_is_answered_in_one_line():
                         (["evaluate", "--workers", "0"], "--workers takes a positive"),
                         (["evaluate", "--bogus"], "--bogus"),
                         (["frobnicate"], "not an lfid command"),
-                        (["cache", "frob"], "build, info")):
-        with pytest.raises(LfidError) as raised:
+                        (["cache", "frob"], "build, info"),
+                        (["experiment", "exp1", "[--scale", "cpu|paper]", "[--folds", "0,1]"],
+                         "Unrecognized options")):
+        # stdout elsewhere than a terminal, as in a script or CI (tyro then draws in ASCII).
+        with pytest.raises(LfidError) as raised, contextlib.redirect_stdout(io.StringIO()):
             parse(argv)
         message = str(raised.value)
-        assert words in message and "\n" not in message and "│" not in message, message
+        assert words in message and "\n" not in message, message
+        assert not any(rule in message for rule in ("│", "───", "---")), message
+
+
+def test_every_command_the_docs_give_parses():
+    """The lfid command lines in the README's and docs' shell blocks (those
+    without placeholders) are ones the parser takes."""
+    words = {c.words[0] for c in COMMANDS}
+    checked = []
+    for source in [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]:
+        for block in re.findall(r"```(?:bash|sh)\n(.*?)```", source.read_text(), re.S):
+            for line in block.replace("\\\n", " ").splitlines():
+                command = line.strip().removeprefix("$ ").split("  #")[0].strip()
+                argv = command.split()
+                if (len(argv) < 2 or argv[0] != "lfid" or argv[1] not in words
+                        or any(mark in command for mark in ("[", "|", "<", "..."))):
+                    continue
+                try:
+                    parse(argv[1:])
+                except SystemExit:  # --help
+                    pass
+                checked.append(command)
+    assert len(checked) >= 20, checked
 
 
 def test_flags_that_may_stand_alone():

@@ -203,6 +203,10 @@ MUTANTS = (
            (("src/lfid/models/resnet_trunk.py", '    if stem != "wide":\n        model.resolved_config["stem"] = stem',
              '    if False:\n        model.resolved_config["stem"] = stem'),),
            ("tests/test_video_cnn.py::test_the_deep_stem_is_timms_and_survives_a_checkpoint",)),
+    Mutant("tyro's ASCII rules stay in the message",
+           (("src/lfid/cli/parsing.py", '    lines = [line for line in lines if line.strip("-─━=")]',
+             "    lines = [line for line in lines if line]"),),
+           ("tests/test_docs_and_cli.py::test_a_bad_command_line_is_answered_in_one_line",)),
 )
 
 

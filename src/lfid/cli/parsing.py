@@ -271,7 +271,8 @@ def _tyro(cls, args: list, prog: str):
 
 def _one_line(framed: str, prog: str) -> str:
     lines = [_FRAME.match(line).group(1).strip() for line in framed.splitlines()]
-    lines = [line for line in lines if line]
+    # Without a terminal tyro draws its rules in ASCII dashes: they go too.
+    lines = [line for line in lines if line.strip("-─━=")]
     body = []
     for line in lines[1:]:  # the first is the frame's title
         if line.startswith(_ADVICE):
