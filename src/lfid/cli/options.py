@@ -26,18 +26,27 @@ from typing import Annotated, ClassVar, Literal, Optional, Union, get_type_hints
 
 import tyro
 
-from lfid.data.build import DataConfig
+from lfid.data.build import PRESETS as DATA_PRESETS, DataConfig
 from lfid.errors import LfidError
 from lfid.evaluate import EvalConfig
-from lfid.train_config import TrainConfig
+from lfid.experiment.spec import FAMILY_SETS, SCALES
+from lfid.tasks import EVAL_SETUPS, FOLDS, TIERS
+from lfid.train_config import (INPUTS, MODEL_SIZES, PRECISIONS, TRAIN_PRESETS,
+                               VIDEO_CLASSIFIERS, TrainConfig)
 
 Positional = tyro.conf.Positional
 Repeated = tyro.conf.UseAppendAction
-Fold = Literal[0, 1, 2, 3, 4, 5, 6, 7, 8, 9]
-EvalSetup = Literal["ball_within_template", "ball_cross_template", "two_balls_within_template",
-                    "two_balls_cross_template"]
-Scale = Literal["cpu", "paper"]
-Families = Literal["cnn", "transformers"]
+# The choices of a flag are the project's own tables (a new data preset or
+# recipe is a new choice); Literal of a tuple spells each of its items.
+Fold = Literal[FOLDS]
+EvalSetup = Literal[EVAL_SETUPS]
+Scale = Literal[tuple(SCALES)]
+Families = Literal[tuple(FAMILY_SETS)]
+DataPreset = Literal[tuple(DATA_PRESETS)]
+Recipe = Literal[tuple(TRAIN_PRESETS)]
+ModelSize = Literal[MODEL_SIZES]
+VideoClassifier = Literal[VIDEO_CLASSIFIERS]
+Tier = Literal[TIERS]
 
 # The config fields each command takes as flags.
 TRAIN_FIELDS = ("dev_data", "test_data", "input", "num_frames", "epochs", "max_steps",
@@ -220,7 +229,7 @@ class CacheInfoOptions(Options):
 
     actions: int = 1000
     """the cache of the first N standard actions"""
-    tier: Literal["ball", "two_balls"] = "ball"
+    tier: Tier = "ball"
     """the action tier of the cache's tasks"""
     out: Optional[Path] = None
     """cache root (default: $LFID_HOME/cache/status)"""
@@ -235,8 +244,7 @@ class CacheInfoOptions(Options):
 class DataBuildCommand(TaskOptions):
     """frames of chosen solved/unsolved actions per task"""
 
-    data_preset: Literal["paper-lfi", "paper-lfd", "rpin", "cpu", "cpu-lfi", "cpu-lfd",
-                         "paper-dqn", "cpu-scene"] = "cpu"
+    data_preset: DataPreset = "cpu"
     """the data preset whose settings the flags below override (paper-lfi, paper-lfd: the
     paper's; rpin: RPIN's; cpu-lfi, cpu-lfd: the CPU miniature's)"""
     split: Literal["train", "dev", "test", "train+dev"] = "train"
@@ -283,10 +291,10 @@ class TrainCommand(Options):
     """vit, swin, beit, pixel-resnet, timm:<any timm model name> (LfI); timesformer,
     video-resnet (GD, with --input clip); predrnn, ad (AD; --classifier video-resnet for the
     video CNN); dqn (PHYRE's DQN, with --input scene); `lfid models` lists every family"""
-    recipe: Literal["paper", "cpu"] = "cpu"
+    recipe: Recipe = "cpu"
     """the training recipe whose settings the flags below override (paper: Adam 1e-4 -> 1e-6,
     10 epochs, batch 128; cpu: the CPU miniature's)"""
-    model_size: Optional[Literal["paper", "cpu"]] = None
+    model_size: Optional[ModelSize] = None
     """the model's size: paper (the base models at 224 px) or cpu (tiny, 64 px); default: the
     recipe's name"""
     pretrained: Optional[str] = None
@@ -298,7 +306,7 @@ class TrainCommand(Options):
     """--model ad: weight of the dynamics loss (parallel schedule)"""
     beta: float = 1.0
     """--model ad: weight of the BCE loss (parallel schedule)"""
-    classifier: Optional[Literal["timesformer", "video-resnet"]] = None
+    classifier: Optional[VideoClassifier] = None
     """--model ad: the video classifier on the predicted clip (default timesformer, the
     paper's)"""
     loader_workers: int = 0
@@ -553,8 +561,7 @@ def field_docs(cls) -> dict:
 
 # Where a flag takes more than the field's type says, or is spelled otherwise.
 _FLAG_TYPES = {"grad_clip": Union[float, Literal["none"]], "dev_data": Path, "test_data": Path,
-               "input": Literal["image", "clip", "scene"],
-               "precision": Literal["auto", "bf16", "fp32"]}
+               "input": Literal[INPUTS], "precision": Literal[PRECISIONS]}
 _FLAG_NAMES = {"num_actions": "actions"}
 
 
