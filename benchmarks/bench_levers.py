@@ -20,10 +20,17 @@ needed), in FOLDER.
         [--levers channels_last,compile,both,deep_stem,deep_stem_cl] [--only "pixel"]
         [--resolution 64] [--frames 4]
     python benchmarks/bench_levers.py FOLDER --scoring [--rounds 4]
+    python benchmarks/bench_levers.py FOLDER --side-by-side [--workers 2] [--rounds 2]
 
 ``--scoring`` measures the scorer alone, on one channels-last run of each
 family: its batch size (64, 256 = lfid's, 1,024) and torch.inference_mode in
 place of no_grad, in rotating rounds.
+
+``--side-by-side`` measures the cores' split instead: a pair of trainings
+(the demo's: deep stem, channels last) one after the other on all threads,
+against the same pair in two processes side by side on a thread each (the
+``processes`` executor's way), wall time of the pair, the processes' start
+included.
 
 Run it alone: another process on the cores lowers every figure.
 """
@@ -32,8 +39,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import multiprocessing
 import statistics
 import time
+from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 
 import numpy as np
@@ -140,6 +149,51 @@ def scoring_levers(args, data: dict, rng) -> None:
             print(f"| {label} | {name} | {rate:,.0f} | {rate / base:.2f} |")
 
 
+def _train_on(threads: int, config: TrainConfig, run: Path) -> tuple:
+    """training_rates on ``threads`` torch threads (in a worker process)."""
+    torch.set_num_threads(threads)
+    return training_rates(config, run)
+
+
+def side_by_side(args, data: dict) -> None:
+    """Wall seconds of two trainings one after the other on all threads
+    against two side by side in ``args.workers`` processes on
+    threads // workers threads each, in rounds whose order alternates."""
+    threads = torch.get_num_threads()
+    print(f"{threads} threads; {args.workers} processes side by side on "
+          f"{threads // args.workers} each; {args.steps} steps a run, "
+          f"{args.resolution} px, deep stem, channels last")
+    for label, family, options, kind, frames in families(args.frames):
+        if args.only not in label:
+            continue
+        config = TrainConfig(train_data=str(data[kind]), model=family,
+                             model_config={"preset": "cpu", **options, "stem": "deep",
+                                           "image_size": args.resolution},
+                             input=kind, num_frames=frames, max_steps=args.steps,
+                             batch_size=32, log_every=25, checkpoint_every=10 * args.steps,
+                             channels_last=True)
+        walls = {"one after the other": [], "side by side": []}
+        for number in range(args.rounds):
+            order = list(walls) if number % 2 == 0 else list(walls)[::-1]
+            for way in order:
+                runs = [args.folder / f"pair-{family}-{number}-{way[:4]}-{k}"
+                        for k in range(args.workers)]
+                started = time.perf_counter()
+                if way == "side by side":
+                    context = multiprocessing.get_context("spawn")
+                    with ProcessPoolExecutor(args.workers, mp_context=context) as workers:
+                        list(workers.map(_train_on, [threads // args.workers] * args.workers,
+                                         [config] * args.workers, runs))
+                else:
+                    for run in runs:
+                        training_rates(config, run)
+                walls[way].append(time.perf_counter() - started)
+                print(f"  {label}, round {number}, {way}: {walls[way][-1]:.1f} s for "
+                      f"{args.workers} runs", flush=True)
+        serial, parallel = (statistics.median(walls[w]) for w in walls)
+        print(f"| {label} | {serial:.1f} s | {parallel:.1f} s | {serial / parallel:.2f} |")
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("folder", type=Path)
@@ -153,6 +207,10 @@ def main() -> None:
                         help="the frames' side in pixels (the demo's: 32)")
     parser.add_argument("--frames", type=int, default=4,
                         help="the video CNN's clip length (the demo's: 8)")
+    parser.add_argument("--side-by-side", action="store_true",
+                        help="a pair of trainings in parallel processes against in turn")
+    parser.add_argument("--workers", type=int, default=2,
+                        help="--side-by-side: processes (and runs a round)")
     parser.add_argument("--scoring", action="store_true",
                         help="the scorer's levers (batch size, inference_mode) instead")
     args = parser.parse_args()
@@ -164,6 +222,8 @@ def main() -> None:
     rng = np.random.default_rng(0)
     if args.scoring:
         return scoring_levers(args, data, rng)
+    if args.side_by_side:
+        return side_by_side(args, data)
     print(f"{torch.get_num_threads()} threads; batch 32 (cpu recipe); {args.rounds} rounds, the "
           f"order alternating; medians, and their ratio to the plain one")
     rows = []

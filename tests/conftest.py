@@ -40,6 +40,11 @@ def pytest_configure(config):
         torch.set_num_threads(1)
 
 
+# The command line of the process that a spawned multiprocessing pool starts
+# once per interpreter (the process executor's); it outlives the pool.
+RESOURCE_TRACKER = "from multiprocessing.resource_tracker import main"
+
+
 def marked_processes(mark: str) -> dict:
     """pid -> command line of every live process whose environment holds ``mark``."""
     found, needle = {}, f"{MARK}={mark}".encode()
@@ -52,7 +57,10 @@ def marked_processes(mark: str) -> dict:
             status = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
             if status == "Z":  # a zombie has ended; only its parent's wait is missing
                 continue
-            found[int(entry.name)] = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            command = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode()
+            if RESOURCE_TRACKER in command:
+                continue  # multiprocessing's own helper: one per interpreter, ends with it
+            found[int(entry.name)] = command
         except OSError:  # it ended while we looked
             continue
     return found

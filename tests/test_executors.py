@@ -189,3 +189,92 @@ def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir,
                                ExperimentOptions(progress=False, status_root=tmp_path / "status"),
                                log=lambda _: None)
     assert {kind for kind, _ in stages} == {"evaluate", "draw heat maps"}
+
+
+def spend(path: str, seconds: float, fail: bool = False) -> str:
+    """A job for the process executor's tests: sleeps, then appends its
+    (start, end) to ``path``; or fails in one sentence."""
+    import time
+
+    from lfid.errors import LfidError
+
+    if fail:
+        raise LfidError(f"{Path(path).name} failed on purpose.")
+    started = time.time()
+    time.sleep(seconds)
+    with open(path, "w") as out:
+        json.dump([started, time.time()], out)
+    return Path(path).name
+
+
+def test_the_process_executor_runs_jobs_side_by_side_longest_first(tmp_path):
+    """Two processes: the heavy job and the light one start together (the
+    heavy first), the one that waits for the light job starts after it ends,
+    and the results come back in the jobs' order; a failing job's sentence
+    reaches the caller."""
+    from lfid.errors import LfidError
+    from lfid.experiment.executors import ProcessExecutor
+    from lfid.experiment.resources import Job
+
+    def job(name, seconds, weight=1.0, fail=False):
+        return Job(spend, (str(tmp_path / name), seconds, fail), Resources(), weight=weight)
+
+    executor = ProcessExecutor(Workspace(pool=None, store=tmp_path, log=lambda _: None), 2)
+    jobs = {"light": (job("light", 1.0), []), "after": (job("after", 0.1, weight=9), ["light"]),
+            "heavy": (job("heavy", 2.0, weight=5), []),
+            "last": (job("last", 0.1, weight=0.5), [])}
+    assert executor.send(jobs) == ["light", "after", "heavy", "last"]
+    spans = {name: json.loads((tmp_path / name).read_text()) for name in jobs}
+    assert spans["heavy"][0] < spans["light"][1] and spans["light"][0] < spans["heavy"][1]
+    assert spans["after"][0] >= spans["light"][1]
+    # "last" was ready at once but the lightest: it started after both others.
+    assert spans["last"][0] >= spans["light"][1]
+    failing = {"bad": (job("bad", 0, fail=True), []), "ok": (job("ok", 0.1), [])}
+    with pytest.raises(LfidError, match="^bad failed on purpose"):
+        executor.send(failing)
+
+
+@pytest.mark.parametrize("bad", [0, -1, True, "2", 65])
+def test_bad_train_processes_are_one_sentence(bad):
+    from lfid.errors import LfidError
+
+    with pytest.raises(LfidError, match="^Experiment options: train_processes"):
+        ExperimentOptions(train_processes=bad)
+    with pytest.raises(LfidError, match="^train_processes trains side by side"):
+        ExperimentOptions(train_processes=2, ray=True)
+
+
+def test_an_experiment_trained_side_by_side_gives_the_local_record(pool, cache_dir, tmp_path):
+    """The tiny experiment with two seeds of its LfI cell, trained in two
+    processes on half the cores each, against a local run on as many
+    threads: the same record, each training in a process of its own."""
+    import torch
+
+    from lfid.experiment import run_experiment
+    from lfid.experiment.executors import ProcessExecutor
+    from lfid.sim.pool import usable_cores
+    from test_experiment import TINY, record_essentials
+    from test_experiment import TINY_SCALE
+
+    two_seeds = {**TINY, "cells": [TINY["cells"][0], {**TINY["cells"][1], "seeds": [0, 1]}]}
+    experiment = experiment_from_dict(two_seeds, "tiny.yaml")
+    lines = []
+    side, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "side", cache_dir, pool,
+                                  ExperimentOptions(progress=False, train_processes=2,
+                                                    status_root=tmp_path / "status"),
+                                  log=lines.append)
+    kinds = [kind for kind, _ in stages]
+    assert kinds.count("train on processes") == 2 and "train" not in kinds
+    assert sum(line.startswith("  done in a process") for line in lines) == 2
+    timed = [json.loads(line) for line in (side / "stages.jsonl").read_text().splitlines()]
+    assert sum(t["kind"] == TRAIN for t in timed) == 2
+    threads = torch.get_num_threads()
+    torch.set_num_threads(max(1, usable_cores() // 2))
+    try:
+        here, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "here", cache_dir, pool,
+                                 ExperimentOptions(progress=False, status_root=tmp_path / "status"),
+                                 log=lambda _: None)
+    finally:
+        torch.set_num_threads(threads)
+    assert record_essentials(side) == record_essentials(here)
+    assert ProcessExecutor(Workspace(pool=None, store=tmp_path), 2, cores=8).threads == 4

@@ -23,21 +23,27 @@ from lfid.experiment import RECORD, SCALES, Scale, load_experiment, run_experime
 from lfid.experiment.options import ExperimentOptions
 from lfid.files import write_json_atomic
 from lfid.report.experiments import ExperimentRecord, experiment_section, ordering_lines
-from lfid.sim.pool import SimulatorPool
+from lfid.sim.pool import SimulatorPool, usable_cores
 
 DEMO_EXPERIMENT, DEMO_SCALE = "demo", "cpu"
 
 
 def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = False,
-             progress: bool = True, log=print, scale: Optional[Scale] = None) -> Optional[Path]:
+             progress: bool = True, log=print, scale: Optional[Scale] = None,
+             train_processes: Optional[int] = None) -> Optional[Path]:
     """Run (or finish) the demo; returns the report's path (None in a dry run).
-    scale: the demo's (``DEMO_SCALE``) unless given, e.g. with another family set."""
+    scale: the demo's (``DEMO_SCALE``) unless given, e.g. with another family set.
+    train_processes: trainings side by side (default: 2 where there are 2
+    cores or more; its small models do not keep two threads busy)."""
     started = time.perf_counter()
     experiment, scale = load_experiment(DEMO_EXPERIMENT), scale or SCALES[DEMO_SCALE]
+    if train_processes is None:
+        train_processes = min(2, usable_cores())
+    options = ExperimentOptions(progress=progress, dry_run=dry_run,
+                                train_processes=train_processes)
     with SimulatorPool(num_workers=num_workers) as pool:
         folder, stages = run_experiment(experiment, scale, Path(home), Path(cache_dir), pool,
-                                        ExperimentOptions(progress=progress, dry_run=dry_run),
-                                        log=log)
+                                        options, log=log)
     if dry_run:
         return None
     record = ExperimentRecord(folder / RECORD)

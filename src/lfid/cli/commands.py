@@ -115,7 +115,8 @@ def cmd_demo(args: o.DemoOptions) -> None:
 
     cache_dir = args.cache_dir or default_cache_dir()
     report = run_demo(args.home or cache_dir.parent, cache_dir, num_workers=args.workers,
-                      dry_run=args.dry_run, scale=_scale(DEMO_SCALE, args.families))
+                      dry_run=args.dry_run, scale=_scale(DEMO_SCALE, args.families),
+                      train_processes=args.train_processes)
     if report is not None:
         print(report.read_text())
         print(f"report: {report}")
@@ -146,7 +147,8 @@ def cmd_experiment(args: o.ExperimentCommand) -> None:
         setups=_csv(args.setups), folds=folds, progress=False if args.quiet else None,
         dry_run=args.dry_run or None, pretrained=_family_sources(args.pretrained) or None,
         compile=args.compile or None, ray=(args.ray is not None) or None,
-        gpus_per_cell=args.gpus_per_cell, holdout="dev" if args.tune else None, slurm=slurm)
+        gpus_per_cell=args.gpus_per_cell, holdout="dev" if args.tune else None, slurm=slurm,
+        train_processes=args.train_processes)
     if options.ray and args.ray is None:  # the file asks for Ray: simulate there too
         args = replace(args, ray="auto")
     cache_dir = args.cache_dir or default_cache_dir()

@@ -340,10 +340,13 @@ class DemoOptions(Options):
     """check the demo's configuration and list what would run"""
     workers: Optional[int] = None
     """simulator worker processes (default: all cores)"""
+    train_processes: Optional[int] = None
+    """train the cells side by side in N processes, on cores / N threads each (default: 2
+    where there are 2 cores or more)"""
     cache_dir: Optional[Path] = None
     """where status caches live (default: $LFID_HOME/cache)"""
 
-    POSITIVE: ClassVar[tuple] = ("workers",)
+    POSITIVE: ClassVar[tuple] = ("workers", "train_processes")
 
 
 @dataclass(kw_only=True)
@@ -377,10 +380,13 @@ class ExperimentCommand(RayPoolOptions):
     every node sees"""
     slurm_account: Optional[str] = None
     """with --slurm: the account"""
+    train_processes: Optional[int] = None
+    """train the cells side by side in N processes of this machine, on cores / N threads each
+    (default 1: one after the other on every core)"""
     options: Optional[Path] = None
     """a YAML file of the run's options (ExperimentOptions fields: setups, folds, holdout,
-    dry_run, progress, pretrained, compile, ray, slurm, gpus_per_cell); a flag given goes over
-    the file's value"""
+    dry_run, progress, pretrained, compile, ray, slurm, gpus_per_cell, train_processes); a
+    flag given goes over the file's value"""
     home: Optional[Path] = None
     """where the store and experiments live (default $LFID_HOME)"""
     dry_run: bool = False
@@ -394,6 +400,8 @@ class ExperimentCommand(RayPoolOptions):
     its dev split; the record goes to <name>-<scale>-dev"""
     quiet: bool = False
     """no progress bars"""
+
+    POSITIVE: ClassVar[tuple] = ("workers", "train_processes")
 
     def check(self) -> None:
         super().check()

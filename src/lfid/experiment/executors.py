@@ -10,6 +10,13 @@ lock_target, run, cost, describe, resources, job) and nothing else.
 - ``DryRunExecutor`` walks the same plan and lists the stages that are not
   done, with what they cost (``lfid.experiment.costs``); it runs and writes
   nothing.
+- ``ProcessExecutor`` sends every stage that has a job (training) to N
+  worker processes on this machine, side by side on cores // N torch
+  threads each, the longest first (a job that needs another's output waits
+  for it), then runs the rest as the local executor does. On 2 cores two
+  trainings side by side on a thread each finish 1.14-1.37x sooner than
+  one after the other on both (docs/measurements.md): a small model does
+  not keep two threads busy.
 - ``RayExecutor`` sends every stage that has a job (training) to Ray as a
   task that depends on the tasks of the stages it needs (serial AD's
   predictor first), side by side as the cluster allows, retried where a
@@ -24,7 +31,9 @@ lock_target, run, cost, describe, resources, job) and nothing else.
 from __future__ import annotations
 
 import json
+import multiprocessing
 import time
+from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
 from pathlib import Path
 from typing import Callable, Optional, Protocol
@@ -40,6 +49,7 @@ from lfid.experiment.spec import SHORT, Experiment, Scale
 from lfid.experiment.stages import EVAL_FIELDS, Workspace, store_of
 from lfid.files import read_json
 from lfid.locks import claim
+from lfid.sim.pool import usable_cores
 from lfid.sim.remembering import RememberingSimulator
 from lfid.sim.simulator import Simulator
 
@@ -175,6 +185,7 @@ class OffloadingExecutor(LocalExecutor):
     def __init__(self, workspace: Workspace, gpus_per_job: Optional[int] = None):
         super().__init__(workspace)
         self.gpus_per_job = gpus_per_job
+        self.sent: dict = {}  # stage name -> the stage whose job was sent
 
     def job_of(self, stage) -> Job:
         if self.gpus_per_job is not None:  # the caller's override of the stage's GPUs
@@ -194,6 +205,7 @@ class OffloadingExecutor(LocalExecutor):
             self.ws.log(f"  {stage.kind} on {self.verb}: {stage.name}")
             self.stages_run.append((f"{stage.kind} on {self.verb}", stage.name))
             jobs[stage.name] = (self.job_of(stage), after)
+            self.sent[stage.name] = stage
         if jobs:
             self.ws.pool.release()  # the simulator's CPUs go to the jobs
             results = self.send(jobs)
@@ -208,6 +220,58 @@ class OffloadingExecutor(LocalExecutor):
     def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
         self.offload(plan)
         super().run(plan, on_record)
+
+
+def timed_job(job: Job) -> tuple:
+    """(``run_job(job)``, its wall seconds), in a worker process."""
+    started = time.perf_counter()
+    return run_job(job), time.perf_counter() - started
+
+
+class ProcessExecutor(OffloadingExecutor):
+    """Sends every missing job to ``workers`` processes on this machine, on
+    cores // workers torch threads each, then runs the rest here.
+
+    The jobs that can start (those they wait for are done) start longest
+    first (``Job.weight``), so that a long one does not start last and run
+    alone. The processes are spawned, not forked: a fork would copy this
+    process's simulator pipes and torch's thread pool."""
+
+    verb = "processes"
+
+    def __init__(self, workspace: Workspace, workers: int, cores: Optional[int] = None):
+        super().__init__(workspace)
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise LfidError(f"workers must be a positive integer, got {workers!r}.")
+        self.workers = workers
+        self.threads = max(1, (cores or usable_cores()) // workers)
+
+    def job_of(self, stage) -> Job:
+        job = super().job_of(stage)
+        return replace(job, resources=replace(job.resources, cpus=self.threads))
+
+    def send(self, jobs: dict) -> list:
+        waiting, running, results = dict(jobs), {}, {}
+        context = multiprocessing.get_context("spawn")
+        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=context) as processes:
+            try:
+                while waiting or running:
+                    ready = [n for n, (_, after) in waiting.items()
+                             if all(a in results for a in after)]
+                    for name in sorted(ready, key=lambda n: -waiting[n][0].weight):
+                        running[processes.submit(timed_job, waiting.pop(name)[0])] = name
+                    finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                    for future in finished:
+                        name = running.pop(future)
+                        results[name], seconds = future.result()
+                        self.ws.log(f"  done in a process ({seconds:.0f} s): {name}")
+                        if name in self.sent:
+                            self._timed(self.sent[name], seconds)
+            except BaseException:
+                for future in running:  # the queued ones; the running ones save a checkpoint
+                    future.cancel()
+                raise
+        return [results[name] for name in jobs]
 
 
 def run_job_after(job: Job, *after):
@@ -329,6 +393,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
         gpus = options.gpus_per_cell
         executor = (RayExecutor(workspace, gpus) if options.ray else
                     SubmititExecutor(workspace, options.slurm, gpus) if options.slurm else
+                    ProcessExecutor(workspace, options.train_processes) if options.train_processes > 1 else
                     LocalExecutor(workspace))
         path = folder / RECORD
         rows = stored_rows(path)

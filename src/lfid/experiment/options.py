@@ -71,6 +71,9 @@ class ExperimentOptions:
         RaySimulatorPool, so that the simulation stages use the cluster too.
     slurm: train the cells as Slurm jobs through submitit (SubmititExecutor).
     gpus_per_cell: GPUs each Ray or Slurm job asks for, over the scale's resources.
+    train_processes: train the cells in this many processes of this machine
+        side by side, on cores // N torch threads each (ProcessExecutor);
+        1: one after the other in this process, on every core.
     """
 
     setups: Optional[tuple] = None
@@ -84,6 +87,7 @@ class ExperimentOptions:
     ray: bool = False
     slurm: Optional[SlurmSettings] = None
     gpus_per_cell: Optional[int] = None
+    train_processes: int = 1
 
     def __post_init__(self):
         if self.setups is not None:
@@ -109,6 +113,13 @@ class ExperimentOptions:
                             f"got {self.gpus_per_cell!r}.")
         if self.ray and self.slurm is not None:
             raise LfidError("Choose one of Ray and Slurm to run an experiment on.")
+        if (isinstance(self.train_processes, bool) or not isinstance(self.train_processes, int)
+                or not 1 <= self.train_processes <= 64):
+            raise LfidError(f"Experiment options: train_processes is an integer from 1 to 64, "
+                            f"got {self.train_processes!r:.20}.")
+        if self.train_processes > 1 and (self.ray or self.slurm is not None):
+            raise LfidError("train_processes trains side by side on this machine; Ray and "
+                            "Slurm place the trainings themselves: choose one.")
         if isinstance(self.slurm, dict):  # from a YAML file: its own fields, checked
             object.__setattr__(self, "slurm", dataclass_from_json(
                 SlurmSettings, self.slurm, "the options' slurm settings"))

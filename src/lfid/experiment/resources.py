@@ -45,12 +45,15 @@ class Job:
     that runs it in another process or on another node.
 
     function: a module-level function (picklable by reference); args: plain
-    data (JSON-like) it is called with; resources: what the job asks for.
+    data (JSON-like) it is called with; resources: what the job asks for;
+    weight: its work relative to other jobs', for an executor that starts
+    the longest first.
     """
 
     function: Callable
     args: tuple
     resources: Resources
+    weight: float = 1.0
 
 
 def run_job(job: Job):

@@ -236,8 +236,12 @@ class TrainStage(Stage):
     def job(self) -> Job:
         from lfid.train_job import train_job
 
-        return Job(train_job, (asdict(self.config), str(self.output),
-                               max(1, self.resources.gpus)), self.resources)
+        # Its weight: steps x frames a sample, which orders the cpu runs'
+        # costs (an 8-frame clip's step costs about 8 first frames').
+        config = self.config
+        weight = (config.max_steps or 1000 * config.epochs) * max(1, config.num_frames)
+        return Job(train_job, (asdict(config), str(self.output), max(1, self.resources.gpus)),
+                   self.resources, weight=float(weight))
 
 
 @stage_kind

@@ -221,7 +221,8 @@ def _make_workdir(needed_bytes: int) -> Path:
     return Path(tempfile.mkdtemp(prefix=f"lfid-sim-{os.getpid()}-", dir=base))
 
 
-def _default_num_workers() -> int:
+def usable_cores() -> int:
+    """The cores this process may run on (its affinity where the OS tells)."""
     try:
         return len(os.sched_getaffinity(0))
     except AttributeError:
@@ -311,7 +312,7 @@ class SimulatorPool(PairChecks):
                  timeout_s: float = 300.0,
                  require_record: bool = True):
         if num_workers is None:
-            num_workers = _default_num_workers()
+            num_workers = usable_cores()
         if not isinstance(num_workers, int) or num_workers < 1:
             raise ValueError(f"num_workers must be a positive integer, got {num_workers!r}")
         if not timeout_s > 0:
