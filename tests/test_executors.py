@@ -250,7 +250,7 @@ def test_an_experiment_trained_side_by_side_gives_the_local_record(pool, cache_d
     threads: the same record, each training in a process of its own."""
     import torch
 
-    from lfid.experiment import run_experiment
+    from lfid.experiment import RECORD, run_experiment
     from lfid.experiment.executors import ProcessExecutor
     from lfid.sim.pool import usable_cores
     from test_experiment import TINY, record_essentials
@@ -268,8 +268,12 @@ def test_an_experiment_trained_side_by_side_gives_the_local_record(pool, cache_d
     assert sum(line.startswith("  done in a process") for line in lines) == 2
     timed = [json.loads(line) for line in (side / "stages.jsonl").read_text().splitlines()]
     assert sum(t["kind"] == TRAIN for t in timed) == 2
+    half = max(1, usable_cores() // 2)
+    for row in json.loads((side / RECORD).read_text())["records"]:
+        if row.get("run"):  # each trained on its share of the cores
+            assert json.loads((Path(row["run"]) / "summary.json").read_text())["threads"] == half
     threads = torch.get_num_threads()
-    torch.set_num_threads(max(1, usable_cores() // 2))
+    torch.set_num_threads(half)
     try:
         here, _ = run_experiment(experiment, TINY_SCALE, tmp_path / "here", cache_dir, pool,
                                  ExperimentOptions(progress=False, status_root=tmp_path / "status"),

@@ -15,7 +15,7 @@ from lfid.data.codec import PLANNING_RATIO
 from lfid.errors import LfidError
 from lfid.experiment import (RECORD, SCALES, STAGE_TIMES, ExperimentOptions, experiment_folder,
                              experiment_from_dict, experiments_folder, load_experiment,
-                             run_experiment)
+                             plan_experiment, run_experiment)
 from lfid.report.experiments import write_report
 from pool_calls import PoolCalls
 
@@ -77,7 +77,7 @@ def test_the_fold_check_runs_lfi_and_gd8_on_a_fold_the_recipe_was_not_tuned_on()
 
 
 @pytest.mark.parametrize("name", ["exp1", "exp2", "exp3", "exp4", "exp5", "demo", "check-fold1",
-                                  "tiers"])
+                                  "tiers", "mini32"])
 def test_every_experiment_file_loads_and_names_published_rows(name):
     experiment = load_experiment(name)
     assert experiment.cells and experiment.setups
@@ -88,6 +88,21 @@ def test_every_experiment_file_loads_and_names_published_rows(name):
     beyond = {"pixel-resnet", "vit-rpin", "mem", "mem-o", "dqn-o"}
     assert all(c.published or c.model == "predrnn" or c.degrade or (c.group or c.id) in beyond
                for c in experiment.cells)
+
+
+def test_the_small_miniature_shares_the_demos_runs_within_fold_0(tmp_path):
+    """mini32's LfI and GD-8 cells are the demo's (the same run ids on
+    within fold 0), and it adds GD on 1 and 4 frames, 3 seeds each."""
+    mini, demo = load_experiment("mini32"), load_experiment("demo")
+    seeds = {}
+    for cell in mini.cells:
+        seeds.setdefault(cell.group or cell.id, []).append(cell.seed)
+    assert seeds == {"random": [0], "vit": [0, 1, 2], "gd-nf1": [0, 1, 2],
+                     "gd-nf4": [0, 1, 2], "gd-nf8": [0, 1, 2]}
+    runs = [{s.output.name for s in plan_experiment(e, SCALES["cpu"], tmp_path, tmp_path / "s",
+                                                     ("ball_within_template",), (0,)).stages.values()
+             if s.kind == "train"} for e in (mini, demo)]
+    assert len(runs[1]) == 6 and runs[1] <= runs[0]
 
 
 def test_the_tiers_file_runs_both_tiers_with_every_family():

@@ -522,7 +522,7 @@ def _train(config: TrainConfig, out_dir: Path, resume: str, progress: bool,
         writer.close()
     summary = {"steps": step, "total_steps": total_steps, "interrupted": interrupted,
                "seconds": round(seconds_before + time.perf_counter() - started, 2),
-               "device": str(device),
+               "device": str(device), "threads": torch.get_num_threads(),
                "world_size": dist_info.world_size,
                "parameters": sum(p.numel() for p in model.parameters()),
                "checkpoint": str(last), "test": test_metrics}

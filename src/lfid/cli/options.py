@@ -356,7 +356,7 @@ class ExperimentCommand(RayPoolOptions):
 
     experiment: Positional[str]
     """a YAML file, or a name in configs/experiments (exp1 .. exp5, demo, tiers, action-input,
-    tune-cpu, tune-resnets, tune-video, tune-video-levers, check-fold1)"""
+    tune-cpu, tune-resnets, tune-video, tune-video-levers, check-fold1, mini32)"""
     scale: Scale = "cpu"
     """the scale: cpu (the CPU miniature: tiny models, a task subset) or paper (the paper's
     models, data and folds)"""

@@ -1,0 +1,52 @@
+# The CPU miniature at the demo's sizes (issue 44, item 3): the paper's
+# within-template and cross-template columns for RAND, LfI and GD on 1, 4
+# and 8 simulator frames, 3 seeds of every learned cell, with the demo's
+# recipe (32 px frames, timm's deep stem, 2,000 steps), which was sized on
+# within fold 0's dev split only (results/tune-demo-deep-cpu-dev). The cpu
+# scale's 64 px cells (exp1, exp2) cost 3-4x more a seed; at these sizes a
+# setup and fold of this file takes about half an hour on 2 cores with
+# `--train-processes 2`. Within fold 0's LfI and GD-8 runs are the demo's
+# (same configs, same run ids). Run a column at a time:
+#   lfid experiment mini32 --setups cross --folds 0 --train-processes 2
+name: mini32
+title: "The CPU miniature at 32 px: RAND, LfI and GD on 1, 4 and 8 frames, within and across templates"
+question: >-
+  With the demo's small recipe, does GD on 4 or 8 simulator frames stand
+  above LfI, LfI above RAND, and GD on 1 frame level with LfI, within
+  templates and across them?
+setups: [within, cross]
+folds: [0]
+cells:
+  - id: random
+    label: random
+    scorer: random
+    published: RAND
+  - id: vit
+    label: ViT (LfI)
+    published: ViT
+    model: vit
+    model_config: {image_size: 32, stem: deep}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000}}
+    seeds: [0, 1, 2]
+  - &gd
+    id: gd-nf1
+    label: TimeSformer, 1 frame (GD)
+    published: TimeSformer, 1 frame
+    model: timesformer
+    input: clip
+    num_frames: 1
+    model_config: {image_size: 32, stem: deep}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000}}
+    seeds: [0, 1, 2]
+  - <<: *gd
+    id: gd-nf4
+    label: TimeSformer, 4 simulator frames (GD)
+    published: TimeSformer, 4 simulator frames
+    num_frames: 4
+  - <<: *gd
+    id: gd-nf8
+    label: TimeSformer, 8 simulator frames (GD)
+    published: TimeSformer, 8 simulator frames
+    num_frames: 8
