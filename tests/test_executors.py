@@ -194,12 +194,14 @@ def test_command_line_data_and_training_are_the_experiments_own(pool, cache_dir,
 def spend(path: str, seconds: float, fail: bool = False) -> str:
     """A job for the process executor's tests: sleeps, then appends its
     (start, end) to ``path``; or fails in one sentence."""
+    import os
     import time
 
     from lfid.errors import LfidError
 
     if fail:
         raise LfidError(f"{Path(path).name} failed on purpose.")
+    Path(f"{path}.pid").write_text(str(os.getpid()))
     started = time.time()
     time.sleep(seconds)
     with open(path, "w") as out:
@@ -232,6 +234,8 @@ def test_the_process_executor_runs_jobs_side_by_side_longest_first(tmp_path):
     failing = {"bad": (job("bad", 0, fail=True), []), "ok": (job("ok", 0.1), [])}
     with pytest.raises(LfidError, match="^bad failed on purpose"):
         executor.send(failing)
+    with pytest.raises(LfidError, match="^The jobs orphan wait for jobs that are not"):
+        executor.send({"orphan": (job("orphan", 0), ["gone"])})
 
 
 @pytest.mark.parametrize("bad", [0, -1, True, "2", 65])
@@ -282,3 +286,38 @@ def test_an_experiment_trained_side_by_side_gives_the_local_record(pool, cache_d
         torch.set_num_threads(threads)
     assert record_essentials(side) == record_essentials(here)
     assert ProcessExecutor(Workspace(pool=None, store=tmp_path), 2, cores=8).threads == 4
+
+
+def test_a_killed_drivers_workers_stop(tmp_path):
+    """A driver killed outright (SIGKILL: no handler runs) leaves no worker
+    training on: each worker gets SIGTERM from the kernel when its driver dies."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    started = tmp_path / "started"
+    driver = subprocess.Popen([sys.executable, "-c", f"""
+import sys; sys.path.insert(0, {str(Path(__file__).parent)!r})
+from test_executors import spend, Resources, Workspace
+from lfid.experiment.executors import ProcessExecutor
+from lfid.experiment.resources import Job
+executor = ProcessExecutor(Workspace(pool=None, store={str(tmp_path)!r}, log=print), 1)
+executor.send({{"long": (Job(spend, ({str(started)!r}, 120.0), Resources()), [])}})
+"""])
+    try:
+        deadline = time.monotonic() + 60
+        while not (tmp_path / "started.pid").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        worker = int((tmp_path / "started.pid").read_text())
+        os.kill(driver.pid, signal.SIGKILL)
+        driver.wait(10)
+        deadline = time.monotonic() + 10
+        while Path(f"/proc/{worker}").exists() and time.monotonic() < deadline:
+            time.sleep(0.2)
+        state = Path(f"/proc/{worker}/stat")
+        assert not state.exists() or state.read_text().rsplit(")", 1)[1].split()[0] == "Z", \
+            "the worker outlived its driver"
+    finally:
+        driver.kill()

@@ -105,6 +105,21 @@ def test_the_small_miniature_shares_the_demos_runs_within_fold_0(tmp_path):
     assert len(runs[1]) == 6 and runs[1] <= runs[0]
 
 
+def test_a_cells_bad_model_option_is_refused_before_anything_runs(tmp_path):
+    """The plan checks each cell's model config against its family's schema:
+    a misspelt option is one sentence naming the cell, not a training job
+    that fails after the stages before it (an AD cell's image_size was)."""
+    bad = {**TINY, "cells": [TINY["cells"][0], {**TINY["cells"][1],
+                                                 "model_config": {"image_sise": 32}}]}
+    with pytest.raises(LfidError, match=r"^cell vit's model config: 'image_sise' is not an "
+                                        r"option of vit"):
+        plan_experiment(experiment_from_dict(bad, "bad.yaml"), TINY_SCALE, tmp_path,
+                        tmp_path / "status")
+    ad = load_experiment("mini32")  # its AD cells take image_size
+    plan_experiment(ad, SCALES["cpu"], tmp_path, tmp_path / "status", ("ball_within_template",),
+                    (0,))
+
+
 def test_the_tiers_file_runs_both_tiers_with_every_family():
     experiment = load_experiment("tiers")
     assert experiment.setups == ("ball_within_template", "two_balls_within_template",

@@ -107,3 +107,26 @@ def test_prediction_strip_png(tiny_data, tmp_path):
     train(_config(tiny_data, "predrnn", {}, max_steps=2), tmp_path / "run", progress=False)
     path = write_prediction_strip(tmp_path / "run", tiny_data["dev"], tmp_path / "strip.png", rows=2)
     assert path.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n" and path.stat().st_size > 5_000
+
+
+def test_ad_at_another_size_takes_a_predictor_of_that_size(tmp_path):
+    """``image_size`` sets both networks' frames: a 32 px AD builds a 32 px
+    PredRNN and classifier, loads a 32 px predrnn run's predictor, and
+    refuses a 64 px one in one sentence."""
+    from lfid.checkpoints import save_checkpoint
+    from lfid.errors import LfidError
+
+    ad = build_model("ad", preset="cpu", image_size=32, classifier="video-resnet",
+                     classifier_config={"stem": "deep"})
+    assert ad.image_size == ad.predictor.image_size == 32
+    assert ad(torch.rand(2, 1, 3, 32, 32)).shape == (2,)
+    for side in (32, 64):
+        run = tmp_path / f"predrnn-{side}"
+        predictor = build_model("predrnn", preset="cpu", image_size=side)
+        (run / "checkpoints").mkdir(parents=True)
+        save_checkpoint(run / "checkpoints" / "last.pt",
+                        {"model": predictor.state_dict(), "model_config": predictor.lfid_config})
+    serial = build_model("ad", preset="cpu", image_size=32, pretrained=str(tmp_path / "predrnn-32"))
+    assert serial.image_size == 32
+    with pytest.raises(LfidError, match="does not fit this AD's PredRNN"):
+        build_model("ad", preset="cpu", image_size=32, pretrained=str(tmp_path / "predrnn-64"))

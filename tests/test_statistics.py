@@ -324,3 +324,22 @@ def test_paired_seeds_and_templates_as_the_unit():
     assert clustered.verdict().endswith("95 % over new seeds and new templates)")
     # 25 templates are fewer units than 50 tasks.
     assert clustered.df < compare(side_a, side_b, pair_seeds=True).df
+
+
+def test_a_side_keeps_one_setup_of_a_record_that_ran_several():
+    """``lfid compare --setup``: the archived small miniature ran its cells
+    within and across templates; a side of one setup keeps that setup's
+    evaluations (3 seeds of fold 0), and a setup it did not run is one sentence."""
+    from pathlib import Path
+
+    from lfid.errors import LfidError
+
+    root = Path(__file__).resolve().parents[1]
+    spec = str(root / "results/mini32-cpu-cnn/record.json:gd-nf4")
+    both = load_side("GD-4", [spec])
+    cross = load_side("GD-4", [spec], "ball_cross_template")
+    assert {key[0] for key in both.credits} >= {"ball_within_template", "ball_cross_template"}
+    assert list(cross.credits) == [("ball_cross_template", 0, "test")]
+    assert cross.credits[("ball_cross_template", 0, "test")].shape == (3, 50)
+    with pytest.raises(LfidError, match="none of its evaluations is of two_balls_within_template"):
+        load_side("GD-4", [spec], "two_balls_within_template")

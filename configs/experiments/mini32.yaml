@@ -50,3 +50,35 @@ cells:
     label: TimeSformer, 8 simulator frames (GD)
     published: TimeSformer, 8 simulator frames
     num_frames: 8
+  # AD (exp3) at the same sizes: PredRNN-v2 on 32 px clips of 4 frames, then
+  # the video CNN on [first, 3 predicted], frozen predictor (serial) or
+  # jointly (parallel), the recipe's other settings as exp3's; against GD-4
+  # and GD-1 above. Not tuned at 32 px.
+  - id: predrnn
+    label: PredRNN-v2 alone (serial, part 1)
+    model: predrnn
+    input: clip
+    num_frames: 4
+    evaluate: false
+    model_config: {image_size: 32}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {lr: 1.0e-3, max_steps: 2000}}
+    seeds: [0, 1, 2]
+  - &ad
+    id: ad-serial
+    label: PredRNN + TimeSformer, serial (AD)
+    published: PredRNN + TimeSformer, serial
+    model: ad
+    input: clip
+    num_frames: 4
+    predictor_from: predrnn
+    model_config: {image_size: 32, freeze_predictor: true, classifier_config: {stem: deep}}
+    data: {cpu: {resolution: 32}}
+    train: {cpu: {max_steps: 2000}}
+    seeds: [0, 1, 2]
+  - <<: *ad
+    id: ad-parallel
+    label: PredRNN + TimeSformer, parallel (AD)
+    published: PredRNN + TimeSformer, parallel
+    predictor_from: null
+    model_config: {image_size: 32, classifier_config: {stem: deep}}

@@ -200,9 +200,10 @@ def _record_without_cell(path: Path) -> None:
                     f"{record}:CELL, one of: {', '.join(cells)}.")
 
 
-def load_side(label: str, paths: Sequence) -> Side:
+def load_side(label: str, paths: Sequence, eval_setup: Optional[str] = None) -> Side:
     """A side from evaluation folders, results.json files, or ``RECORD:CELL``
-    (every seed of an experiment record's cell)."""
+    (every seed of an experiment record's cell); with ``eval_setup`` (a
+    phyre setup name), only its evaluations of that setup."""
     files = []
     for path in paths:
         from_record = _record_cell(path)
@@ -215,8 +216,14 @@ def load_side(label: str, paths: Sequence) -> Side:
     if len({str(Path(f).resolve()) for f in files}) < len(files):
         raise LfidError(f"{label}: an evaluation is given twice; give each seed's evaluation "
                         f"once.")
-    return side_from_results(label, [read_results(file) for file in files],
-                             [str(f) for f in files])
+    results = [read_results(file) for file in files]
+    if eval_setup is not None:
+        kept = [(r, f) for r, f in zip(results, files) if r["eval_setup"] == eval_setup]
+        if not kept:
+            raise LfidError(f"{label}: none of its evaluations is of {eval_setup} (they are of "
+                            f"{', '.join(sorted({r['eval_setup'] for r in results}))}).")
+        results, files = [r for r, _ in kept], [f for _, f in kept]
+    return side_from_results(label, results, [str(f) for f in files])
 
 
 @dataclass(frozen=True)

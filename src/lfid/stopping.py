@@ -41,3 +41,18 @@ class StopRequest:
     def __exit__(self, *exc) -> None:
         for sig, handler in self._previous.items():
             signal.signal(sig, handler)
+
+
+def signal_when_parent_dies(sig: int = signal.SIGTERM) -> None:
+    """Ask Linux to send ``sig`` to this process when its parent dies, so that
+    a killed driver leaves no worker behind (SIGTERM: a training saves its
+    checkpoint first, see ``StopRequest``). A no-op elsewhere. The simulator
+    worker keeps its own copy: it runs in the simulator's venv, on the
+    standard library alone."""
+    import ctypes
+
+    try:
+        libc = ctypes.CDLL("libc.so.6", use_errno=True)
+        libc.prctl(1, sig)  # PR_SET_PDEATHSIG
+    except (OSError, AttributeError):
+        pass

@@ -362,8 +362,11 @@ def cmd_scorers(args: o.ScorersOptions) -> None:
 def cmd_compare(args: o.CompareOptions) -> None:
     from lfid.statistics import compare, load_side, summary_lines
 
-    a = load_side(args.name or "A", args.evaluations)
-    b = load_side(args.against_name or "B", args.against)
+    from lfid.experiment.spec import setup_names
+
+    setup = setup_names([args.setup])[0] if args.setup else None
+    a = load_side(args.name or "A", args.evaluations, setup)
+    b = load_side(args.against_name or "B", args.against, setup)
     lenders = [load_side(str(spec), [spec]) for spec in args.borrow_seed_variance or ()]
     comparison = compare(a, b, pair_seeds=args.pair_seeds, clustered=args.clustered,
                          borrow=lenders)

@@ -29,7 +29,7 @@ import tyro
 from lfid.data.build import PRESETS as DATA_PRESETS, DataConfig
 from lfid.errors import LfidError
 from lfid.evaluate import EvalConfig
-from lfid.experiment.spec import FAMILY_SETS, SCALES
+from lfid.experiment.spec import FAMILY_SETS, SCALES, SETUP_ALIASES
 from lfid.tasks import EVAL_SETUPS, FOLDS, TIERS
 from lfid.train_config import (INPUTS, MODEL_SIZES, PRECISIONS, TRAIN_PRESETS,
                                VIDEO_CLASSIFIERS, TrainConfig)
@@ -40,6 +40,7 @@ Repeated = tyro.conf.UseAppendAction
 # recipe is a new choice); Literal of a tuple spells each of its items.
 Fold = Literal[FOLDS]
 EvalSetup = Literal[EVAL_SETUPS]
+SetupName = Literal[tuple(SETUP_ALIASES) + EVAL_SETUPS]
 Scale = Literal[tuple(SCALES)]
 Families = Literal[tuple(FAMILY_SETS)]
 DataPreset = Literal[tuple(DATA_PRESETS)]
@@ -527,6 +528,9 @@ class CompareOptions(Options):
     lever against its baseline)"""
     clustered: bool = False
     """templates, not tasks, are the sampled unit: the interval is about new templates"""
+    setup: Optional[SetupName] = None
+    """only the evaluations of this eval setup on both sides (within, cross, 2b-within,
+    2b-cross or phyre's names), e.g. one column of a record that ran several"""
     borrow_seed_variance: tuple[str, ...] = ()
     """RECORD:CELL: multi-seed cells (of the same model family) whose pooled seed variance a
     one-seed side borrows (at least 4 degrees of freedom); without it a one-seed side's interval

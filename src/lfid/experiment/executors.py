@@ -32,6 +32,8 @@ from __future__ import annotations
 
 import json
 import multiprocessing
+import os
+import signal
 import time
 from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, wait
 from dataclasses import replace
@@ -51,6 +53,7 @@ from lfid.files import read_json
 from lfid.locks import claim
 from lfid.sim.pool import usable_cores
 from lfid.sim.remembering import RememberingSimulator
+from lfid.stopping import signal_when_parent_dies
 from lfid.sim.simulator import Simulator
 
 # How often Ray retries a job whose worker or node died.
@@ -222,10 +225,27 @@ class OffloadingExecutor(LocalExecutor):
         super().run(plan, on_record)
 
 
+# The driver's pid, in a worker process of ProcessExecutor (``start_worker``).
+_DRIVER: Optional[int] = None
+
+
+def start_worker() -> None:
+    """In each worker process: SIGTERM when the driver dies (a training saves
+    its checkpoint and stops), and remember the driver."""
+    global _DRIVER
+    _DRIVER = os.getppid()
+    signal_when_parent_dies(signal.SIGTERM)
+
+
 def timed_job(job: Job) -> tuple:
-    """(``run_job(job)``, its wall seconds), in a worker process."""
+    """(``run_job(job)``, its wall seconds), in a worker process. If the
+    driver died meanwhile, nobody waits for the result: the worker exits
+    instead of waiting for a next job that will never come."""
     started = time.perf_counter()
-    return run_job(job), time.perf_counter() - started
+    result = run_job(job)
+    if _DRIVER is not None and os.getppid() != _DRIVER:
+        os._exit(1)
+    return result, time.perf_counter() - started
 
 
 class ProcessExecutor(OffloadingExecutor):
@@ -253,24 +273,29 @@ class ProcessExecutor(OffloadingExecutor):
     def send(self, jobs: dict) -> list:
         waiting, running, results = dict(jobs), {}, {}
         context = multiprocessing.get_context("spawn")
-        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=context) as processes:
-            try:
-                while waiting or running:
-                    ready = [n for n, (_, after) in waiting.items()
-                             if all(a in results for a in after)]
-                    for name in sorted(ready, key=lambda n: -waiting[n][0].weight):
-                        running[processes.submit(timed_job, waiting.pop(name)[0])] = name
-                    finished, _ = wait(running, return_when=FIRST_COMPLETED)
-                    for future in finished:
-                        name = running.pop(future)
-                        results[name], seconds = future.result()
-                        self.ws.log(f"  done in a process ({seconds:.0f} s): {name}")
-                        if name in self.sent:
-                            self._timed(self.sent[name], seconds)
-            except BaseException:
-                for future in running:  # the queued ones; the running ones save a checkpoint
-                    future.cancel()
-                raise
+        with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=context,
+                                 initializer=start_worker) as processes:
+            while waiting or running:
+                ready = [n for n, (_, after) in waiting.items()
+                         if all(a in results for a in after)]
+                # A free process takes the heaviest job that can start; none is queued,
+                # so one that becomes ready later (serial AD) is not behind lighter ones.
+                for name in sorted(ready, key=lambda n: -waiting[n][0].weight):
+                    if len(running) == self.workers:
+                        break
+                    running[processes.submit(timed_job, waiting.pop(name)[0])] = name
+                if not running:
+                    raise LfidError(f"The jobs {', '.join(waiting)} wait for jobs that are "
+                                    f"not among them.")
+                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                for future in finished:
+                    name = running.pop(future)
+                    # A failed job raises here; leaving the block waits for the running
+                    # ones (on Ctrl-C each saves its checkpoint), and starts no other.
+                    results[name], seconds = future.result()
+                    self.ws.log(f"  done in a process ({seconds:.0f} s): {name}")
+                    if name in self.sent:
+                        self._timed(self.sent[name], seconds)
         return [results[name] for name in jobs]
 
 

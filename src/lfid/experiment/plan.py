@@ -154,10 +154,16 @@ def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
     if predictor is not None:
         model_config["pretrained"] = str(predictor)
     extra = {"compile": True} if compile else {}
-    return preset_config(scale.train_preset, train_data=str(train_data),
-                         test_data=str(test_data), model=cell.model, model_config=model_config,
-                         input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
-                         **{**extra, **cell.train.get(scale.name, {})})
+    config = preset_config(scale.train_preset, train_data=str(train_data),
+                           test_data=str(test_data), model=cell.model, model_config=model_config,
+                           input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
+                           **{**extra, **cell.train.get(scale.name, {})})
+    # The family's schema refuses a bad option here, before any stage runs,
+    # not in a training job after the stages before it.
+    from lfid.models import check_model_config
+
+    check_model_config(cell.model, config.model_config, f"cell {cell.id}'s model config")
+    return config
 
 
 def run_folder(store: Path, config: TrainConfig, eval_setup: str, fold: int) -> Path:

@@ -179,7 +179,7 @@ PREDICTOR_SCHEMA = {"preset": PRESET, "pretrained": weights_source(),
 AD_SCHEMA = {"preset": PRESET, "pretrained": weights_source(), "freeze_predictor": flag(),
              "alpha": number(0.0, 1e6), "beta": number(0.0, 1e6),
              "classifier_pretrained": weights_source(), "predict_frames": integer(1, 16),
-             "schedule_start": FRACTION, "schedule_stop": FRACTION,
+             "image_size": IMAGE_SIZE, "schedule_start": FRACTION, "schedule_stop": FRACTION,
              "classifier_config": nested("classifier", AD_CLASSIFIER), "classifier": choice(*VIDEO_CLASSIFIERS)}
 
 
@@ -201,9 +201,12 @@ def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
              classifier_pretrained: Optional[str] = "default", predict_frames: int = 3,
              schedule_start: float = 25 / 80, schedule_stop: float = 50 / 80,
              classifier_config: Optional[dict] = None,
-             classifier: str = AD_CLASSIFIER) -> nn.Module:
+             classifier: str = AD_CLASSIFIER, image_size: Optional[int] = None) -> nn.Module:
     """ad: PredRNN-v2 -> a video classifier on [first, predicted]; pretrained =
     a predrnn run whose predictor weights to start from (serial schedule).
+
+    image_size: the frames' side for both (default: the preset's); a serial
+        AD's predrnn run must have been trained at the same size.
 
     classifier: "timesformer" (the paper's; clips padded to its sequence, 8 at
         the paper preset) or "video-resnet" (the cpu scale's video CNN).
@@ -212,7 +215,8 @@ def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
     if classifier not in VIDEO_CLASSIFIERS:
         raise LfidError(f"AD's classifier is one of {', '.join(VIDEO_CLASSIFIERS)}, got "
                         f"{classifier!r}.")
-    predictor = build_predrnn(preset=preset, predict_frames=predict_frames)
+    sizes = {} if image_size is None else {"image_size": image_size}
+    predictor = build_predrnn(preset=preset, predict_frames=predict_frames, **sizes)
     if pretrained not in (None, "default"):
         try:
             predictor.load_state_dict(_predictor_state(pretrained))

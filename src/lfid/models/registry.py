@@ -144,12 +144,18 @@ def schema_of(name) -> Optional[dict]:
     return _SCHEMAS.get(prefix if prefix is not None else name)
 
 
+def check_model_config(name: str, config: Mapping, where: str = "model config") -> None:
+    """Refuse, in one sentence naming ``where``, a config that family
+    ``name``'s schema does not allow (a family without one is not checked)."""
+    schema = schema_of(name)
+    if schema is not None:
+        check_config(name, config, schema, where, schema_of)
+
+
 def build_model(name: str, **config) -> nn.Module:
     """Build a registered model, or one named by a registered prefix; its
     config is checked against the family's schema first."""
-    schema = schema_of(name)
-    if schema is not None:
-        check_config(name, config, schema, "model config", schema_of)
+    check_model_config(name, config)
     return _construct(name, config)
 
 
