@@ -111,22 +111,21 @@ def test_prediction_strip_png(tiny_data, tmp_path):
 
 def test_ad_at_another_size_takes_a_predictor_of_that_size(tmp_path):
     """``image_size`` sets both networks' frames: a 32 px AD builds a 32 px
-    PredRNN and classifier, loads a 32 px predrnn run's predictor, and
-    refuses a 64 px one in one sentence."""
+    PredRNN and classifier and scores 32 px first frames; a serial one loads
+    a 32 px predrnn run's predictor weights."""
     from lfid.checkpoints import save_checkpoint
-    from lfid.errors import LfidError
 
     ad = build_model("ad", preset="cpu", image_size=32, classifier="video-resnet",
                      classifier_config={"stem": "deep"})
     assert ad.image_size == ad.predictor.image_size == 32
-    assert ad(torch.rand(2, 1, 3, 32, 32)).shape == (2,)
-    for side in (32, 64):
-        run = tmp_path / f"predrnn-{side}"
-        predictor = build_model("predrnn", preset="cpu", image_size=side)
-        (run / "checkpoints").mkdir(parents=True)
-        save_checkpoint(run / "checkpoints" / "last.pt",
-                        {"model": predictor.state_dict(), "model_config": predictor.lfid_config})
-    serial = build_model("ad", preset="cpu", image_size=32, pretrained=str(tmp_path / "predrnn-32"))
+    assert ad(torch.rand(2, 3, 32, 32)).shape == (2,)  # first frames (B, 3, H, W)
+    run = tmp_path / "predrnn-32"
+    torch.manual_seed(1)
+    predictor = build_model("predrnn", preset="cpu", image_size=32)
+    (run / "checkpoints").mkdir(parents=True)
+    save_checkpoint(run / "checkpoints" / "last.pt",
+                    {"model": predictor.state_dict(), "model_config": predictor.lfid_config})
+    serial = build_model("ad", preset="cpu", image_size=32, pretrained=str(run))
     assert serial.image_size == 32
-    with pytest.raises(LfidError, match="does not fit this AD's PredRNN"):
-        build_model("ad", preset="cpu", image_size=32, pretrained=str(tmp_path / "predrnn-64"))
+    inside = {f"predictor.{k}": v for k, v in serial.predictor.state_dict().items()}
+    assert all(torch.equal(v, inside[k]) for k, v in predictor.state_dict().items())

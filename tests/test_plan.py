@@ -7,6 +7,8 @@ from dataclasses import replace
 
 import pytest
 
+from lfid.errors import LfidError
+
 from lfid.experiment import SCALES, experiments_folder, load_experiment, plan_experiment
 from lfid.experiment.plan import DATA, EVALUATE, STATUS_CACHE, TRAIN
 
@@ -230,6 +232,10 @@ def test_every_experiment_file_plans_on_both_two_ball_setups(name, scale, tmp_pa
     from lfid.experiment.plan import HEATMAPS
 
     experiment = load_experiment(name)
+    if experiment.scales and scale not in experiment.scales:  # the demo's files: cpu alone
+        with pytest.raises(LfidError, match=f"^{name} is written for the cpu scale"):
+            plan_experiment(experiment, SCALES[scale], tmp_path / "home", tmp_path / "status")
+        return
     plan = plan_experiment(experiment, SCALES[scale], tmp_path / "home", tmp_path / "status",
                            setups=("2b-within", "2b-cross"), folds=(0,))
     online = sum(1 for c in experiment.cells if c.online)
@@ -262,8 +268,12 @@ def test_a_family_set_replaces_the_files_models_and_its_record_is_its_own(tmp_pa
     assert runs["predrnn"][0].model == "predrnn"
     demo, _ = trained("demo", cnn)
     assert demo["vit"][0].model == "pixel-resnet" and demo["vit"][1] == "pixel ResNet (LfI)"
-    as_named, _ = trained("demo", named)
+    as_named, _ = trained("check-fold1", named)
     assert as_named["vit"][0].model == "vit" and as_named["gd-nf8"][0].model == "timesformer"
+    # The demo's cells set a CNN option (the deep stem): the models as named are refused
+    # before anything runs, not in a training job.
+    with pytest.raises(LfidError, match="^cell vit's model config: 'stem' is not an option of vit"):
+        trained("demo", named)
     # A file that compares families by name keeps them under any set.
     kept, kept_plan = trained("exp4", cnn)
     assert {c.model for c, _ in kept.values()} >= {"vit", "swin", "beit"}

@@ -341,5 +341,9 @@ def test_a_side_keeps_one_setup_of_a_record_that_ran_several():
     assert {key[0] for key in both.credits} >= {"ball_within_template", "ball_cross_template"}
     assert list(cross.credits) == [("ball_cross_template", 0, "test")]
     assert cross.credits[("ball_cross_template", 0, "test")].shape == (3, 50)
-    with pytest.raises(LfidError, match="none of its evaluations is of two_balls_within_template"):
+    assert list(load_side("GD-4", [spec], "ball_cross_template", 0).credits) == list(cross.credits)
+    with pytest.raises(LfidError, match="none of its evaluations is of eval setup "
+                                        "two_balls_within_template"):
         load_side("GD-4", [spec], "two_balls_within_template")
+    with pytest.raises(LfidError, match="none of its evaluations is of fold 7"):
+        load_side("GD-4", [spec], fold=7)

@@ -12,6 +12,7 @@ title: "lfid CPU demo: LfI and GD (8 simulator frames) against random, at 32 px"
 question: >-
   The whole pipeline on a laptop: status cache, datasets, training, the
   official AUCCESS protocol, heat maps.
+scales: [cpu]
 setups: [within]
 folds: [0]
 cells:

@@ -14,6 +14,7 @@ question: >-
   With the demo's small recipe, does GD on 4 or 8 simulator frames stand
   above LfI, LfI above RAND, and GD on 1 frame level with LfI, within
   templates and across them?
+scales: [cpu]
 setups: [within, cross]
 folds: [0]
 cells:

@@ -14,6 +14,7 @@ question: >-
   With the deep stem at 32 px and 1,000 standard actions a task, does GD on
   8 frames stand above LfI, and LfI above RAND, on dev, at 2,000 and at
   1,000 steps?
+scales: [cpu]
 setups: [within]
 folds: [0]
 cells:

@@ -200,10 +200,11 @@ def _record_without_cell(path: Path) -> None:
                     f"{record}:CELL, one of: {', '.join(cells)}.")
 
 
-def load_side(label: str, paths: Sequence, eval_setup: Optional[str] = None) -> Side:
+def load_side(label: str, paths: Sequence, eval_setup: Optional[str] = None,
+              fold: Optional[int] = None) -> Side:
     """A side from evaluation folders, results.json files, or ``RECORD:CELL``
     (every seed of an experiment record's cell); with ``eval_setup`` (a
-    phyre setup name), only its evaluations of that setup."""
+    phyre setup name) or ``fold``, only its evaluations of that setup or fold."""
     files = []
     for path in paths:
         from_record = _record_cell(path)
@@ -217,11 +218,14 @@ def load_side(label: str, paths: Sequence, eval_setup: Optional[str] = None) -> 
         raise LfidError(f"{label}: an evaluation is given twice; give each seed's evaluation "
                         f"once.")
     results = [read_results(file) for file in files]
-    if eval_setup is not None:
-        kept = [(r, f) for r, f in zip(results, files) if r["eval_setup"] == eval_setup]
+    for key, wanted in (("eval_setup", eval_setup), ("fold", fold)):
+        if wanted is None:
+            continue
+        kept = [(r, f) for r, f in zip(results, files) if r[key] == wanted]
         if not kept:
-            raise LfidError(f"{label}: none of its evaluations is of {eval_setup} (they are of "
-                            f"{', '.join(sorted({r['eval_setup'] for r in results}))}).")
+            found = ", ".join(sorted({str(r[key]) for r in results}))
+            raise LfidError(f"{label}: none of its evaluations is of {key.replace('_', ' ')} "
+                            f"{wanted} (they are of {found}).")
         results, files = [r for r, _ in kept], [f for _, f in kept]
     return side_from_results(label, results, [str(f) for f in files])
 

@@ -365,8 +365,8 @@ def cmd_compare(args: o.CompareOptions) -> None:
     from lfid.experiment.spec import setup_names
 
     setup = setup_names([args.setup])[0] if args.setup else None
-    a = load_side(args.name or "A", args.evaluations, setup)
-    b = load_side(args.against_name or "B", args.against, setup)
+    a = load_side(args.name or "A", args.evaluations, setup, args.fold)
+    b = load_side(args.against_name or "B", args.against, setup, args.fold)
     lenders = [load_side(str(spec), [spec]) for spec in args.borrow_seed_variance or ()]
     comparison = compare(a, b, pair_seeds=args.pair_seeds, clustered=args.clustered,
                          borrow=lenders)

@@ -531,6 +531,8 @@ class CompareOptions(Options):
     setup: Optional[SetupName] = None
     """only the evaluations of this eval setup on both sides (within, cross, 2b-within,
     2b-cross or phyre's names), e.g. one column of a record that ran several"""
+    fold: Optional[Fold] = None
+    """only the evaluations of this fold on both sides"""
     borrow_seed_variance: tuple[str, ...] = ()
     """RECORD:CELL: multi-seed cells (of the same model family) whose pooled seed variance a
     one-seed side borrows (at least 4 degrees of freedom); without it a one-seed side's interval

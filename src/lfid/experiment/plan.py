@@ -31,6 +31,7 @@ from typing import Optional
 
 from lfid.data.build import DataConfig, preset as data_preset
 from lfid.data.cache import cache_folder
+from lfid.errors import LfidError
 from lfid.evaluate import EvalConfig
 from lfid.experiment.spec import (HOLDOUTS, SHORT, Cell, Experiment, Scale, candidates_of,
                                   fold_tasks, folds_to_run, setup_names, with_families)
@@ -211,6 +212,10 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     compile: bool = False) -> Plan:
     """The experiment's stages at this scale on these setups and folds
     (default: the file's setups; the scale's folds, else the file's)."""
+    if experiment.scales and scale.name not in experiment.scales:
+        raise LfidError(f"{experiment.name} is written for the {' and '.join(experiment.scales)} "
+                        f"scale (its cells set options of that scale's models); run it with "
+                        f"--scale {experiment.scales[0]}.")
     setups = setup_names(setups) if setups else experiment.setups
     folds = folds_to_run(experiment, scale, folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them

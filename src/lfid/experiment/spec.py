@@ -310,6 +310,8 @@ class Experiment:
     keep_models: the file compares model families by name (exp4, the tuning
         files), so a scale's family set (``Scale.families``) leaves its
         cells' models as they are.
+    scales: the scales the file is written for (the demo's 32 px cells set
+        options of the cpu scale's CNNs); () = every scale.
     """
 
     name: str
@@ -322,8 +324,13 @@ class Experiment:
     figures: tuple = ()
     ladder: Optional[dict] = None
     keep_models: bool = False
+    scales: tuple = ()
 
     def __post_init__(self):
+        unknown = [s for s in self.scales if s not in SCALES]
+        if unknown:
+            raise LfidError(f"Experiment {self.name}: scales are some of {', '.join(SCALES)}, "
+                            f"got {unknown[0]!r:.40}.")
         if not isinstance(self.keep_models, bool):
             raise LfidError(f"Experiment {self.name}: keep_models is true or false, got "
                             f"{self.keep_models!r}.")
@@ -476,7 +483,7 @@ def expand_seeds(cells: list) -> list:
     return out
 
 
-_LISTS_OF = {"setups": str, "folds": int, "published_rows": str, "figures": str}
+_LISTS_OF = {"setups": str, "folds": int, "published_rows": str, "figures": str, "scales": str}
 
 
 def experiment_from_dict(data: dict, source: str) -> Experiment:
@@ -525,7 +532,8 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
                   "folds": data.get("folds", [0]), "cells": cells,
                   "published_rows": data.get("published_rows", []),
                   "figures": data.get("figures", []), "ladder": data.get("ladder"),
-                  "keep_models": data.get("keep_models", False)}
+                  "keep_models": data.get("keep_models", False),
+                  "scales": data.get("scales", [])}
     return dataclass_from_json(Experiment, experiment, source)
 
 

@@ -206,7 +206,8 @@ def build_ad(preset: str = "cpu", pretrained: Optional[str] = None,
     a predrnn run whose predictor weights to start from (serial schedule).
 
     image_size: the frames' side for both (default: the preset's); a serial
-        AD's predrnn run must have been trained at the same size.
+        AD takes its predictor from a predrnn run trained at that size (the
+        convolutions' weights would load from any size).
 
     classifier: "timesformer" (the paper's; clips padded to its sequence, 8 at
         the paper preset) or "video-resnet" (the cpu scale's video CNN).
