@@ -244,6 +244,11 @@ def test_bad_train_processes_are_one_sentence(bad):
 
     with pytest.raises(LfidError, match="^Experiment options: train_processes"):
         ExperimentOptions(train_processes=bad)
+
+
+def test_train_processes_and_a_cluster_exclude_each_other():
+    from lfid.errors import LfidError
+
     with pytest.raises(LfidError, match="^train_processes trains side by side"):
         ExperimentOptions(train_processes=2, ray=True)
 
