@@ -6,6 +6,10 @@ BIN := $(VENV)/bin
 # torch and torchvision from the local wheel store where there is one (pip's
 # configured find-links/index); never let an install pick a multi-GB build by itself.
 TORCH := torch==2.14.1 torchvision==0.29.1
+# No byte-compiling at install: Python compiles (and caches) each module on its
+# first import, and the demo imports about a fifth of the ~16,000 files
+# installed (transformers' 3,000 are imported only by TimeSformer cells).
+PIP := $(BIN)/pip install --quiet --disable-pip-version-check --no-compile
 export LFID_HOME ?= $(CURDIR)/.lfid
 export LFID_SIM_VENV ?= $(CURDIR)/.venv-sim
 PYTEST_ARGS ?=
@@ -20,13 +24,13 @@ setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 # lfid and what it needs to run; the demo needs no more.
 $(VENV)/.installed-core: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(BIN)/pip install --quiet --disable-pip-version-check $(TORCH)
-	$(BIN)/pip install --quiet --disable-pip-version-check -e .
+	$(PIP) $(TORCH)
+	$(PIP) -e .
 	touch $@
 
 # With the tests' tools and the cluster extras (Ray, submitit).
 $(VENV)/.installed: $(VENV)/.installed-core
-	$(BIN)/pip install --quiet --disable-pip-version-check -e '.[dev,ray,slurm]'
+	$(PIP) -e '.[dev,ray,slurm]'
 	touch $@
 
 $(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed-core

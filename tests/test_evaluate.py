@@ -181,11 +181,12 @@ def test_an_interrupted_evaluation_resumes(pool, cache_dir, tmp_path, tasks):
 
 
 class _Recording:
-    """Ranks invalid candidates first (the trap: they must cost no attempt)
-    and records each task's scores, so a test can replay the order."""
+    """Would rank invalid candidates first (the trap: they must cost no
+    attempt) and records each task's scores, and the pairs it was shown, so
+    a test can replay the order."""
 
     def __init__(self):
-        self.scores = {}
+        self.scores, self.seen = {}, set()
 
     def describe(self):
         return {"name": self.name}
@@ -193,6 +194,7 @@ class _Recording:
     def keep(self, task_ids, candidate_indices, scores):
         for task_id, index, value in zip(task_ids, candidate_indices, scores):
             self.scores.setdefault(task_id, np.zeros(CANDIDATES))[index] = value
+            self.seen.add((task_id, int(index)))
         return scores
 
 
@@ -217,16 +219,20 @@ class InvalidFirstRollouts(_Recording):
 def test_invalid_candidates_cost_no_attempt_as_phyre_counts(pool, cache_dir, tmp_path, tasks,
                                                             truth, phyre_direct, scorer_class):
     """End to end through evaluate(): a first-frame and a rollout scorer that
-    put every invalid candidate first score what phyre.Evaluator gives for
-    the same attempt log (each task's candidates in the scorer's order, as an
-    agent walks them: to the first success or the 100th valid attempt;
-    phyre.Evaluator itself skips the invalid ones)."""
+    would put every invalid candidate first are never shown one (their inputs
+    tell it invalid, so it ranks last unscored), and score what
+    phyre.Evaluator gives for the same attempt log (each task's candidates
+    in that order, as an agent walks them: to the first success or the 100th
+    valid attempt; phyre.Evaluator itself skips the invalid ones)."""
     scorer = scorer_class()
     results = evaluate(scorer, _config(tasks), pool, tmp_path, progress=False)
     log = []
     for index, task_id in enumerate(tasks):
-        order = rank_candidates(scorer.scores[task_id])
-        assert (truth[task_id][order[:5]] == 0).all()  # the invalid ones do come first
+        invalid = truth[task_id] == 0
+        assert invalid.any()
+        assert not {(task_id, int(i)) for i in np.flatnonzero(invalid)} & scorer.seen
+        assert {(task_id, int(i)) for i in np.flatnonzero(~invalid)} <= scorer.seen
+        order = rank_candidates(scorer.scores[task_id], invalid)
         valid = 0
         for status in truth[task_id][order]:
             log.append([index, int(status)])
@@ -238,7 +244,8 @@ def test_invalid_candidates_cost_no_attempt_as_phyre_counts(pool, cache_dir, tmp
     assert results["auccess"] > 0
 
 
-def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_path, tasks):
+def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_path, tasks,
+                                                         truth):
     class BallSize:
         name, needs = "ball-size", NEEDS_FIRST_FRAMES
         seen = 0
@@ -257,8 +264,8 @@ def test_first_frame_scorer_gets_the_frames_of_its_pairs(pool, cache_dir, tmp_pa
 
     scorer = BallSize()
     results = evaluate(scorer, _config(tasks[:2]), pool, tmp_path / "a", progress=False)
-    assert scorer.seen == 2 * CANDIDATES
-    assert results["scoring_inputs_per_task"] == CANDIDATES
+    assert scorer.seen == sum((truth[t] != 0).sum() for t in tasks[:2])  # the valid ones
+    assert results["scoring_inputs_per_task"] == CANDIDATES  # every candidate rendered
     # The first frames revealed which candidates are invalid: none of those is
     # simulated, whatever their rank.
     flipped = evaluate(InvalidFirst(), _config(tasks[:2]), pool, tmp_path / "b",
@@ -272,6 +279,10 @@ def test_ranking_breaks_ties_by_index():
     np.testing.assert_array_equal(rank_candidates(np.array([0.5, 1.0, 0.5, 1.0])), [1, 3, 0, 2])
     with pytest.raises(LfidError, match="NaN"):
         rank_candidates(np.array([0.1, np.nan]))
+    # Known invalid candidates go last, by index, whatever they hold.
+    np.testing.assert_array_equal(
+        rank_candidates(np.array([0.2, np.nan, 0.9, 5.0]), np.array([False, True, False, True])),
+        [2, 0, 1, 3])
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -318,7 +329,46 @@ def test_chunks_across_tasks_give_the_orders_of_one_chunk_per_task(pool, tasks):
         order, known = score_tasks(alone, [task], candidates, pool, chunk=40, progress=False)
         np.testing.assert_array_equal(orders[task], order[task])
         np.testing.assert_array_equal(revealed[task], known[task])
-    assert sorted(straddling.pairs) == sorted((t, i) for t in tasks[:3] for i in range(40))
+    valid = {t: pool.first_frames([t] * 40, candidates).valid for t in tasks[:3]}
+    assert sorted(straddling.pairs) == sorted((t, i) for t in tasks[:3]
+                                              for i in np.flatnonzero(valid[t]).tolist())
+
+
+def test_invalid_candidates_are_not_scored_and_change_no_attempt(pool, tasks):
+    """Candidates that the first frame shows invalid are left unscored and
+    ranked last; the valid ones keep the order that scoring every candidate
+    gives, so the walk makes the same attempts."""
+    from lfid.evaluate import score_tasks
+
+    class BallArea:
+        name, needs = "ball-area", NEEDS_FIRST_FRAMES
+
+        def __init__(self):
+            self.scored = 0
+
+        def describe(self):
+            return {"name": self.name}
+
+        def score(self, task_ids, candidate_indices, actions, inputs):
+            self.scored += len(task_ids)
+            return (inputs.frames == 1).sum(axis=(1, 2)) - actions[:, 1]
+
+    candidates = standard_actions(60)
+    scorer = BallArea()
+    orders, revealed = score_tasks(scorer, tasks[:4], candidates, pool, chunk=25, progress=False)
+    invalid_somewhere = False
+    for task in tasks[:4]:
+        inputs = pool.first_frames([task] * 60, candidates)
+        invalid = np.flatnonzero(~inputs.valid)
+        invalid_somewhere |= len(invalid) > 0
+        every = rank_candidates(BallArea().score([task] * 60, np.arange(60), candidates, inputs))
+        np.testing.assert_array_equal(orders[task][:60 - len(invalid)],
+                                      every[inputs.valid[every]])
+        np.testing.assert_array_equal(orders[task][60 - len(invalid):], invalid)
+        np.testing.assert_array_equal(revealed[task][invalid], 0)
+    assert invalid_somewhere  # else the test shows nothing
+    assert scorer.scored == sum(pool.first_frames([t] * 60, candidates).valid.sum()
+                                for t in tasks[:4])
 
 
 def test_a_one_frame_timesformer_scores_from_first_frames(pool, cache_dir, tmp_path, tasks):

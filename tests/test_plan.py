@@ -283,3 +283,19 @@ def test_a_family_set_replaces_the_files_models_and_its_record_is_its_own(tmp_pa
     assert experiment_folder(home, kept_plan.experiment, cnn).name == "exp4-cpu"
     with pytest.raises(Exception, match="families must be one of"):
         replace(SCALES["cpu"], families="lstm")
+
+
+def test_without_test_losses_no_test_samples_nor_their_status_cache_are_planned(tmp_path):
+    """The demo shows no Table 3: none of its cells builds test samples,
+    so the test tasks' statuses are not cached; with test_losses (every
+    other file) each trained cell measures its losses on them."""
+    demo, exp2 = _plan("demo", tmp_path), _plan("exp2", tmp_path)
+    for plan, tested in ((demo, False), (exp2, True)):
+        trained = [c for c in plan.cells if c.train]
+        assert trained and all((c.test_data is not None) is tested for c in trained)
+        assert all((plan.stages[c.train].config.test_data is not None) is tested
+                   for c in trained)
+        caches = [s.name for s in plan.stages.values() if s.kind == STATUS_CACHE]
+        assert any(" test tasks" in name for name in caches) is tested, caches
+    with pytest.raises(LfidError, match="the figure losses shows the test losses"):
+        replace(load_experiment("exp3"), test_losses=False)  # exp3 draws Table 3

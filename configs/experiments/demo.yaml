@@ -13,6 +13,10 @@ question: >-
   The whole pipeline on a laptop: status cache, datasets, training, the
   official AUCCESS protocol, heat maps.
 scales: [cpu]
+# The demo shows AUCCESS, not the test losses of paper Table 3, so it builds
+# no labelled test samples, nor the test tasks' status cache they are drawn
+# from (about 45 s of its 20 minutes on 2 cores).
+test_losses: false
 setups: [within]
 folds: [0]
 cells:

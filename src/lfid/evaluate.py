@@ -360,12 +360,16 @@ def fetch_inputs(pool: Simulator, scorer: Scorer, task_ids, actions):
                     f"scenes.")
 
 
-def rank_candidates(scores: np.ndarray) -> np.ndarray:
-    """Candidate indices in descending score order; ties by lower index."""
+def rank_candidates(scores: np.ndarray, invalid: Optional[np.ndarray] = None) -> np.ndarray:
+    """Candidate indices in descending score order; ties by lower index.
+    invalid: bool (K,), candidates known to be invalid, ranked last whatever
+    their scores (unscored: the walk skips them at no attempt wherever they
+    stand, so the order of the valid ones, and so every attempt, is the same)."""
     scores = np.asarray(scores, dtype=np.float64)
-    if not np.isfinite(scores).all():
+    invalid = np.zeros(len(scores), bool) if invalid is None else np.asarray(invalid, bool)
+    if not np.isfinite(scores[~invalid]).all():
         raise LfidError("A scorer returned NaN or infinite scores; check the model.")
-    return np.lexsort((np.arange(len(scores)), -scores))
+    return np.lexsort((np.arange(len(scores)), -np.where(invalid, 0.0, scores), invalid))
 
 
 UNKNOWN = UNKNOWN_STATUS  # a candidate status that scoring did not reveal
@@ -381,6 +385,29 @@ def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:
     elif needs == NEEDS_ROLLOUTS:
         known[:] = inputs.statuses
     return known
+
+
+def _score_valid(scorer: Scorer, task_ids: list, indices: np.ndarray, actions: np.ndarray,
+                 inputs, known: np.ndarray) -> np.ndarray:
+    """float (N,) scores of a chunk's pairs, 0 where ``known`` says invalid:
+    those are not scored, where the inputs can be cut to the rest (``take``
+    of FirstFrames and Rollouts). A quarter of the first 1,000 standard
+    actions of PHYRE-B's tasks are invalid, and their scores decide nothing."""
+    rows = np.flatnonzero(known != 0)
+    take = getattr(inputs, "take", None)
+    if take is None or len(rows) == len(known):
+        rows, part = np.arange(len(known)), inputs
+    else:
+        part = take(rows)
+    scores = np.zeros(len(known))
+    if len(rows):
+        got = np.asarray(scorer.score([task_ids[i] for i in rows], indices[rows], actions[rows],
+                                      part))
+        if got.shape != (len(rows),):
+            raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
+                            f"{got.shape} for {len(rows)} pairs.")
+        scores[rows] = got
+    return scores
 
 
 def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
@@ -416,15 +443,13 @@ def score_tasks(scorer: Scorer, tasks: Sequence[str], candidates: np.ndarray,
                 lambda s=s: load(s) for s in range(0, total, chunk)):
             if stop is not None:
                 stop.check()
-            chunk_scores = np.asarray(scorer.score(task_ids, indices, candidates[indices], inputs))
-            if chunk_scores.shape != (len(pairs),):
-                raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
-                                f"{chunk_scores.shape} for {len(pairs)} pairs.")
-            scores[pairs] = chunk_scores
             known[pairs] = inputs.known if fetch is not None else \
                 _revealed_statuses(scorer.needs, inputs, len(pairs))
+            scores[pairs] = _score_valid(scorer, task_ids, indices, candidates[indices], inputs,
+                                         known[pairs])
             bar.update((pairs[-1] + 1) // k - pairs[0] // k)  # tasks whose last pair this was
-    orders = {t: rank_candidates(scores[i * k:(i + 1) * k]) for i, t in enumerate(tasks)}
+    orders = {t: rank_candidates(scores[i * k:(i + 1) * k], known[i * k:(i + 1) * k] == 0)
+              for i, t in enumerate(tasks)}
     revealed = {t: known[i * k:(i + 1) * k] for i, t in enumerate(tasks)}
     return orders, revealed
 

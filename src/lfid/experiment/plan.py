@@ -134,10 +134,12 @@ def data_folder(store: Path, config: DataConfig, degradation=None) -> Path:
             / f"{SHORT[config.eval_setup]}{config.fold}-{label}-{digest(config.to_json())}")
 
 
-def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
+def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Optional[Path],
                  predictor: Optional[Path], pretrained: Optional[dict] = None,
                  compile: bool = False) -> TrainConfig:
     """The cell's TrainConfig at this scale: the scale's recipe, then the cell's overrides.
+
+    test_data: the samples whose losses it measures when trained (Table 3), or None.
 
     pretrained: model family -> weights source for every cell of that family;
     an AD cell's classifier takes its family's (timesformer's, unless the
@@ -156,7 +158,8 @@ def train_config(scale: Scale, cell: Cell, train_data: Path, test_data: Path,
         model_config["pretrained"] = str(predictor)
     extra = {"compile": True} if compile else {}
     config = preset_config(scale.train_preset, train_data=str(train_data),
-                           test_data=str(test_data), model=cell.model, model_config=model_config,
+                           test_data=None if test_data is None else str(test_data),
+                           model=cell.model, model_config=model_config,
                            input=cell.input, num_frames=cell.num_frames, seed=cell.seed,
                            **{**extra, **cell.train.get(scale.name, {})})
     # The family's schema refuses a bad option here, before any stage runs,
@@ -264,19 +267,21 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     else None
                 train_config_ = data_config(scale, cell, eval_setup, fold, train_split,
                                             train_tasks, False, trained_on)
-                test_config = data_config(scale, cell, eval_setup, fold, test_split,
-                                          test_tasks, True, trained_on)
                 train_data = build.data(train_config_, chosen_train, trained_on)
-                test_data = build.data(test_config, chosen_test, trained_on)
-                needs = [train_data, test_data]
+                needs, test_data, test_folder = [train_data], None, None
+                if experiment.test_losses:  # Table 3's samples, with their status cache
+                    test_data = build.data(data_config(scale, cell, eval_setup, fold, test_split,
+                                                       test_tasks, True, trained_on),
+                                           chosen_test, trained_on)
+                    needs.append(test_data)
+                    test_folder = build.stages[test_data].output
                 predictor = None
                 if cell.predictor_from:
                     predictor_stage = runs[cell.predictor_from]
                     predictor = build.stages[predictor_stage].output
                     needs.append(predictor_stage)
                 config = train_config(scale, cell, build.stages[train_data].output,
-                                      build.stages[test_data].output, predictor, pretrained,
-                                      compile)
+                                      test_folder, predictor, pretrained, compile)
                 run = run_folder(build.store, config, eval_setup, fold)
                 train = build.add(TrainStage(run.name, run, tuple(needs), config,
                                              resources=scale.train_resources))

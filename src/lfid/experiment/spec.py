@@ -312,6 +312,10 @@ class Experiment:
         cells' models as they are.
     scales: the scales the file is written for (the demo's 32 px cells set
         options of the cpu scale's CNNs); () = every scale.
+    test_losses: each trained cell also measures its losses on a few labelled
+        test samples at the end of its training (paper Table 3, the figure
+        ``losses``). Those samples need the test tasks' status cache and a
+        test dataset; the demo, which shows no losses, leaves them out.
     """
 
     name: str
@@ -325,6 +329,7 @@ class Experiment:
     ladder: Optional[dict] = None
     keep_models: bool = False
     scales: tuple = ()
+    test_losses: bool = True
 
     def __post_init__(self):
         unknown = [s for s in self.scales if s not in SCALES]
@@ -334,6 +339,12 @@ class Experiment:
         if not isinstance(self.keep_models, bool):
             raise LfidError(f"Experiment {self.name}: keep_models is true or false, got "
                             f"{self.keep_models!r}.")
+        if not isinstance(self.test_losses, bool):
+            raise LfidError(f"Experiment {self.name}: test_losses is true or false, got "
+                            f"{self.test_losses!r:.40}.")
+        if "losses" in self.figures and not self.test_losses:
+            raise LfidError(f"Experiment {self.name}: the figure losses shows the test losses, "
+                            f"which test_losses: false leaves out.")
         for setup in self.setups:
             if setup not in EVAL_SETUPS:
                 raise LfidError(f"Experiment {self.name}: unknown setup {setup!r}; use within, "
@@ -533,7 +544,8 @@ def experiment_from_dict(data: dict, source: str) -> Experiment:
                   "published_rows": data.get("published_rows", []),
                   "figures": data.get("figures", []), "ladder": data.get("ladder"),
                   "keep_models": data.get("keep_models", False),
-                  "scales": data.get("scales", [])}
+                  "scales": data.get("scales", []),
+                  "test_losses": data.get("test_losses", True)}
     return dataclass_from_json(Experiment, experiment, source)
 
 

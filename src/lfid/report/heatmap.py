@@ -59,10 +59,12 @@ def task_map(task_id: str, pool: Simulator, scorer=None, num_actions: int = 10_0
         if scorer.needs not in MAPPABLE_NEEDS:
             raise LfidError("Heat maps show models that score single actions without rollouts "
                             "(LfI, AD and DQN runs).")
-        inputs = fetch_inputs(pool, scorer, task_ids, actions)
-        logits = scorer.score(task_ids, np.arange(num_actions), actions, inputs)
-        likelihood = 1.0 / (1.0 + np.exp(-logits))
-        likelihood[statuses == 0] = np.nan
+        # Only the valid actions are drawn, so only they are rendered and scored.
+        valid = np.flatnonzero(statuses != 0)
+        inputs = fetch_inputs(pool, scorer, [task_id] * len(valid), actions[valid])
+        logits = scorer.score([task_id] * len(valid), valid, actions[valid], inputs)
+        likelihood = np.full(num_actions, np.nan)
+        likelihood[valid] = 1.0 / (1.0 + np.exp(-np.asarray(logits, np.float64)))
     return TaskMap(task_id, pool.initial_scenes([task_id])[0], ball_positions(actions), statuses,
                    likelihood)
 

@@ -28,6 +28,10 @@ class FirstFrames:
     frames: np.ndarray
     valid: np.ndarray
 
+    def take(self, rows: np.ndarray) -> "FirstFrames":
+        """The pairs at ``rows`` (int indices), in that order."""
+        return FirstFrames(self.frames[rows], self.valid[rows])
+
 
 @dataclass(frozen=True)
 class Rollouts:
@@ -43,6 +47,10 @@ class Rollouts:
 
     statuses: np.ndarray
     frames: list
+
+    def take(self, rows: np.ndarray) -> "Rollouts":
+        """The pairs at ``rows`` (int indices), in that order."""
+        return Rollouts(self.statuses[rows], [self.frames[i] for i in rows])
 
 
 @runtime_checkable
