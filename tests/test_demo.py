@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-from lfid.demo import DEMO_EXPERIMENT, DEMO_SCALE, run_demo
+import pytest
+
+from lfid.demo import DEMO_EXPERIMENT, DEMO_SCALE, demo_options, run_demo
 from lfid.experiment import SCALES, load_experiment, spread_over_templates
 from lfid.tasks import template_of
 
@@ -49,3 +51,12 @@ def test_demo_dry_run_plans_lfi_gd_and_random_and_writes_nothing(tmp_path, cache
         assert stage in text
     assert text.count("would train:") == 6
     assert not any(tmp_path.iterdir())  # a dry run writes nothing
+
+
+@pytest.mark.parametrize("cores, processes", [(1, 1), (2, 2), (16, 2)])
+def test_the_demo_trains_two_at_a_time_where_there_are_two_cores(monkeypatch, cores, processes):
+    import lfid.demo
+
+    monkeypatch.setattr(lfid.demo, "usable_cores", lambda: cores)
+    assert demo_options().train_processes == processes
+    assert demo_options(train_processes=1).train_processes == 1  # the flag decides

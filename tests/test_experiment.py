@@ -645,6 +645,11 @@ def test_the_report_says_in_one_line_which_families_replaced_the_models(tmp_path
     assert report("exp1", "cnn").count(line) == 1
     assert "Model families" not in report("exp1", "transformers")
     assert "Model families" not in report("exp4", "cnn")  # it keeps its models by name
+    # The demo's cells give the CNNs their deep stem, which a ViT or TimeSformer refuses.
+    demo = report("demo", "cnn")
+    assert "`--families transformers`" not in demo
+    assert demo.count("its cells set options of those models alone (the demo's deep stem), "
+                      "so they do not run as named.") == 1
 
 
 def test_a_record_drops_the_rows_of_cells_its_edited_file_no_longer_has(tmp_path):

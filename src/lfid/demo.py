@@ -28,6 +28,16 @@ from lfid.sim.pool import SimulatorPool, usable_cores
 DEMO_EXPERIMENT, DEMO_SCALE = "demo", "cpu"
 
 
+def demo_options(progress: bool = True, dry_run: bool = False,
+                 train_processes: Optional[int] = None) -> ExperimentOptions:
+    """The demo's run options: its trainings side by side in 2 processes
+    where there are 2 cores or more (one thread each: its small models do
+    not keep two threads busy, docs/measurements.md), else one after the other."""
+    if train_processes is None:
+        train_processes = min(2, usable_cores())
+    return ExperimentOptions(progress=progress, dry_run=dry_run, train_processes=train_processes)
+
+
 def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = False,
              progress: bool = True, log=print, scale: Optional[Scale] = None,
              train_processes: Optional[int] = None) -> Optional[Path]:
@@ -37,10 +47,7 @@ def run_demo(home: Path, cache_dir: Path, num_workers=None, dry_run: bool = Fals
     cores or more; its small models do not keep two threads busy)."""
     started = time.perf_counter()
     experiment, scale = load_experiment(DEMO_EXPERIMENT), scale or SCALES[DEMO_SCALE]
-    if train_processes is None:
-        train_processes = min(2, usable_cores())
-    options = ExperimentOptions(progress=progress, dry_run=dry_run,
-                                train_processes=train_processes)
+    options = demo_options(progress, dry_run, train_processes)
     with SimulatorPool(num_workers=num_workers) as pool:
         folder, stages = run_experiment(experiment, scale, Path(home), Path(cache_dir), pool,
                                         options, log=log)

@@ -158,7 +158,31 @@ def families_line(record: ExperimentRecord) -> Optional[str]:
         return None
     pairs = ", ".join(f"{old} -> {new}" for old, new in FAMILY_SETS[name]["models"].items())
     return (f"Model families: the `{name}` set ({pairs}, AD's classifier too); "
-            f"`--families transformers` trains the models as named.")
+            + ("`--families transformers` trains the models as named."
+               if _runs_as_named(record, FAMILY_SETS[name]["models"]) else
+               "its cells set options of those models alone (the demo's deep stem), so "
+               "they do not run as named."))
+
+
+def _runs_as_named(record: ExperimentRecord, replaced: dict) -> bool:
+    """Whether each cell's model config (AD's classifier's too) suits the
+    model the file named, which the family set ``replaced`` (named -> run)
+    swapped: the plan refuses the demo's deep stem on a ViT or TimeSformer."""
+    from lfid.models import check_model_config
+
+    named = {new: old for old, new in replaced.items()}
+    for cell in record.experiment["cells"]:
+        model, config = cell.get("model"), cell.get("model_config") or {}
+        pairs = [(model, config)]
+        if model == "ad":
+            pairs.append((config.get("classifier"), config.get("classifier_config") or {}))
+        try:
+            for run, options in pairs:  # a record names the model run, a file the one named
+                if run is not None:
+                    check_model_config(named.get(run, run), options, "a cell")
+        except LfidError:
+            return False
+    return True
 
 
 def _main_table(record: ExperimentRecord) -> list:
