@@ -299,3 +299,29 @@ def test_without_test_losses_no_test_samples_nor_their_status_cache_are_planned(
         assert any(" test tasks" in name for name in caches) is tested, caches
     with pytest.raises(LfidError, match="the figure losses shows the test losses"):
         replace(load_experiment("exp3"), test_losses=False)  # exp3 draws Table 3
+
+
+def test_cells_named_run_with_their_predictors_and_the_record_keeps_the_file(tmp_path):
+    """--cells ad-serial runs its three seeds and the PredRNN seeds they
+    train from, nothing else; the plan's experiment (what the record is
+    written against) keeps every cell, so the others' rows stay."""
+    plan = _plan("mini32", tmp_path, setups=("cross",), cells=("ad-serial",))
+    assert sorted(c.cell.id for c in plan.cells) == [
+        "ad-serial", "ad-serial-s1", "ad-serial-s2", "predrnn", "predrnn-s1", "predrnn-s2"]
+    serial = next(c for c in plan.cells if c.cell.id == "ad-serial-s1")
+    assert plan.stages[next(c for c in plan.cells if c.cell.id == "predrnn-s1").train].name \
+        in plan.stages[serial.train].needs
+    assert len(plan.experiment.cells) == len(load_experiment("mini32").cells)
+    one = _plan("mini32", tmp_path, setups=("within",), cells=("vit-s1", "random"))
+    assert sorted(c.cell.id for c in one.cells) == ["random", "vit-s1"]
+    with pytest.raises(LfidError, match="mini32 has no cell 'gd-nf2'; its cells are ad-parallel, "
+                                        "ad-serial, gd-nf1, gd-nf4, gd-nf8, predrnn, random, vit"):
+        _plan("mini32", tmp_path, cells=("gd-nf2",))
+
+
+@pytest.mark.parametrize("cells", [[], "vit", [3], [""]])
+def test_bad_cell_lists_are_refused_in_one_sentence(cells):
+    from lfid.experiment.options import ExperimentOptions
+
+    with pytest.raises(LfidError, match="cells is a list of cell ids"):
+        ExperimentOptions(cells=cells)

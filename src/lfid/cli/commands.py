@@ -144,7 +144,8 @@ def cmd_experiment(args: o.ExperimentCommand) -> None:
     if args.slurm is not None:
         slurm = SlurmSettings(partition=args.slurm or None, account=args.slurm_account)
     options = options.overridden(
-        setups=_csv(args.setups), folds=folds, progress=False if args.quiet else None,
+        setups=_csv(args.setups), folds=folds, cells=_csv(args.cells),
+        progress=False if args.quiet else None,
         dry_run=args.dry_run or None, pretrained=_family_sources(args.pretrained) or None,
         compile=args.compile or None, ray=(args.ray is not None) or None,
         gpus_per_cell=args.gpus_per_cell, holdout="dev" if args.tune else None, slurm=slurm,

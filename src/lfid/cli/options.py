@@ -366,6 +366,10 @@ class ExperimentCommand(RayPoolOptions):
     folds: Optional[str] = None
     """comma-separated folds, e.g. 0,1,2 (default: all ten at --scale paper, the file's at
     cpu)"""
+    cells: Optional[str] = None
+    """comma-separated cell ids to run, e.g. predrnn,ad-serial (a seeded cell's id runs its
+    seeds; serial AD brings its predictor); the record keeps the other cells' rows (default:
+    every cell)"""
     pretrained: Repeated[tuple[str, ...]] = ()
     """FAMILY=SOURCE: weights for every cell of a model family: hub, none, or a local file or
     folder, e.g. vit=/weights/vit.safetensors or timesformer=/weights/k600 (AD cells take their
@@ -385,8 +389,8 @@ class ExperimentCommand(RayPoolOptions):
     """train the cells side by side in N processes of this machine, on cores / N threads each
     (default 1: one after the other on every core)"""
     options: Optional[Path] = None
-    """a YAML file of the run's options (ExperimentOptions fields: setups, folds, holdout,
-    dry_run, progress, pretrained, compile, ray, slurm, gpus_per_cell, train_processes); a
+    """a YAML file of the run's options (ExperimentOptions fields: setups, folds, cells,
+    holdout, dry_run, progress, pretrained, compile, ray, slurm, gpus_per_cell, train_processes); a
     flag given goes over the file's value"""
     home: Optional[Path] = None
     """where the store and experiments live (default $LFID_HOME)"""

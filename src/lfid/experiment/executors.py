@@ -404,7 +404,7 @@ def run_experiment(experiment: Experiment, scale: Scale, home: Path, cache_dir: 
     status_root = Path(options.status_root or Path(cache_dir) / "status")
     holdout = options.holdout
     plan = plan_experiment(experiment, scale, home, status_root, options.setups, options.folds,
-                           holdout, options.pretrained, options.compile)
+                           holdout, options.pretrained, options.compile, options.cells)
     folder = experiment_folder(home, plan.experiment, scale, holdout)
     started = time.perf_counter()
     if options.dry_run:

@@ -57,6 +57,9 @@ class ExperimentOptions:
 
     setups: the eval setups to run (within, cross, 2b-within, 2b-cross or
         phyre's names); None: the experiment file's.
+    cells: the ids of the cells to run (a seeded cell's id runs all its
+        seeds, ``ID-s1`` one of them), with the predictor cells that serial
+        AD needs; None: every cell. The record keeps the others' rows.
     folds: the folds to run; None: the scale's (paper: all ten), else the file's.
     holdout: "test", or "dev" to tune a recipe: cells train on the fold's
         train split and are tested on its dev split (the test split is not
@@ -78,6 +81,7 @@ class ExperimentOptions:
 
     setups: Optional[tuple] = None
     folds: Optional[tuple] = None
+    cells: Optional[tuple] = None
     holdout: str = "test"
     dry_run: bool = False
     progress: bool = True
@@ -103,6 +107,12 @@ class ExperimentOptions:
                 raise LfidError(f"Experiment options: fold {bad[0] if bad else None!r:.20} is "
                                 f"not 0..9.")
             object.__setattr__(self, "folds", folds)
+        if self.cells is not None:
+            cells = tuple(self.cells) if isinstance(self.cells, (list, tuple)) else ()
+            if not cells or not all(isinstance(c, str) and c for c in cells):
+                raise LfidError(f"Experiment options: cells is a list of cell ids, got "
+                                f"{self.cells!r:.60}.")
+            object.__setattr__(self, "cells", cells)
         if self.holdout not in HOLDOUTS:
             raise LfidError(f"Experiment options: holdout is one of {', '.join(HOLDOUTS)}, "
                             f"got {self.holdout!r}.")

@@ -209,12 +209,31 @@ class _Builder:
                               {"status_root": self.status_root}))
 
 
+def chosen_cells(experiment: Experiment, ids: Optional[tuple]) -> Optional[set]:
+    """The ids of the cells that ``ids`` name (a seeded cell's id names all
+    its seeds), with the predictor cells they train from; None: all."""
+    if ids is None:
+        return None
+    by_id = {cell.id: cell for cell in experiment.cells}
+    groups = {cell.group or cell.id for cell in experiment.cells}
+    unknown = [i for i in ids if i not in by_id and i not in groups]
+    if unknown:
+        raise LfidError(f"{experiment.name} has no cell {unknown[0]!r:.40}; its cells are "
+                        f"{', '.join(sorted(groups))}.")
+    chosen = {cell.id for cell in experiment.cells if cell.id in ids or cell.group in ids}
+    for cell in reversed(experiment.cells):  # a predictor is an earlier cell
+        if cell.id in chosen and cell.predictor_from is not None:
+            chosen.add(cell.predictor_from)
+    return chosen
+
+
 def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_root: Path,
                     setups: Optional[tuple] = None, folds: Optional[tuple] = None,
                     holdout: str = "test", pretrained: Optional[dict] = None,
-                    compile: bool = False) -> Plan:
+                    compile: bool = False, cells: Optional[tuple] = None) -> Plan:
     """The experiment's stages at this scale on these setups and folds
-    (default: the file's setups; the scale's folds, else the file's)."""
+    (default: the file's setups; the scale's folds, else the file's), of
+    the cells named (``chosen_cells``; default every cell)."""
     if experiment.scales and scale.name not in experiment.scales:
         raise LfidError(f"{experiment.name} is written for the {' and '.join(experiment.scales)} "
                         f"scale (its cells set options of that scale's models); run it with "
@@ -223,9 +242,10 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
     folds = folds_to_run(experiment, scale, folds)
     experiment = replace(experiment, setups=setups, folds=folds)  # validates them
     experiment = with_families(experiment, scale)
+    chosen = chosen_cells(experiment, cells)
     train_split, test_split = HOLDOUTS[holdout]
     build = _Builder(store_of(home), Path(status_root))
-    cells = []
+    planned = []
     for eval_setup in setups:
         for fold in folds:
             train_tasks, test_tasks = fold_tasks(scale, eval_setup, fold, holdout)
@@ -236,6 +256,8 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                                            candidates=scale.candidates, tasks=test_tasks)
             runs: dict = {}
             for cell in experiment.cells:
+                if chosen is not None and cell.id not in chosen:
+                    continue
                 if not cell.runs_on(eval_setup):  # an online agent where PHYRE ran one
                     continue
                 online = cell.online_value(eval_setup)
@@ -258,7 +280,7 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                     name = build.add(EvaluateStage(f"{label} on {SHORT[eval_setup]}{fold} "
                                            f"{test_split}", None, needs, evaluation,
                                            chosen_test, options))
-                    cells.append(CellPlan(cell, eval_setup, fold, evaluate=name))
+                    planned.append(CellPlan(cell, eval_setup, fold, evaluate=name))
                     continue
                 # exp5: regime "train" trains and tests on degraded clips; regime
                 # "test" has the undegraded cell's data (so the same run).
@@ -318,9 +340,9 @@ def plan_experiment(experiment: Experiment, scale: Scale, home: Path, status_roo
                                                    tasks=_heatmap_tasks(chosen_test),
                                                    options={"eval_setup": eval_setup,
                                                             "num_actions": scale.heatmap_actions}))
-                cells.append(CellPlan(cell, eval_setup, fold, train_data, test_data, train,
+                planned.append(CellPlan(cell, eval_setup, fold, train_data, test_data, train,
                                       evaluate, heatmaps, error))
-    return Plan(experiment, scale, holdout, build.stages, tuple(cells))
+    return Plan(experiment, scale, holdout, build.stages, tuple(planned))
 
 
 def _draws_heatmaps(config: TrainConfig) -> bool:
