@@ -91,9 +91,10 @@ def test_every_experiment_file_loads_and_names_published_rows(name):
 
 
 def test_the_small_miniature_shares_the_demos_runs_within_fold_0(tmp_path):
-    """mini32's LfI and GD-8 cells are the demo's (the same run ids on
-    within fold 0), and it adds GD on 1 and 4 frames and AD, 3 seeds each;
-    like the demo it is written for the cpu scale alone."""
+    """mini32's LfI and GD-8 cells train the demo's models on within fold 0
+    (the same configs but for the test samples, which the demo leaves out and
+    training does not read), and it adds GD on 1 and 4 frames and AD, 3
+    seeds each; like the demo it is written for the cpu scale alone."""
     mini, demo = load_experiment("mini32"), load_experiment("demo")
     seeds = {}
     for cell in mini.cells:
@@ -101,8 +102,9 @@ def test_the_small_miniature_shares_the_demos_runs_within_fold_0(tmp_path):
     assert seeds == {"random": [0], "vit": [0, 1, 2], "gd-nf1": [0, 1, 2],
                      "gd-nf4": [0, 1, 2], "gd-nf8": [0, 1, 2], "predrnn": [0, 1, 2],
                      "ad-serial": [0, 1, 2], "ad-parallel": [0, 1, 2]}
-    runs = [{s.output.name for s in plan_experiment(e, SCALES["cpu"], tmp_path, tmp_path / "s",
-                                                     ("ball_within_template",), (0,)).stages.values()
+    runs = [{json.dumps(replace(s.config, test_data=None).identity(), sort_keys=True)
+             for s in plan_experiment(e, SCALES["cpu"], tmp_path, tmp_path / "s",
+                                      ("ball_within_template",), (0,)).stages.values()
              if s.kind == "train"} for e in (mini, demo)]
     assert len(runs[1]) == 6 and runs[1] <= runs[0]
     with pytest.raises(LfidError, match=r"^mini32 is written for the cpu scale .* --scale cpu\.$"):

@@ -5,8 +5,9 @@
 # within fold 0's dev split only (results/tune-demo-deep-cpu-dev). The cpu
 # scale's 64 px cells (exp1, exp2) cost 3-4x more a seed; at these sizes a
 # setup and fold of this file takes about half an hour on 2 cores with
-# `--train-processes 2`. Within fold 0's LfI and GD-8 runs are the demo's
-# (same configs, same run ids). Run a column at a time:
+# `--train-processes 2`. Within fold 0's LfI and GD-8 cells train the
+# demo's models (same configs but for the test samples of Table 3, which the
+# demo leaves out and training does not read). Run a column at a time:
 #   lfid experiment mini32 --setups cross --folds 0 --train-processes 2
 name: mini32
 title: "The CPU miniature at 32 px: RAND, LfI and GD on 1, 4 and 8 frames, within and across templates"

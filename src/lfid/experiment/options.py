@@ -57,10 +57,10 @@ class ExperimentOptions:
 
     setups: the eval setups to run (within, cross, 2b-within, 2b-cross or
         phyre's names); None: the experiment file's.
+    folds: the folds to run; None: the scale's (paper: all ten), else the file's.
     cells: the ids of the cells to run (a seeded cell's id runs all its
         seeds, ``ID-s1`` one of them), with the predictor cells that serial
         AD needs; None: every cell. The record keeps the others' rows.
-    folds: the folds to run; None: the scale's (paper: all ten), else the file's.
     holdout: "test", or "dev" to tune a recipe: cells train on the fold's
         train split and are tested on its dev split (the test split is not
         touched), and the record goes to <name>-<scale>-dev.
