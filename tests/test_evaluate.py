@@ -281,8 +281,8 @@ def test_ranking_breaks_ties_by_index():
         rank_candidates(np.array([0.1, np.nan]))
     # Known invalid candidates go last, by index, whatever they hold.
     np.testing.assert_array_equal(
-        rank_candidates(np.array([0.2, np.nan, 0.9, 5.0]), np.array([False, True, False, True])),
-        [2, 0, 1, 3])
+        rank_candidates(np.array([-0.2, np.nan, -0.9, 5.0]), np.array([False, True, False, True])),
+        [0, 2, 1, 3])
 
 
 @pytest.mark.parametrize("kwargs, message", [
@@ -351,7 +351,8 @@ def test_invalid_candidates_are_not_scored_and_change_no_attempt(pool, tasks):
 
         def score(self, task_ids, candidate_indices, actions, inputs):
             self.scored += len(task_ids)
-            return (inputs.frames == 1).sum(axis=(1, 2)) - actions[:, 1]
+            # Below 0 (a ball has red pixels), where an unscored 0 would rank first.
+            return -(inputs.frames == 1).sum(axis=(1, 2)) - actions[:, 1]
 
     candidates = standard_actions(60)
     scorer = BallArea()
