@@ -38,6 +38,7 @@ from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
 from lfid.online import attempts_json, evaluate_online, is_online
 from lfid.overlap import prefetched
+from lfid.results_file import summary_table  # noqa: F401 (re-exported: the CLI's and tests' name)
 from lfid.sim.simulator import Simulator
 from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import (check_eval_setup, split_tasks, standard_actions, template_of,
@@ -389,23 +390,18 @@ def _revealed_statuses(needs: str, inputs, count: int) -> np.ndarray:
 
 def _score_valid(scorer: Scorer, task_ids: list, indices: np.ndarray, actions: np.ndarray,
                  inputs, known: np.ndarray) -> np.ndarray:
-    """float (N,) scores of a chunk's pairs, 0 where ``known`` says invalid:
-    those are not scored, where the inputs can be cut to the rest (``take``
-    of FirstFrames and Rollouts). A quarter of the first 1,000 standard
-    actions of PHYRE-B's tasks are invalid, and their scores decide nothing."""
-    rows = np.flatnonzero(known != 0)
+    """float (N,) scores of a chunk's pairs, 0 for those ``known`` invalid, which are not
+    scored where the inputs can be cut (``take`` of FirstFrames and Rollouts): a quarter of
+    PHYRE-B's first 1,000 standard actions are invalid, and their scores decide nothing."""
     take = getattr(inputs, "take", None)
-    if take is None or len(rows) == len(known):
-        rows, part = np.arange(len(known)), inputs
-    else:
-        part = take(rows)
+    rows = np.arange(len(known)) if take is None else np.flatnonzero(known != 0)
     scores = np.zeros(len(known))
     if len(rows):
         got = np.asarray(scorer.score([task_ids[i] for i in rows], indices[rows], actions[rows],
-                                      part))
+                                      inputs if len(rows) == len(known) else take(rows)))
         if got.shape != (len(rows),):
-            raise LfidError(f"Scorer {scorer.name!r} returned scores of shape "
-                            f"{got.shape} for {len(rows)} pairs.")
+            raise LfidError(f"Scorer {scorer.name!r} returned scores of shape {got.shape} for "
+                            f"{len(rows)} pairs.")
         scores[rows] = got
     return scores
 
@@ -697,22 +693,3 @@ def merge_results(paths: Sequence[Path]) -> dict:
     config = EvalConfig(**config_fields)
     return build_results(config, first["scorer"], rows, seconds=sum(s["seconds"] for s in shards),
                          needs=first["scorer_needs"])
-
-
-def summary_table(results: dict) -> str:
-    """A short text summary: overall AUCCESS and per template."""
-    lines = [f"{results['scorer']['name']} on {results['eval_setup']} fold {results['fold']} "
-             f"({results['split']}, {results['num_tasks']} tasks, {results['candidates']} "
-             f"candidates): AUCCESS {results['auccess']:.2f}",
-             f"solved {results['solved']}/{results['num_tasks']}, "
-             f"{results['simulations_per_task']:.1f} attempts simulated per task"
-             + (f" (+{results['scoring_inputs_per_task']} {results['scorer_needs']} for scoring)"
-                if results["scoring_inputs_per_task"] else "")
-             + f", {results['seconds']:.0f} s",
-             f"{'template':>8} {'AUCCESS':>8}"]
-    if results["scorer"].get("name") == "mem":
-        lines.insert(1, f"mem ranks the first {results['scorer']['actions']} standard actions of "
-                        f"its status cache (PHYRE's MemoizeAgent ranks all 100,000), learned from "
-                        f"{results['scorer'].get('learned_from', 'the training tasks')}")
-    lines += [f"{t:>8} {v:8.2f}" for t, v in results["per_template"].items()]
-    return "\n".join(lines)

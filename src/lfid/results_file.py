@@ -70,3 +70,22 @@ def read_results(path, required=COMPARED) -> dict:
         raise LfidError(f"{file} is not readable JSON ({type(error).__name__}); pass a "
                         f"results.json written by `lfid evaluate` or `lfid experiment`.") from None
     return check_results(data, str(file), required)
+
+
+def summary_table(results: dict) -> str:
+    """A short text summary: overall AUCCESS and per template."""
+    lines = [f"{results['scorer']['name']} on {results['eval_setup']} fold {results['fold']} "
+             f"({results['split']}, {results['num_tasks']} tasks, {results['candidates']} "
+             f"candidates): AUCCESS {results['auccess']:.2f}",
+             f"solved {results['solved']}/{results['num_tasks']}, "
+             f"{results['simulations_per_task']:.1f} attempts simulated per task"
+             + (f" (+{results['scoring_inputs_per_task']} {results['scorer_needs']} for scoring)"
+                if results["scoring_inputs_per_task"] else "")
+             + f", {results['seconds']:.0f} s",
+             f"{'template':>8} {'AUCCESS':>8}"]
+    if results["scorer"].get("name") == "mem":
+        lines.insert(1, f"mem ranks the first {results['scorer']['actions']} standard actions of "
+                        f"its status cache (PHYRE's MemoizeAgent ranks all 100,000), learned from "
+                        f"{results['scorer'].get('learned_from', 'the training tasks')}")
+    lines += [f"{t:>8} {v:8.2f}" for t, v in results["per_template"].items()]
+    return "\n".join(lines)
