@@ -6,10 +6,11 @@ BIN := $(VENV)/bin
 # torch and torchvision from the local wheel store where there is one (pip's
 # configured find-links/index); never let an install pick a multi-GB build by itself.
 TORCH := torch==2.14.1 torchvision==0.29.1
-# No byte-compiling at install: Python compiles (and caches) each module on its
-# first import, and the demo imports about a fifth of the ~16,000 files
-# installed (transformers' 3,000 are imported only by TimeSformer cells).
-PIP := $(BIN)/pip install --quiet --disable-pip-version-check --no-compile
+# pip byte-compiles what it installs. Leaving that to the first import
+# (--no-compile) saved about 13 s of set-up, but where PYTHONDONTWRITEBYTECODE
+# is set (as on the development machine) nothing is ever cached, and every
+# process that imports torch then spends ~11 s more CPU compiling it.
+PIP := $(BIN)/pip install --quiet --disable-pip-version-check
 export LFID_HOME ?= $(CURDIR)/.lfid
 export LFID_SIM_VENV ?= $(CURDIR)/.venv-sim
 PYTEST_ARGS ?=

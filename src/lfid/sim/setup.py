@@ -41,9 +41,8 @@ def setup_sim_env(venv: Path, force: bool = False,
     log(f"creating the simulator environment at {venv} with {python39}")
     (venv / RECORD_NAME).unlink(missing_ok=True)
     run_step([python39, "-m", "venv", "--clear", str(venv)], "create the venv")
-    # --no-compile: each module is compiled on its first import (the check below).
     run_step([str(venv_python(venv)), "-m", "pip", "install", "--quiet",
-              "--disable-pip-version-check", "--no-compile", *SIM_REQUIREMENTS], "install phyre")
+              "--disable-pip-version-check", *SIM_REQUIREMENTS], "install phyre")
 
     started = time.perf_counter()
     with SimulatorPool(num_workers=1, venv=venv, require_record=False) as pool:
