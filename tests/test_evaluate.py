@@ -10,8 +10,8 @@ import pytest
 from lfid.errors import LfidError
 from lfid.evaluate import (NEEDS_FIRST_FRAMES, NEEDS_ROLLOUTS, EvalConfig, MemorizeScorer, RandomScorer,
                            ShuffledRandomScorer, evaluate, memorize_scores,
-                           memorize_training_split, merge_results, rank_candidates,
-                           summary_table)
+                           memorize_training_split, merge_results, rank_candidates)
+from lfid.results_file import summary_table
 from lfid.tasks import standard_actions
 from replay import walk
 

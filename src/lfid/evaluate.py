@@ -38,7 +38,6 @@ from lfid.version import code_version
 from lfid.metrics import MAX_ATTEMPTS, TaskRecord, auccess, auccess_by_group
 from lfid.online import attempts_json, evaluate_online, is_online
 from lfid.overlap import prefetched
-from lfid.results_file import summary_table  # noqa: F401 (re-exported: the CLI's and tests' name)
 from lfid.sim.simulator import Simulator
 from lfid.sim.protocol import UNKNOWN_STATUS
 from lfid.tasks import (check_eval_setup, split_tasks, standard_actions, template_of,

@@ -275,7 +275,8 @@ def _model_scorer(args: o.EvaluateOptions):
 
 
 def cmd_evaluate(args: o.EvaluateOptions) -> None:
-    from lfid.evaluate import EvalConfig, evaluate, parse_shard, summary_table
+    from lfid.evaluate import EvalConfig, evaluate, parse_shard
+    from lfid.results_file import summary_table
     from lfid.experiment.stages import eval_folder, store_of
     from lfid.export import record_evaluation
     from lfid.tasks import get_fold
@@ -306,7 +307,8 @@ def cmd_evaluate(args: o.EvaluateOptions) -> None:
 
 
 def cmd_merge(args: o.MergeOptions) -> None:
-    from lfid.evaluate import RESULTS_NAME, merge_results, summary_table
+    from lfid.evaluate import RESULTS_NAME, merge_results
+    from lfid.results_file import summary_table
     from lfid.files import write_json_atomic
 
     results = merge_results(args.shards)

@@ -214,9 +214,8 @@ def chosen_cells(experiment: Experiment, ids: Optional[tuple]) -> Optional[set]:
     its seeds), with the predictor cells they train from; None: all."""
     if ids is None:
         return None
-    by_id = {cell.id: cell for cell in experiment.cells}
     groups = {cell.group or cell.id for cell in experiment.cells}
-    unknown = [i for i in ids if i not in by_id and i not in groups]
+    unknown = [i for i in ids if i not in groups and all(c.id != i for c in experiment.cells)]
     if unknown:
         raise LfidError(f"{experiment.name} has no cell {unknown[0]!r:.40}; its cells are "
                         f"{', '.join(sorted(groups))}.")

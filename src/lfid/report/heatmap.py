@@ -61,10 +61,12 @@ def task_map(task_id: str, pool: Simulator, scorer=None, num_actions: int = 10_0
                             "(LfI, AD and DQN runs).")
         # Only the valid actions are drawn, so only they are rendered and scored.
         valid = np.flatnonzero(statuses != 0)
-        inputs = fetch_inputs(pool, scorer, [task_id] * len(valid), actions[valid])
-        logits = scorer.score([task_id] * len(valid), valid, actions[valid], inputs)
         likelihood = np.full(num_actions, np.nan)
-        likelihood[valid] = 1.0 / (1.0 + np.exp(-np.asarray(logits, np.float64)))
+        if len(valid):
+            ids = [task_id] * len(valid)
+            logits = scorer.score(ids, valid, actions[valid],
+                                  fetch_inputs(pool, scorer, ids, actions[valid]))
+            likelihood[valid] = 1.0 / (1.0 + np.exp(-np.asarray(logits, np.float64)))
     return TaskMap(task_id, pool.initial_scenes([task_id])[0], ball_positions(actions), statuses,
                    likelihood)
 
