@@ -93,20 +93,28 @@ def test_every_experiment_file_loads_and_names_published_rows(name):
 def test_the_small_miniature_shares_the_demos_runs_within_fold_0(tmp_path):
     """mini32's LfI and GD-8 cells train the demo's models on within fold 0
     (the same configs but for the test samples, which the demo leaves out and
-    training does not read), and it adds GD on 1 and 4 frames and AD, 3
-    seeds each; like the demo it is written for the cpu scale alone."""
+    training does not read), and it adds PHYRE's DQN, GD on 1, 2 and 4
+    frames and AD, 3 seeds each; like the demo it is written for the cpu
+    scale alone."""
     mini, demo = load_experiment("mini32"), load_experiment("demo")
     seeds = {}
     for cell in mini.cells:
         seeds.setdefault(cell.group or cell.id, []).append(cell.seed)
-    assert seeds == {"random": [0], "vit": [0, 1, 2], "gd-nf1": [0, 1, 2],
-                     "gd-nf4": [0, 1, 2], "gd-nf8": [0, 1, 2], "predrnn": [0, 1, 2],
+    assert seeds == {"random": [0], "vit": [0, 1, 2], "dqn": [0, 1, 2], "gd-nf1": [0, 1, 2],
+                     "gd-nf2": [0, 1, 2], "gd-nf4": [0, 1, 2], "gd-nf8": [0, 1, 2],
+                     "predrnn": [0, 1, 2],
                      "ad-serial": [0, 1, 2], "ad-parallel": [0, 1, 2]}
     runs = [{json.dumps(replace(s.config, test_data=None).identity(), sort_keys=True)
              for s in plan_experiment(e, SCALES["cpu"], tmp_path, tmp_path / "s",
                                       ("ball_within_template",), (0,)).stages.values()
              if s.kind == "train"} for e in (mini, demo)]
     assert len(runs[1]) == 6 and runs[1] <= runs[0]
+    # Its DQN is phyre-agents' (the cpu scale's 64 px recipe): the same runs.
+    dqn_runs = [sorted(s.name for s in plan_experiment(
+        e, SCALES["cpu"], tmp_path, tmp_path / "s", ("ball_within_template", "ball_cross_template"),
+        (0, 1)).stages.values() if s.kind == "train" and s.name.startswith("dqn-"))
+        for e in (mini, load_experiment("phyre-agents"))]
+    assert len(dqn_runs[0]) == 12 and dqn_runs[0] == dqn_runs[1]
     with pytest.raises(LfidError, match=r"^mini32 is written for the cpu scale .* --scale cpu\.$"):
         plan_experiment(mini, SCALES["paper"], tmp_path, tmp_path / "s")
 

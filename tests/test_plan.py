@@ -314,9 +314,10 @@ def test_cells_named_run_with_their_predictors_and_the_record_keeps_the_file(tmp
     assert len(plan.experiment.cells) == len(load_experiment("mini32").cells)
     one = _plan("mini32", tmp_path, setups=("within",), cells=("vit-s1", "random"))
     assert sorted(c.cell.id for c in one.cells) == ["random", "vit-s1"]
-    with pytest.raises(LfidError, match="mini32 has no cell 'gd-nf2'; its cells are ad-parallel, "
-                                        "ad-serial, gd-nf1, gd-nf4, gd-nf8, predrnn, random, vit"):
-        _plan("mini32", tmp_path, cells=("gd-nf2",))
+    with pytest.raises(LfidError, match="mini32 has no cell 'gd-nf16'; its cells are ad-parallel, "
+                                        "ad-serial, dqn, gd-nf1, gd-nf2, gd-nf4, gd-nf8, predrnn, "
+                                        "random, vit"):
+        _plan("mini32", tmp_path, cells=("gd-nf16",))
 
 
 @pytest.mark.parametrize("cells", [[], "vit", [3], [""]])

@@ -1,8 +1,8 @@
 # The CPU miniature at the demo's sizes (issue 44, item 3): the paper's
-# within-template and cross-template columns for RAND, LfI and GD on 1, 4
-# and 8 simulator frames, 3 seeds of every learned cell, with the demo's
-# recipe (32 px frames, timm's deep stem, 2,000 steps), which was sized on
-# within fold 0's dev split only (results/tune-demo-deep-cpu-dev). The cpu
+# within-template and cross-template columns for RAND, LfI, PHYRE's DQN and
+# GD on 1, 2, 4 and 8 simulator frames, 3 seeds of every learned cell, with
+# the demo's recipe (32 px frames, timm's deep stem, 2,000 steps), which was
+# sized on within fold 0's dev split only (results/tune-demo-deep-cpu-dev). The cpu
 # scale's 64 px cells (exp1, exp2) cost 3-4x more a seed; at these sizes a
 # setup and fold of this file takes about half an hour on 2 cores with
 # `--train-processes 2`. Within fold 0's LfI and GD-8 cells train the
@@ -10,7 +10,7 @@
 # demo leaves out and training does not read). Run a column at a time:
 #   lfid experiment mini32 --setups cross --folds 0 --train-processes 2
 name: mini32
-title: "The CPU miniature at 32 px: RAND, LfI and GD on 1, 4 and 8 frames, within and across templates"
+title: "The CPU miniature at 32 px: RAND, LfI, DQN and GD on 1, 2, 4 and 8 frames, within and across templates"
 question: >-
   With the demo's small recipe, does GD on 4 or 8 simulator frames stand
   above LfI, LfI above RAND, and GD on 1 frame level with LfI, within
@@ -31,6 +31,17 @@ cells:
     data: {cpu: {resolution: 32}}
     train: {cpu: {max_steps: 2000}}
     seeds: [0, 1, 2]
+  # PHYRE's DQN (exp1) as the cpu scale runs it, on 64 px scenes with its own
+  # recipe, not the demo's: the action enters as numbers, not pixels, so the
+  # 32 px recipe sized for the drawn ball does not carry over, and these are
+  # the runs of phyre-agents.yaml (same configs and run ids), whose fold-0
+  # seeds results/phyre-agents-cpu-cnn archives.
+  - id: dqn
+    label: DQN (ResNet-18 + FiLM action)
+    published: DQN
+    model: dqn
+    input: scene
+    seeds: [0, 1, 2]
   - &gd
     id: gd-nf1
     label: TimeSformer, 1 frame (GD)
@@ -42,6 +53,11 @@ cells:
     data: {cpu: {resolution: 32}}
     train: {cpu: {max_steps: 2000}}
     seeds: [0, 1, 2]
+  - <<: *gd
+    id: gd-nf2
+    label: TimeSformer, 2 simulator frames (GD)
+    published: TimeSformer, 2 simulator frames
+    num_frames: 2
   - <<: *gd
     id: gd-nf4
     label: TimeSformer, 4 simulator frames (GD)
