@@ -20,11 +20,19 @@ PYTEST_ARGS ?=
 PYTEST_WORKERS ?= 2
 
 .PHONY: setup demo test test-slow bench mutants clean
-setup: $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
+# pip installs on one core, so the two environments install side by side:
+# `lfid setup` makes the simulator's venv from the source tree with the four
+# packages it imports (tyro's bounds as pyproject.toml's), not torch.
+setup:
+	$(MAKE) -j2 $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
+
+$(VENV)/.installed-base: pyproject.toml
+	$(PYTHON) -m venv $(VENV)
+	$(PIP) numpy 'tyro>=1.0,<2' tqdm filelock
+	touch $@
 
 # lfid and what it needs to run; the demo needs no more.
-$(VENV)/.installed-core: pyproject.toml
-	$(PYTHON) -m venv $(VENV)
+$(VENV)/.installed-core: $(VENV)/.installed-base
 	$(PIP) $(TORCH)
 	$(PIP) -e .
 	touch $@
@@ -34,10 +42,11 @@ $(VENV)/.installed: $(VENV)/.installed-core
 	$(PIP) -e '.[dev,ray,slurm]'
 	touch $@
 
-$(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed-core
-	$(BIN)/lfid setup
+$(LFID_SIM_VENV)/lfid-sim.json: $(VENV)/.installed-base
+	PYTHONPATH=src $(BIN)/python -c 'import sys; from lfid.cli import main; sys.exit(main(["setup"]))'
 
-demo: $(VENV)/.installed-core $(LFID_SIM_VENV)/lfid-sim.json
+demo:
+	$(MAKE) -j2 $(VENV)/.installed-core $(LFID_SIM_VENV)/lfid-sim.json
 	$(BIN)/lfid demo
 
 test: setup

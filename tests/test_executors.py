@@ -7,6 +7,7 @@ plan) gives the local record."""
 from __future__ import annotations
 
 import json
+import time
 from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import ClassVar
@@ -236,6 +237,56 @@ def test_the_process_executor_runs_jobs_side_by_side_longest_first(tmp_path):
         executor.send(failing)
     with pytest.raises(LfidError, match="^The jobs orphan wait for jobs that are not"):
         executor.send({"orphan": (job("orphan", 0), ["gone"])})
+
+
+def test_a_free_process_lends_its_cores_to_ready_stages_once_every_job_started(tmp_path):
+    """While the last long job trains and a process has nothing left, the
+    driver runs ready stages (``idle``) until none is, between its checks
+    for finished jobs; not while a job still waits for another, whose start
+    a stage would hold back."""
+    from lfid.experiment.executors import ProcessExecutor
+    from lfid.experiment.resources import Job
+
+    def job(name, seconds, weight=1.0):
+        return Job(spend, (str(tmp_path / name), seconds), Resources(), weight=weight)
+
+    calls = []
+
+    def idle():
+        calls.append(time.time())
+        return len(calls) <= 2  # two stages ran; then none is ready
+
+    executor = ProcessExecutor(Workspace(pool=None, store=tmp_path, log=lambda _: None), 2)
+    assert executor.send({"long": (job("long", 2.5, weight=5), []),
+                          "short": (job("short", 0.2), [])}, idle=idle) == ["long", "short"]
+    spans = {name: json.loads((tmp_path / name).read_text()) for name in ("long", "short")}
+    assert len(calls) == 3 and spans["short"][1] <= calls[0] and calls[-1] < spans["long"][1]
+    calls.clear()
+    executor.send({"light": (job("light", 0.2), []), "heavy": (job("heavy", 1.5, weight=5), []),
+                   "after": (job("after", 1.0), ["heavy"])}, idle=idle)
+    heavy = json.loads((tmp_path / "heavy").read_text())
+    assert calls and min(calls) >= heavy[1]  # light's process idled while "after" waited
+
+
+def test_the_ready_stages_stop_at_a_cell_still_training(pool, cache_dir, tmp_path):
+    """What a free process lends its cores to: the stages of the cells that
+    need no job (RAND's evaluation) and the local ones before a job (the
+    LfI cell's datasets); never a training, nor what needs its run."""
+    from lfid.experiment.executors import ProcessExecutor
+    from lfid.experiment.stages import EVALUATE, store_of
+    from test_experiment import TINY, TINY_SCALE
+
+    plan = plan_experiment(experiment_from_dict(TINY, "tiny.yaml"), TINY_SCALE, tmp_path,
+                           tmp_path / "status")
+    executor = ProcessExecutor(Workspace(pool=pool, store=store_of(tmp_path),
+                                         log=lambda _: None, progress=False), 2)
+    while executor.run_a_ready_stage(plan):
+        pass
+    kinds = [kind for kind, _ in executor.stages_run]
+    assert TRAIN not in kinds and "build data" in kinds
+    evaluated = [name for kind, name in executor.stages_run if kind == EVALUATE]
+    assert len(evaluated) == 1 and evaluated[0].startswith("random")
+    assert not executor.run_a_ready_stage(plan)
 
 
 @pytest.mark.parametrize("bad", [0, -1, True, "2", 65])

@@ -281,6 +281,18 @@ MUTANTS = (
            (("src/lfid/demo.py", "        train_processes = min(2, usable_cores())",
              "        train_processes = 1"),),
            ("tests/test_demo.py::test_the_demo_trains_two_at_a_time_where_there_are_two_cores",)),
+    Mutant("a free process lends nothing",
+           (("src/lfid/experiment/executors.py", "                       and idle())",
+             "                       and False)"),),
+           ("tests/test_executors.py::test_a_free_process_lends_its_cores_to_ready_stages_once_every_job_started",)),
+    Mutant("ready stages while a job waits",
+           (("src/lfid/experiment/executors.py", "                ran = (idle is not None and not waiting and",
+             "                ran = (idle is not None and"),),
+           ("tests/test_executors.py::test_a_free_process_lends_its_cores_to_ready_stages_once_every_job_started",)),
+    Mutant("a ready stage may be a training",
+           (("src/lfid/experiment/executors.py", "                if stage.remote:  # its job",
+             "                if False:  # its job"),),
+           ("tests/test_executors.py::test_the_ready_stages_stop_at_a_cell_still_training",)),
 )
 
 

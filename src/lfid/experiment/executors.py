@@ -13,7 +13,10 @@ lock_target, run, cost, describe, resources, job) and nothing else.
 - ``ProcessExecutor`` sends every stage that has a job (training) to N
   worker processes on this machine, side by side on cores // N torch
   threads each, the longest first (a job that needs another's output waits
-  for it), then runs the rest as the local executor does. On 2 cores two
+  for it), then runs the rest as the local executor does. Once every job
+  has started, a process that has none left frees its cores for the
+  driver: it runs the ready stages of the cells already trained (their
+  evaluations, heat maps) while the last jobs train. On 2 cores two
   trainings side by side on a thread each finish 1.14-1.37x sooner than
   one after the other on both (docs/measurements.md): a small model does
   not keep two threads busy.
@@ -211,14 +214,34 @@ class OffloadingExecutor(LocalExecutor):
             self.sent[stage.name] = stage
         if jobs:
             self.ws.pool.release()  # the simulator's CPUs go to the jobs
-            results = self.send(jobs)
+            results = self.send(jobs, idle=lambda: self.run_a_ready_stage(plan))
             if any(isinstance(r, dict) and r.get("interrupted") for r in results):
                 raise KeyboardInterrupt  # a checkpoint is saved; a rerun resumes it
 
-    def send(self, jobs: dict) -> list:
+    def send(self, jobs: dict, idle: Optional[Callable[[], bool]] = None) -> list:
         """Run ``jobs`` ({stage name: (Job, names of the jobs it waits for)})
-        and return their results."""
+        and return their results. idle: what this machine may do while a
+        share of its cores has no job left to run (a ready stage of this
+        plan; True if it ran one); executors whose jobs run elsewhere leave
+        it uncalled."""
         raise NotImplementedError
+
+    def run_a_ready_stage(self, plan: Plan) -> bool:
+        """Run here the first stage, in the plan's cell order, that does not
+        run as a job and whose cell's stages before it are done (a trained
+        cell's evaluation, or a cell that trains nothing); False if none is.
+        A stage run this way is what the later walk of the plan finds done:
+        the same stage, on the same threads, so the same result."""
+        store = self.ws.store
+        for cell_plan in plan.cells:
+            for stage in plan.of_cell(cell_plan):
+                if stage.name in self._done or stage.done(store):
+                    continue
+                if stage.remote:  # its job is still running: so is the rest of this cell
+                    break
+                self.ensure(stage)
+                return True
+        return False
 
     def run(self, plan: Plan, on_record: Callable[[CellRecord], None]) -> None:
         self.offload(plan)
@@ -270,7 +293,7 @@ class ProcessExecutor(OffloadingExecutor):
         job = super().job_of(stage)
         return replace(job, resources=replace(job.resources, cpus=self.threads))
 
-    def send(self, jobs: dict) -> list:
+    def send(self, jobs: dict, idle: Optional[Callable[[], bool]] = None) -> list:
         waiting, running, results = dict(jobs), {}, {}
         context = multiprocessing.get_context("spawn")
         with ProcessPoolExecutor(min(self.workers, len(jobs)), mp_context=context,
@@ -287,7 +310,14 @@ class ProcessExecutor(OffloadingExecutor):
                 if not running:
                     raise LfidError(f"The jobs {', '.join(waiting)} wait for jobs that are "
                                     f"not among them.")
-                finished, _ = wait(running, return_when=FIRST_COMPLETED)
+                # Every job has started and a process is free (the last long jobs of a
+                # plan): that share of the cores runs a ready stage here meanwhile, on
+                # this process's own threads, so its result is what it would be later.
+                # Not while a job waits: the stage would hold back its start.
+                ran = (idle is not None and not waiting and len(running) < self.workers
+                       and idle())
+                finished, _ = wait(running, timeout=0 if ran else None,
+                                   return_when=FIRST_COMPLETED)
                 for future in finished:
                     name = running.pop(future)
                     # A failed job raises here; leaving the block waits for the running
@@ -322,7 +352,7 @@ class RayExecutor(OffloadingExecutor):
 
     verb = "Ray"
 
-    def send(self, jobs: dict) -> list:
+    def send(self, jobs: dict, idle: Optional[Callable[[], bool]] = None) -> list:
         from lfid.sim.ray_pool import require_ray
 
         ray = require_ray()
@@ -369,7 +399,7 @@ class SubmititExecutor(OffloadingExecutor):
                                    **slurm)
         return executor
 
-    def send(self, jobs: dict) -> list:
+    def send(self, jobs: dict, idle: Optional[Callable[[], bool]] = None) -> list:
         wave = {}
         for name, (_, after) in jobs.items():  # in plan order: what it waits for comes first
             wave[name] = 1 + max((wave[a] for a in after), default=-1)
