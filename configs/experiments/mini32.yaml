@@ -33,9 +33,9 @@ cells:
     seeds: [0, 1, 2]
   # PHYRE's DQN (exp1) as the cpu scale runs it, on 64 px scenes with its own
   # recipe, not the demo's: the action enters as numbers, not pixels, so the
-  # 32 px recipe sized for the drawn ball does not carry over, and these are
-  # the runs of phyre-agents.yaml (same configs and run ids), whose fold-0
-  # seeds results/phyre-agents-cpu-cnn archives.
+  # 32 px recipe sized for the drawn ball does not carry over. These are the
+  # runs of phyre-agents.yaml (same configs and run ids); its archive,
+  # results/phyre-agents-cpu-cnn, holds an earlier code's runs of them.
   - id: dqn
     label: DQN (ResNet-18 + FiLM action)
     published: DQN
