@@ -230,8 +230,9 @@ def test_the_process_executor_runs_jobs_side_by_side_longest_first(tmp_path):
     spans = {name: json.loads((tmp_path / name).read_text()) for name in jobs}
     assert spans["heavy"][0] < spans["light"][1] and spans["light"][0] < spans["heavy"][1]
     assert spans["after"][0] >= spans["light"][1]
-    # "last" was ready at once but the lightest: it started after both others.
-    assert spans["last"][0] >= spans["light"][1]
+    # "last" was ready at once but the lightest: it waited for a free process
+    # (whichever ended first: a worker spawned late under load starts late).
+    assert spans["last"][0] >= min(spans["light"][1], spans["heavy"][1])
     failing = {"bad": (job("bad", 0, fail=True), []), "ok": (job("ok", 0.1), [])}
     with pytest.raises(LfidError, match="^bad failed on purpose"):
         executor.send(failing)
