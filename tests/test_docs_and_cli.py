@@ -180,3 +180,24 @@ def test_data_build_offers_no_split_it_refuses():
     refused = subprocess.run([sys.executable, "-m", "lfid.cli", "data", "build", "--split", "all"],
                              capture_output=True, text=True)
     assert refused.returncode == 2 and "invalid choice" in refused.stderr
+
+
+def test_lfid_setup_imports_only_the_packages_make_installs_before_torch():
+    """`make` builds the simulator's venv (`lfid setup` from the source tree)
+    while torch installs, on the Makefile's base packages alone: of lfid's
+    dependencies, the setup command may import only those."""
+    import tomllib
+
+    makefile = (REPO / "Makefile").read_text()
+    recipe = makefile[makefile.index("$(VENV)/.installed-base:"):]
+    base_line = re.search(r"^\t\$\(PIP\) (.+)$", recipe, re.M).group(1)
+    base = {re.split(r"[<>=]", name.strip("'"))[0] for name in base_line.split()}
+    names = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    modules = {"pyyaml": "yaml"}
+    dependencies = {re.split(r"[<>=\s]", name)[0].lower() for name in names}
+    probe = ("import sys\nfrom lfid.cli import main\ntry:\n    main(['setup', '--help'])\n"
+             "except SystemExit:\n    pass\nprint(' '.join({m.split('.')[0] for m in sys.modules}))")
+    out = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, check=True,
+                         cwd=REPO).stdout.split("\n")[-2].split()
+    imported = {d for d in dependencies if modules.get(d, d.replace("-", "_")) in out}
+    assert {"numpy", "tyro"} <= imported and imported <= base, (imported, base)

@@ -293,6 +293,9 @@ MUTANTS = (
            (("src/lfid/experiment/executors.py", "                if stage.remote:  # its job",
              "                if False:  # its job"),),
            ("tests/test_executors.py::test_the_ready_stages_stop_at_a_cell_still_training",)),
+    Mutant("the base install lacks what lfid setup imports",
+           (("Makefile", "'tyro>=1.0,<2' tqdm filelock", "'tyro>=1.0,<2' filelock"),),
+           ("tests/test_docs_and_cli.py::test_lfid_setup_imports_only_the_packages_make_installs_before_torch",)),
 )
 
 

@@ -235,7 +235,10 @@ class OffloadingExecutor(LocalExecutor):
         store = self.ws.store
         for cell_plan in plan.cells:
             for stage in plan.of_cell(cell_plan):
-                if stage.name in self._done or stage.done(store):
+                if stage.name in self._done:
+                    continue
+                if stage.done(store):  # once found done, not asked again on the next walk
+                    self._done.add(stage.name)
                     continue
                 if stage.remote:  # its job is still running: so is the rest of this cell
                     break
