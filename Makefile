@@ -21,19 +21,33 @@ PYTEST_WORKERS ?= 2
 
 .PHONY: setup demo test test-slow bench mutants clean
 # pip installs on one core, so the two environments install side by side:
-# `lfid setup` makes the simulator's venv from the source tree with the four
-# packages it imports (tyro's bounds as pyproject.toml's), not torch.
+# `lfid setup` makes the simulator's venv from the source tree with the base's
+# packages (tyro's bounds as pyproject.toml's), not torch; then the rest of
+# lfid's dependencies install beside torch.
 setup:
 	$(MAKE) -j2 $(VENV)/.installed $(LFID_SIM_VENV)/lfid-sim.json
 
+# What `lfid setup` imports, and the two packages both installs below need
+# (torch's and the rest's closures share fsspec and pillow): each package is
+# installed by one pip, never by two at once (tests/test_docs_and_cli.py).
+BASE := numpy 'tyro>=1.0,<2' tqdm filelock fsspec pillow
 $(VENV)/.installed-base: pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PIP) numpy 'tyro>=1.0,<2' tqdm filelock
+	$(PIP) $(BASE)
+	touch $@
+
+$(VENV)/.installed-torch: $(VENV)/.installed-base
+	$(PIP) $(TORCH)
+	touch $@
+
+# lfid's dependencies but torch and timm (which needs it), read from
+# pyproject.toml, installed beside torch once the simulator's venv is made.
+$(VENV)/.installed-rest: $(VENV)/.installed-base $(LFID_SIM_VENV)/lfid-sim.json
+	$(PIP) $$($(BIN)/python -c 'import tomllib; print(" ".join(d for d in tomllib.load(open("pyproject.toml", "rb"))["project"]["dependencies"] if d.split(">")[0] not in ("torch", "timm")))')
 	touch $@
 
 # lfid and what it needs to run; the demo needs no more.
-$(VENV)/.installed-core: $(VENV)/.installed-base
-	$(PIP) $(TORCH)
+$(VENV)/.installed-core: $(VENV)/.installed-torch $(VENV)/.installed-rest
 	$(PIP) -e .
 	touch $@
 

@@ -182,16 +182,62 @@ def test_data_build_offers_no_split_it_refuses():
     assert refused.returncode == 2 and "invalid choice" in refused.stderr
 
 
+def _makefile_base() -> set:
+    """The package names of the Makefile's BASE line."""
+    base_line = re.search(r"^BASE := (.+)$", (REPO / "Makefile").read_text(), re.M).group(1)
+    return {re.split(r"[<>=]", name.strip("'"))[0].lower() for name in base_line.split()}
+
+
+def _installed_closure(names) -> set:
+    """The installed distributions ``names`` need, transitively (markers
+    evaluated here, extras left out), lower-case with dashes."""
+    import importlib.metadata as metadata
+
+    from packaging.requirements import Requirement
+
+    seen, stack = set(), list(names)
+    while stack:
+        name = stack.pop().lower().replace("_", "-")
+        if name in seen:
+            continue
+        try:
+            requires = metadata.requires(name) or []
+        except metadata.PackageNotFoundError:
+            continue
+        seen.add(name)
+        for text in requires:
+            requirement = Requirement(text)
+            if requirement.marker is None or requirement.marker.evaluate({"extra": ""}):
+                stack.append(requirement.name)
+    return seen
+
+
+def test_the_two_installs_beside_each_other_share_only_the_base():
+    """`make` runs pip for torch and pip for lfid's other dependencies at
+    once in one venv: no package may be in both (two pips writing one
+    package's files), unless the base installed it before either."""
+    import tomllib
+
+    makefile = (REPO / "Makefile").read_text()
+    torch_line = re.search(r"^TORCH := (.+)$", makefile, re.M).group(1)
+    torch_side = _installed_closure(name.split("=")[0] for name in torch_line.split())
+    names = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
+    rest = [re.split(r"[<>=\s]", name)[0] for name in names]
+    rest = [name for name in rest if name not in ("torch", "timm")]
+    assert "'torch', 'timm'" in makefile.replace('"', "'")  # the recipe leaves out the same two
+    base = _installed_closure(_makefile_base())
+    shared = (torch_side & _installed_closure(rest)) - base
+    assert "torch" in torch_side and "matplotlib" in _installed_closure(rest)
+    assert not shared, shared
+
+
 def test_lfid_setup_imports_only_the_packages_make_installs_before_torch():
     """`make` builds the simulator's venv (`lfid setup` from the source tree)
     while torch installs, on the Makefile's base packages alone: of lfid's
     dependencies, the setup command may import only those."""
     import tomllib
 
-    makefile = (REPO / "Makefile").read_text()
-    recipe = makefile[makefile.index("$(VENV)/.installed-base:"):]
-    base_line = re.search(r"^\t\$\(PIP\) (.+)$", recipe, re.M).group(1)
-    base = {re.split(r"[<>=]", name.strip("'"))[0] for name in base_line.split()}
+    base = _makefile_base()
     names = tomllib.loads((REPO / "pyproject.toml").read_text())["project"]["dependencies"]
     modules = {"pyyaml": "yaml"}
     dependencies = {re.split(r"[<>=\s]", name)[0].lower() for name in names}

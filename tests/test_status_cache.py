@@ -97,7 +97,7 @@ def test_phyre_official_cache_is_used_and_checked(pool, phyre_direct, tmp_path, 
 
     phyre_direct(official_cache={"folder": str(folder), "task_ids": cache_tasks, "count": 250,
                                  "corrupt": True})
-    with pytest.raises(LfidError, match="disagrees with the simulator"):
+    with pytest.raises(LfidError, match="disagree with the simulator"):
         build_status_cache(StatusCache(tmp_path / "c", 250, create=True), cache_tasks, pool,
                            progress=False, verify_sample=50)
 
@@ -168,3 +168,104 @@ def test_a_build_that_will_not_fit_stops_before_it_starts(pool, cache_dir, tmp_p
     assert not list((tmp_path / "data").glob("samples/*/*/meta.json"))  # nothing was built
     with pytest.raises(LfidError, match="The status cache of 1 tasks x 200 actions needs"):
         build_status_cache(cache, cache_tasks[2:3], pool, progress=False)
+
+
+# lfid's shipped statuses (lfid.data.shipped): the cpu scale's train + dev tasks.
+
+def test_the_shipped_statuses_are_the_cpu_scales_tasks_as_the_simulator_gives_them(pool):
+    from lfid.data.cache import _verify
+    from lfid.data.shipped import SHIPPED_SELECTIONS, load_shipped
+    from lfid.experiment.spec import SCALES, fold_tasks
+
+    shipped = load_shipped()
+    expected = set()
+    for eval_setup, fold in SHIPPED_SELECTIONS:
+        expected |= set(fold_tasks(SCALES["cpu"], eval_setup, fold, "test")[0])
+    assert shipped.task_ids == tuple(sorted(expected)) and shipped.num_actions == 1000
+    assert ("ball_within_template", 0) in SHIPPED_SELECTIONS  # the demo's
+    assert shipped.phyre == pool.versions()["phyre"]
+    # 300 (task, action) pairs drawn over all 321 tasks, simulated again.
+    _verify(pool, list(shipped.task_ids), standard_actions(1000), shipped.statuses, 300,
+            "the shipped statuses", "ship them again")
+
+
+def test_a_build_takes_shipped_statuses_once_a_sample_agrees(pool, tmp_path, cache_tasks):
+    counting = CountingPool(pool)
+    shipped_cache = StatusCache(tmp_path / "a", 300, create=True)
+    record = build_status_cache(shipped_cache, cache_tasks, counting, progress=False,
+                                use_official=False, use_shipped=True, verify_sample=40)
+    assert counting.simulated == 40 and record["simulated"] == []
+    assert "3 tasks from lfid's shipped statuses, 40 verified" in record["source"]
+    simulated = StatusCache(tmp_path / "b", 300, create=True)
+    assert build_status_cache(simulated, cache_tasks, pool, progress=False,
+                              use_official=False)["simulated"] == cache_tasks  # off by default
+    np.testing.assert_array_equal(shipped_cache.matrix(cache_tasks), simulated.matrix(cache_tasks))
+
+
+def test_shipped_statuses_that_disagree_with_the_simulator_are_refused(pool, tmp_path,
+                                                                      cache_tasks):
+    from lfid.data.shipped import load_shipped, write_shipped
+
+    truth = StatusCache(tmp_path / "truth", 1000, create=True)
+    build_status_cache(truth, cache_tasks, pool, progress=False, use_official=False)
+    wrong = -truth.matrix(cache_tasks)  # solved <-> unsolved, invalid stays invalid
+    sha = write_shipped(tmp_path / "wrong.npz", cache_tasks, wrong, "0.2.2")
+    shipped = load_shipped(tmp_path / "wrong.npz", sha)
+    cache = StatusCache(tmp_path / "c", 1000, create=True)
+    with pytest.raises(LfidError, match=r"Of 100 sampled statuses of lfid's shipped statuses, "
+                                        r"\d+ disagree with the simulator"):
+        build_status_cache(cache, cache_tasks, pool, progress=False, use_official=False,
+                           use_shipped=True, shipped=shipped, verify_sample=100)
+    assert cache.task_ids() == []  # nothing written
+
+
+def test_a_shipped_file_is_read_only_where_it_is_the_pinned_one(tmp_path, cache_tasks):
+    import io
+    import shutil
+
+    from lfid.data.shipped import SHIPPED_FILE, load_shipped
+    from lfid.files import sha256_file
+
+    assert load_shipped(tmp_path / "absent.npz") is None
+    copy = tmp_path / "copy.npz"
+    shutil.copy(SHIPPED_FILE, copy)
+    with open(copy, "ab") as stream:
+        stream.write(b"\0")
+    with pytest.raises(LfidError, match="not the file this lfid pinned"):
+        load_shipped(copy)
+
+    def saved(name, **arrays):  # a file whose SHA-256 is pinned: its arrays are checked
+        buffer = io.BytesIO()
+        np.savez(buffer, **arrays)
+        (tmp_path / name).write_bytes(buffer.getvalue())
+        return load_shipped(tmp_path / name, sha256_file(tmp_path / name))
+
+    good = dict(task_ids=np.asarray(cache_tasks), statuses=np.zeros((3, 10), np.int8),
+                actions_sha256=np.asarray("0"), phyre=np.asarray("0.2.2"))
+    with pytest.raises(LfidError, match="made with another action list"):
+        saved("a.npz", **good)
+    with pytest.raises(LfidError, match="unreadable"):
+        saved("b.npz", **dict(good, task_ids=np.asarray(cache_tasks, object)))
+    with pytest.raises(LfidError, match="not -1, 0 or 1"):
+        saved("c.npz", **dict(good, statuses=np.full((3, 10), 7, np.int8)))
+    with pytest.raises(LfidError, match="not one of the ball tier's"):
+        saved("d.npz", **dict(good, task_ids=np.asarray(["00100:000"] + cache_tasks[1:])))
+    with pytest.raises(LfidError, match=r"int64 \(3, 10\)"):
+        saved("e.npz", **dict(good, statuses=np.zeros((3, 10), np.int64)))
+    with pytest.raises(LfidError, match="unreadable"):
+        saved("f.npz", **dict(good, extra=np.zeros(1)))
+
+
+def test_an_experiments_status_cache_stage_takes_the_shipped_statuses(pool, tmp_path,
+                                                                      cache_tasks):
+    from lfid.data.build import DataConfig
+    from lfid.data.cache import cache_folder
+    from lfid.experiment.stages import StatusCacheStage, Workspace
+
+    config = DataConfig(split="train+dev", tasks=tuple(cache_tasks), num_actions=300)
+    stage = StatusCacheStage("statuses", cache_folder(tmp_path, 300), config=config,
+                             tasks=tuple(cache_tasks), options={"status_root": str(tmp_path)})
+    counting = CountingPool(pool)
+    stage.run(Workspace(pool=counting, store=tmp_path / "store", progress=False))
+    assert stage.done(tmp_path / "store")
+    assert counting.simulated == 200  # the default sample checked, no task simulated

@@ -64,7 +64,8 @@ def cmd_cache_build(args: o.CacheBuildOptions) -> None:
         cache = StatusCache(root, args.actions, create=True,
                             phyre_version=pool.versions()["phyre"], tier=tier_of_tasks(tasks))
         record = build_status_cache(cache, tasks, pool, shard=shard,
-                                    use_official=not args.no_official, progress=not args.quiet)
+                                    use_official=not args.no_official, progress=not args.quiet,
+                                    use_shipped=not args.no_shipped)
     print(f"{len(record['built'])} tasks built ({record['source']}), "
           f"{len(record['tasks']) - len(record['built'])} already there, {record['seconds']} s"
           + (f", {record['simulations_per_second']:.0f} simulations/s"

@@ -217,6 +217,9 @@ class CacheBuildOptions(TaskOptions):
     """cache root (default: $LFID_HOME/cache/status)"""
     no_official: bool = False
     """simulate even where phyre's own 100k cache is on disk"""
+    no_shipped: bool = False
+    """simulate even the tasks whose statuses lfid ships (the cpu scale's train + dev tasks of
+    within folds 0 and 1 and cross fold 0, 1,000 actions)"""
     quiet: bool = False
     """no progress bar"""
 

@@ -36,6 +36,7 @@ from lfid.progress import progress_bar
 from lfid.errors import LfidError
 from lfid.files import check_free_space, read_json, write_json_atomic
 from lfid.locks import claim_each
+from lfid.data.shipped import ShippedStatuses, load_shipped
 from lfid.sim.simulator import Simulator
 from lfid.tasks import BALL, check_tier, group_by_template, standard_actions, tier_of
 
@@ -184,9 +185,16 @@ class StatusCache:
 def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simulator,
                        shard: tuple = (0, 1), use_official: bool = True,
                        verify_sample: int = 200, progress: bool = True,
-                       log: Callable[[str], None] = print) -> dict:
+                       log: Callable[[str], None] = print, use_shipped: bool = False,
+                       shipped: Optional[ShippedStatuses] = None) -> dict:
     """Fill ``cache`` for this shard's part of ``task_ids`` (every shard[1]-th
     task from shard[0]); returns the build record (also written to builds/).
+
+    Statuses come, in this order, from a larger cache beside this one, from
+    the ones lfid ships (``use_shipped``: ``shipped``, else the package's
+    file, ``lfid.data.shipped``), from phyre's 100k cache on disk
+    (``use_official``), else from the simulator. Copied statuses are checked
+    on ``verify_sample`` simulated ones first.
 
     Several builders may fill one cache at once: each task is simulated by
     the one that claims it (``lfid.locks``); log: where waits are said."""
@@ -201,6 +209,9 @@ def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simula
                          f"The status cache of {len(todo)} tasks x {cache.num_actions} actions")
     remaining, reused = _copy_prefixes(cache, todo)
     sources = [f"{n} tasks from the prefix of actions-{size}" for size, n in sorted(reused.items())]
+    if remaining and use_shipped and cache.tier == BALL:
+        remaining, sources = _copy_shipped(cache, remaining, pool, shipped, verify_sample,
+                                           sources)
     simulated = []
     official = official_cache_folder(cache.tier)
     if remaining and use_official and (official / OFFICIAL_FILE).exists():
@@ -280,18 +291,49 @@ def _copy_official(cache: StatusCache, todo: list, pool: Simulator, folder: Path
     if not np.array_equal(official_actions, cache.actions()):
         raise LfidError(f"phyre's cache at {folder} does not use the standard action list; "
                         f"move it away or pass --no-official to simulate instead.")
+    _verify(pool, todo, official_actions, statuses, verify_sample,
+            f"phyre's cache at {folder}", "move it away or pass --no-official")
+    for task_id, row in zip(todo, statuses):
+        cache.write(task_id, row)
+
+
+def _copy_shipped(cache: StatusCache, todo: list, pool: Simulator,
+                  shipped: Optional[ShippedStatuses], verify_sample: int,
+                  sources: list) -> tuple:
+    """Write the tasks of ``todo`` that lfid's shipped statuses hold, once a
+    sample of them agrees with the simulator; returns (the tasks still to do,
+    sources with this one added where it gave any)."""
+    shipped = load_shipped() if shipped is None else shipped
+    if shipped is None or shipped.num_actions < cache.num_actions \
+            or shipped.phyre != pool.versions()["phyre"]:
+        return todo, sources
+    held = set(shipped.task_ids)
+    taken = [t for t in todo if t in held]
+    if not taken:
+        return todo, sources
+    statuses = shipped.rows(taken, cache.num_actions)
+    _verify(pool, taken, cache.actions(), statuses, verify_sample, "lfid's shipped statuses",
+            "simulate them with `lfid cache build --no-shipped`, and report it")
+    for task_id, row in zip(taken, statuses):
+        cache.write(task_id, row)
+    return ([t for t in todo if t not in held],
+            sources + [f"{len(taken)} tasks from lfid's shipped statuses, {verify_sample} "
+                       f"verified"])
+
+
+def _verify(pool: Simulator, task_ids: list, actions: np.ndarray, statuses: np.ndarray,
+            sample: int, source: str, remedy: str) -> None:
+    """Simulate ``sample`` (task, action) pairs drawn from ``statuses``
+    (int8 (len(task_ids), N)) and refuse the source where one disagrees."""
     rng = np.random.default_rng(0)
-    rows = rng.integers(0, len(todo), verify_sample)
-    cols = rng.integers(0, cache.num_actions, verify_sample)
-    simulated = pool.statuses([todo[r] for r in rows], official_actions[cols])
+    rows = rng.integers(0, len(task_ids), sample)
+    cols = rng.integers(0, statuses.shape[1], sample)
+    simulated = pool.statuses([task_ids[r] for r in rows], actions[cols])
     wrong = np.flatnonzero(simulated != statuses[rows, cols])
     if len(wrong):
         r, c = rows[wrong[0]], cols[wrong[0]]
-        raise LfidError(f"phyre's cache at {folder} disagrees with the simulator on "
-                        f"{len(wrong)} of {verify_sample} sampled statuses (first: task "
-                        f"{todo[r]}, action {c}); move it away or pass --no-official.")
-    for task_id, row in zip(todo, statuses):
-        cache.write(task_id, row)
+        raise LfidError(f"Of {sample} sampled statuses of {source}, {len(wrong)} disagree with "
+                        f"the simulator (first: task {task_ids[r]}, action {c}); {remedy}.")
 
 
 def describe_cache(cache: StatusCache, task_ids: Optional[Sequence[str]] = None) -> str:

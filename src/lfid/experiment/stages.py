@@ -176,7 +176,7 @@ class StatusCacheStage(Stage):
         from lfid.data.cache import build_status_cache
 
         build_status_cache(status_cache(self, create=True, pool=ws.pool), self.tasks, ws.pool,
-                           progress=ws.progress, log=ws.log)
+                           progress=ws.progress, log=ws.log, use_shipped=True)
 
     def cost(self, costs):
         return costs.status_cache(self)
@@ -185,8 +185,8 @@ class StatusCacheStage(Stage):
         actions = self.config.num_actions
         count = cost.simulations // actions
         return (f"{count} {self.config.split} tasks x {actions} actions "
-                f"({cost.simulations:,} simulations unless a larger cache or phyre's own "
-                f"holds them)")
+                f"({cost.simulations:,} simulations unless a larger cache, lfid's shipped "
+                f"statuses or phyre's own cache holds them)")
 
 
 @stage_kind
