@@ -16,6 +16,7 @@ to phyre's own.
 
 from __future__ import annotations
 
+import hashlib
 from functools import lru_cache
 from pathlib import Path
 
@@ -119,3 +120,9 @@ def standard_actions(count: int, seed: int = STANDARD_ACTION_SEED, tier: str = B
         kept.append(block[inside])
         have += int(inside.sum())
     return np.concatenate(kept)[:count].astype(np.float32)
+
+
+def actions_sha256(actions: np.ndarray) -> str:
+    """The SHA-256 of an action list's float32 bytes: what a status cache's
+    manifest and lfid's shipped statuses record of the actions they hold."""
+    return hashlib.sha256(np.ascontiguousarray(actions, np.float32).tobytes()).hexdigest()

@@ -24,7 +24,6 @@ the simulator. It is never downloaded here.
 
 from __future__ import annotations
 
-import hashlib
 import os
 import time
 from pathlib import Path
@@ -38,6 +37,7 @@ from lfid.files import check_free_space, read_json, write_json_atomic
 from lfid.locks import claim_each
 from lfid.data.shipped import ShippedStatuses, load_shipped
 from lfid.sim.simulator import Simulator
+from lfid.phyre_b import actions_sha256
 from lfid.tasks import BALL, check_tier, group_by_template, standard_actions, tier_of
 
 FORMAT = 1
@@ -45,10 +45,6 @@ OFFICIAL_ACTIONS = 100_000
 OFFICIAL_FILE = "simulation_cache.gz"
 # How many pairs one pool call should hold: enough to keep every worker busy.
 PAIRS_PER_CALL = 8192
-
-
-def actions_sha256(actions: np.ndarray) -> str:
-    return hashlib.sha256(np.ascontiguousarray(actions, np.float32).tobytes()).hexdigest()
 
 
 def official_cache_folder(tier: str = BALL) -> Path:

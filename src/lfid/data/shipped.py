@@ -28,6 +28,7 @@ import numpy as np
 
 from lfid.errors import LfidError
 from lfid.files import sha256_file
+from lfid.phyre_b import actions_sha256, tier_of
 from lfid.tasks import BALL, standard_actions
 
 SHIPPED_FILE = Path(__file__).with_name("shipped_statuses_ball_1000.npz")
@@ -63,8 +64,6 @@ class ShippedStatuses:
 
 
 def actions_digest(num_actions: int) -> str:
-    from lfid.data.cache import actions_sha256
-
     return actions_sha256(standard_actions(num_actions, tier=BALL))
 
 
@@ -101,7 +100,7 @@ def _checked(path: Path, arrays: dict) -> ShippedStatuses:
     if task_ids.dtype.kind != "U" or task_ids.ndim != 1:
         refuse(f"task_ids are {task_ids.dtype} {task_ids.shape}, not strings")
     ids = tuple(str(t) for t in task_ids)
-    if not all(TASK_ID.match(t) and int(t[:5]) < 100 for t in ids):
+    if not all(TASK_ID.match(t) and tier_of(t) == BALL for t in ids):
         refuse("a task id is not one of the ball tier's")
     if list(ids) != sorted(set(ids)):
         refuse("task_ids are not sorted and unique")
