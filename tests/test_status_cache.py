@@ -173,7 +173,7 @@ def test_a_build_that_will_not_fit_stops_before_it_starts(pool, cache_dir, tmp_p
 # lfid's shipped statuses (lfid.data.shipped): the cpu scale's train + dev tasks.
 
 def test_the_shipped_statuses_are_the_cpu_scales_tasks_as_the_simulator_gives_them(pool):
-    from lfid.data.cache import _verify
+    from lfid.data.cache import verify_statuses
     from lfid.data.shipped import SHIPPED_SELECTIONS, load_shipped
     from lfid.experiment.spec import SCALES, fold_tasks
 
@@ -185,7 +185,7 @@ def test_the_shipped_statuses_are_the_cpu_scales_tasks_as_the_simulator_gives_th
     assert ("ball_within_template", 0) in SHIPPED_SELECTIONS  # the demo's
     assert shipped.phyre == pool.versions()["phyre"]
     # 300 (task, action) pairs drawn over all 321 tasks, simulated again.
-    _verify(pool, list(shipped.task_ids), standard_actions(1000), shipped.statuses, 300,
+    verify_statuses(pool, list(shipped.task_ids), standard_actions(1000), shipped.statuses, 300,
             "the shipped statuses", "ship them again")
 
 
@@ -269,3 +269,20 @@ def test_an_experiments_status_cache_stage_takes_the_shipped_statuses(pool, tmp_
     stage.run(Workspace(pool=counting, store=tmp_path / "store", progress=False))
     assert stage.done(tmp_path / "store")
     assert counting.simulated == 200  # the default sample checked, no task simulated
+
+
+def test_the_shipping_tool_refuses_statuses_a_cache_copied(pool, tmp_path, cache_tasks):
+    """tools/ship_statuses.py writes the file only from simulated statuses:
+    a cache that took them from the shipped file would ship copies of copies."""
+    root = tmp_path / "status"
+    build_status_cache(StatusCache(root, 1000, create=True), cache_tasks, pool, progress=False,
+                       use_official=False, use_shipped=True, verify_sample=10)
+    out = tmp_path / "out.npz"
+    done = subprocess.run([sys.executable, str(Path(__file__).parents[1] / "tools" /
+                                               "ship_statuses.py"),
+                           "--cache", str(root), "--out", str(out)],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 1 and not out.exists()
+    assert done.stderr.strip().splitlines()[-1] == (
+        f"3 of the tasks in {root / 'actions-1000'} (first: {cache_tasks[0]}) were copied "
+        f"there, not simulated; give --cache an empty folder.")

@@ -287,8 +287,8 @@ def _copy_official(cache: StatusCache, todo: list, pool: Simulator, folder: Path
     if not np.array_equal(official_actions, cache.actions()):
         raise LfidError(f"phyre's cache at {folder} does not use the standard action list; "
                         f"move it away or pass --no-official to simulate instead.")
-    _verify(pool, todo, official_actions, statuses, verify_sample,
-            f"phyre's cache at {folder}", "move it away or pass --no-official")
+    verify_statuses(pool, todo, official_actions, statuses, verify_sample,
+                    f"phyre's cache at {folder}", "move it away or pass --no-official")
     for task_id, row in zip(todo, statuses):
         cache.write(task_id, row)
 
@@ -308,8 +308,9 @@ def _copy_shipped(cache: StatusCache, todo: list, pool: Simulator,
     if not taken:
         return todo, sources
     statuses = shipped.rows(taken, cache.num_actions)
-    _verify(pool, taken, cache.actions(), statuses, verify_sample, "lfid's shipped statuses",
-            "simulate them with `lfid cache build --no-shipped`, and report it")
+    verify_statuses(pool, taken, cache.actions(), statuses, verify_sample,
+                    "lfid's shipped statuses",
+                    "simulate them with `lfid cache build --no-shipped`, and report it")
     for task_id, row in zip(taken, statuses):
         cache.write(task_id, row)
     return ([t for t in todo if t not in held],
@@ -317,8 +318,8 @@ def _copy_shipped(cache: StatusCache, todo: list, pool: Simulator,
                        f"verified"])
 
 
-def _verify(pool: Simulator, task_ids: list, actions: np.ndarray, statuses: np.ndarray,
-            sample: int, source: str, remedy: str) -> None:
+def verify_statuses(pool: Simulator, task_ids: list, actions: np.ndarray,
+                    statuses: np.ndarray, sample: int, source: str, remedy: str) -> None:
     """Simulate ``sample`` (task, action) pairs drawn from ``statuses``
     (int8 (len(task_ids), N)) and refuse the source where one disagrees."""
     rng = np.random.default_rng(0)

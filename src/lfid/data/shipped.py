@@ -80,7 +80,8 @@ def load_shipped(path: Path = SHIPPED_FILE, sha256: str = SHIPPED_SHA256
                         f"than such a file can; reinstall lfid.")
     if sha256_file(path) != sha256:
         raise LfidError(f"The shipped statuses {path} are not the file this lfid pinned "
-                        f"(SHA-256 differs); reinstall lfid, or simulate them with `lfid cache build --no-shipped`.")
+                        f"(SHA-256 differs); reinstall lfid, or simulate them with `lfid cache "
+                        f"build --no-shipped`.")
     try:
         with np.load(io.BytesIO(path.read_bytes()), allow_pickle=False) as arrays:
             if set(arrays.files) != KEYS:
