@@ -286,3 +286,26 @@ def test_the_shipping_tool_refuses_statuses_a_cache_copied(pool, tmp_path, cache
     assert done.stderr.strip().splitlines()[-1] == (
         f"3 of the tasks in {root / 'actions-1000'} (first: {cache_tasks[0]}) were copied "
         f"there, not simulated; give --cache an empty folder.")
+
+
+def test_a_plan_costs_a_shipped_task_at_the_check_alone(tmp_path, cache_tasks):
+    from lfid.data.build import DataConfig
+    from lfid.data.cache import VERIFY_SAMPLE, cache_folder
+    from lfid.data.shipped import load_shipped
+    from lfid.experiment.costs import CostModel
+    from lfid.experiment.stages import StatusCacheStage
+
+    from lfid.phyre_b import ball_task_ids
+
+    unshipped = next(t for t in ball_task_ids() if t not in load_shipped().task_ids)
+
+    def simulations(tasks, actions):
+        config = DataConfig(split="train+dev", tasks=tuple(tasks), num_actions=actions)
+        stage = StatusCacheStage("statuses", cache_folder(tmp_path, actions), config=config,
+                                 tasks=tuple(tasks), options={"status_root": str(tmp_path)})
+        return CostModel(tmp_path / "store").cost(stage).simulations
+
+    assert simulations(cache_tasks, 300) == VERIFY_SAMPLE
+    assert simulations([unshipped], 300) == 300
+    assert simulations(cache_tasks + [unshipped], 1000) == VERIFY_SAMPLE + 1000
+    assert simulations(cache_tasks, 1001) == 3 * 1001  # the file holds 1,000 actions a task

@@ -45,6 +45,9 @@ OFFICIAL_ACTIONS = 100_000
 OFFICIAL_FILE = "simulation_cache.gz"
 # How many pairs one pool call should hold: enough to keep every worker busy.
 PAIRS_PER_CALL = 8192
+# Statuses of a copied source (phyre's cache, lfid's shipped file) simulated
+# again before any is written.
+VERIFY_SAMPLE = 200
 
 
 def official_cache_folder(tier: str = BALL) -> Path:
@@ -180,7 +183,7 @@ class StatusCache:
 
 def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simulator,
                        shard: tuple = (0, 1), use_official: bool = True,
-                       verify_sample: int = 200, progress: bool = True,
+                       verify_sample: int = VERIFY_SAMPLE, progress: bool = True,
                        log: Callable[[str], None] = print, use_shipped: bool = False,
                        shipped: Optional[ShippedStatuses] = None) -> dict:
     """Fill ``cache`` for this shard's part of ``task_ids`` (every shard[1]-th

@@ -63,6 +63,16 @@ class ShippedStatuses:
         return self.statuses[[index[t] for t in task_ids], :num_actions]
 
 
+def shipped_task_ids(num_actions: int, tier: str = BALL) -> frozenset:
+    """The tasks whose first ``num_actions`` statuses a build can take from
+    the shipped file (empty where it is absent, or holds fewer actions or
+    another tier); what a plan's cost reckons with."""
+    shipped = load_shipped() if tier == BALL else None
+    if shipped is None or shipped.num_actions < num_actions:
+        return frozenset()
+    return frozenset(shipped.task_ids)
+
+
 def actions_digest(num_actions: int) -> str:
     return actions_sha256(standard_actions(num_actions, tier=BALL))
 

@@ -45,10 +45,20 @@ class CostModel:
         return stage.cost(self)
 
     def status_cache(self, stage: Stage) -> Cost:
+        """The missing tasks' simulations, but a shipped task's (lfid.data.shipped):
+        those cost the verification sample, once."""
+        from lfid.data.cache import VERIFY_SAMPLE
+        from lfid.data.shipped import shipped_task_ids
+        from lfid.tasks import tier_of_setup
+
         cache = status_cache(stage)
         missing = cache.missing(stage.tasks) if cache is not None else list(stage.tasks)
         actions = stage.config.num_actions
-        return Cost(simulations=len(missing) * actions, bytes=len(missing) * (actions + 128))
+        shipped = shipped_task_ids(actions, tier_of_setup(stage.config.eval_setup))
+        simulated = [t for t in missing if t not in shipped]
+        checked = VERIFY_SAMPLE if len(simulated) < len(missing) else 0
+        return Cost(simulations=len(simulated) * actions + checked,
+                    bytes=len(missing) * (actions + 128))
 
     def data(self, stage: Stage) -> Cost:
         from lfid.data.build import CHECKED_SCENE_SAMPLES, choose_actions, sampling_key

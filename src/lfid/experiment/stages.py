@@ -183,10 +183,11 @@ class StatusCacheStage(Stage):
 
     def describe(self, store: Path, cost=None) -> str:
         actions = self.config.num_actions
-        count = cost.simulations // actions
+        cache = status_cache(self)
+        count = len(cache.missing(self.tasks) if cache is not None else self.tasks)
         return (f"{count} {self.config.split} tasks x {actions} actions "
-                f"({cost.simulations:,} simulations unless a larger cache, lfid's shipped "
-                f"statuses or phyre's own cache holds them)")
+                f"({cost.simulations:,} simulations, the shipped statuses' check included, "
+                f"unless a larger cache or phyre's own holds them)")
 
 
 @stage_kind
