@@ -325,8 +325,21 @@ def test_bad_seeds_fail_with_one_sentence(seeds):
 
 def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir):
     """The tiny experiment planned from scratch: status caches of 4 train +
-    dev tasks x 200 actions and 2 test tasks x 60 (the candidates), datasets
-    at their per-task caps, and evaluations of 2 tasks x 60 candidates."""
+    dev tasks x 200 actions and 2 test tasks x 60 (the candidates), those
+    lfid ships at the check of a sample (lfid.data.shipped), datasets at
+    their per-task caps, and evaluations of 2 tasks x 60 candidates."""
+    from lfid.data.cache import VERIFY_SAMPLE
+    from lfid.data.shipped import shipped_task_ids
+    from lfid.experiment import fold_tasks
+
+    def cache_cost(tasks, actions):
+        shipped = [t for t in tasks if t in shipped_task_ids(actions)]
+        return (len(tasks) - len(shipped)) * actions + min(VERIFY_SAMPLE, len(shipped) * actions)
+
+    train_tasks, test_tasks = fold_tasks(TINY_SCALE, "ball_within_template", 0)
+    assert (len(train_tasks), len(test_tasks)) == (4, 2)
+    statuses = cache_cost(train_tasks, 200) + cache_cost(test_tasks, 60)
+    assert statuses < 4 * 200 + 2 * 60  # these tasks are shipped
     experiment = experiment_from_dict(TINY, "tiny.yaml")
     lines = []
     _, stages = run_experiment(experiment, TINY_SCALE, tmp_path / "home", cache_dir, pool,
@@ -338,7 +351,7 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
     number = lambda text: int(text.replace(",", ""))  # noqa: E731
     cache, data, evaluation, total = (rows[k] for k in (
         "build the status cache", "build data", "evaluate", "total"))
-    assert number(cache[0]) == 4 * 200 + 2 * 60
+    assert number(cache[0]) == statuses
     # cpu-lfi's caps: every one of the 200 actions and 100 near-solved draws per
     # train task (each draw's label a simulation); the test set's 4 + 4.
     samples = 4 * (200 + 100) + 2 * (4 + 4)
@@ -347,7 +360,7 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
     assert float(data[3]) == pytest.approx(samples * 64 ** 2 / PLANNING_RATIO / 2 ** 20, abs=0.05)
     # RAND: at most 100 attempts per task; the ViT: the same plus a render per candidate.
     assert (number(evaluation[0]), number(evaluation[1])) == (2 * 100 * 2, 2 * 60)
-    assert number(total[0]) == 920 + 400 + 400
+    assert number(total[0]) == statuses + 400 + 400
     assert not (tmp_path / "home").exists() and not (tmp_path / "status").exists()
 
 

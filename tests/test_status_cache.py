@@ -200,6 +200,12 @@ def test_a_build_takes_shipped_statuses_once_a_sample_agrees(pool, tmp_path, cac
     assert build_status_cache(simulated, cache_tasks, pool, progress=False,
                               use_official=False)["simulated"] == cache_tasks  # off by default
     np.testing.assert_array_equal(shipped_cache.matrix(cache_tasks), simulated.matrix(cache_tasks))
+    # Fewer statuses than the sample: each is checked, none twice over.
+    small, counting.simulated = StatusCache(tmp_path / "c", 50, create=True), 0
+    record = build_status_cache(small, cache_tasks[:1], counting, progress=False,
+                                use_official=False, use_shipped=True)
+    assert counting.simulated == 50 and "1 tasks from lfid's shipped statuses, 50 verified" \
+        in record["source"]
 
 
 def test_shipped_statuses_that_disagree_with_the_simulator_are_refused(pool, tmp_path,

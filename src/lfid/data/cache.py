@@ -311,14 +311,14 @@ def _copy_shipped(cache: StatusCache, todo: list, pool: Simulator,
     if not taken:
         return todo, sources
     statuses = shipped.rows(taken, cache.num_actions)
-    verify_statuses(pool, taken, cache.actions(), statuses, verify_sample,
+    verify_statuses(pool, taken, cache.actions(), statuses, min(verify_sample, statuses.size),
                     "lfid's shipped statuses",
                     "simulate them with `lfid cache build --no-shipped`, and report it")
     for task_id, row in zip(taken, statuses):
         cache.write(task_id, row)
     return ([t for t in todo if t not in held],
-            sources + [f"{len(taken)} tasks from lfid's shipped statuses, {verify_sample} "
-                       f"verified"])
+            sources + [f"{len(taken)} tasks from lfid's shipped statuses, "
+                       f"{min(verify_sample, statuses.size)} verified"])
 
 
 def verify_statuses(pool: Simulator, task_ids: list, actions: np.ndarray,

@@ -46,7 +46,7 @@ class CostModel:
 
     def status_cache(self, stage: Stage) -> Cost:
         """The missing tasks' simulations, but a shipped task's (lfid.data.shipped):
-        those cost the verification sample, once."""
+        those cost the verification sample, once (at most their statuses)."""
         from lfid.data.cache import VERIFY_SAMPLE
         from lfid.data.shipped import shipped_task_ids
         from lfid.tasks import tier_of_setup
@@ -56,7 +56,7 @@ class CostModel:
         actions = stage.config.num_actions
         shipped = shipped_task_ids(actions, tier_of_setup(stage.config.eval_setup))
         simulated = [t for t in missing if t not in shipped]
-        checked = VERIFY_SAMPLE if len(simulated) < len(missing) else 0
+        checked = min(VERIFY_SAMPLE, (len(missing) - len(simulated)) * actions)
         return Cost(simulations=len(simulated) * actions + checked,
                     bytes=len(missing) * (actions + 128))
 
