@@ -25,6 +25,7 @@ import numpy as np
 
 from lfid.data.cache import StatusCache, build_status_cache
 from lfid.data.dataset import PhyreSamples
+from lfid.errors import run_script
 from lfid.paths import default_sim_venv
 from lfid.sim.environment import require_sim_python
 from lfid.sim.pool import SimulatorPool
@@ -89,4 +90,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -11,10 +11,12 @@ Usage: python benchmarks/bench_downsample.py [--frames 512] [--repeats 3]
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import numpy as np
 
+from lfid.errors import run_script
 from lfid.sim.frames import _WINNER_OF_MASK, _or_blocks, block_starts, downsample
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold, group_by_template, standard_actions
@@ -67,4 +69,4 @@ def main() -> None:
         print(f"  {name:34} {value:8.0f} frames/s  {value / rates[0]:5.2f}x")
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -17,6 +17,7 @@ Usage: python benchmarks/bench_eval_overlap.py [--tasks 6] [--candidates 500]
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -25,6 +26,7 @@ import numpy as np
 
 from lfid.data.build import DataConfig, build_dataset
 from lfid.data.cache import StatusCache, build_status_cache
+from lfid.errors import run_script
 from lfid.evaluate import fetch_inputs, rank_candidates, score_tasks
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
@@ -89,4 +91,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -14,10 +14,12 @@ Usage: python benchmarks/bench_evaluate.py RUN [--tasks 20] [--candidates 1000]
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
 
+from lfid.errors import run_script
 from lfid.evaluate import EvalConfig, evaluate
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
@@ -61,4 +63,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

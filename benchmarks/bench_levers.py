@@ -41,6 +41,7 @@ import argparse
 import json
 import multiprocessing
 import statistics
+import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
@@ -50,6 +51,7 @@ import torch
 
 from lfid.data.build import DataConfig, build_dataset
 from lfid.data.cache import StatusCache, build_status_cache
+from lfid.errors import run_script
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
 from lfid.tasks import get_fold
@@ -270,4 +272,4 @@ def main() -> None:
             print(f"| {label} | {lever} | {cells} |")
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -9,6 +9,7 @@ Usage: python benchmarks/bench_lfd.py DATASET GD_RUN [--steps 20] [--batch 32] [
 from __future__ import annotations
 
 import argparse
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -16,6 +17,7 @@ from pathlib import Path
 import torch
 
 from lfid.data.dataset import BalancedSampler, PhyreSamples
+from lfid.errors import run_script
 from lfid.evaluate import EvalConfig, evaluate
 from lfid.models import build_model
 from lfid.scoring import ModelScorer
@@ -62,4 +64,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

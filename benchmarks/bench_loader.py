@@ -13,6 +13,7 @@ Usage: python benchmarks/bench_loader.py DATASET [--batch 64] [--batches 40] [--
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ from torch.utils.data import DataLoader
 
 from lfid.data.dataset import PhyreSamples
 from lfid.data.loader import IndexBatches, device_batches
+from lfid.errors import run_script
 from lfid.overlap import prefetched
 
 
@@ -64,4 +66,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

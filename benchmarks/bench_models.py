@@ -12,10 +12,12 @@ Usage: python benchmarks/bench_models.py [--batch 32] [--steps 5] [--frames 4,8]
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 
 import torch
 
+from lfid.errors import run_script
 from lfid.models import build_model
 
 
@@ -58,4 +60,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

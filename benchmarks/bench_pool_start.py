@@ -21,10 +21,12 @@ import argparse
 import shutil
 import statistics
 import subprocess
+import sys
 import time
 
 import numpy as np
 
+from lfid.errors import run_script
 from lfid.paths import default_sim_venv
 from lfid.sim.environment import venv_python
 from lfid.sim.pool import SimulatorPool
@@ -67,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -16,7 +16,9 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 
+from lfid.errors import run_script
 from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.sim.pool import SimulatorPool
 from lfid.sim.ray_pool import RaySimulatorPool, connect
@@ -67,4 +69,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

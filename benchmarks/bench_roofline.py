@@ -30,6 +30,7 @@ Run it alone: another process on the cores lowers every figure.
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from types import SimpleNamespace
 
@@ -37,6 +38,7 @@ import torch
 import torch.nn.functional as F
 from torch.utils.flop_counter import FlopCounterMode
 
+from lfid.errors import run_script
 from lfid.models import build_model
 from lfid.train import TrainingObjective
 
@@ -187,4 +189,4 @@ def compare_levers(args) -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -28,11 +28,13 @@ from __future__ import annotations
 import argparse
 import json
 import subprocess
+import sys
 import time
 from pathlib import Path
 
 import numpy as np
 
+from lfid.errors import run_script
 from lfid.paths import default_cache_dir, default_sim_venv
 from lfid.sim.environment import require_sim_python
 from lfid.sim.pool import SimulatorPool
@@ -171,4 +173,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -20,6 +20,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -32,6 +33,7 @@ from lfid.data.build import build_dataset, preset
 from lfid.data.cache import StatusCache
 from lfid.data.dataset import PhyreSamples, frames_to_tensor
 from lfid.data.loader import IndexBatches
+from lfid.errors import run_script
 from lfid.overlap import prefetched
 from lfid.paths import default_cache_dir
 from lfid.phyre_b import ball_task_ids, template_of
@@ -135,4 +137,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

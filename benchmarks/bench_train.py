@@ -15,6 +15,7 @@ Usage: python benchmarks/bench_train.py DATASET [--model vit] [--steps 60] [--ba
 from __future__ import annotations
 
 import argparse
+import sys
 import time
 from pathlib import Path
 
@@ -22,6 +23,7 @@ import numpy as np
 import torch
 
 from lfid.data.dataset import BalancedSampler, PhyreSamples
+from lfid.errors import run_script
 from lfid.models import build_model
 from lfid.scoring import ModelScorer
 from lfid.sim.pool import SimulatorPool
@@ -109,4 +111,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

@@ -18,7 +18,9 @@ import argparse
 from pathlib import Path
 
 import numpy as np
+import sys
 
+from lfid.errors import run_script
 from lfid.statistics import fold_terms, load_side, seed_variance, t_interval
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -74,4 +76,4 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    sys.exit(run_script(main))

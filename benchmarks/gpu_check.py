@@ -30,6 +30,7 @@ from pathlib import Path
 
 import torch
 
+from lfid.errors import run_script
 from lfid.models import build_model
 from lfid.models.registry import train_defaults
 from lfid.train import TrainingObjective, accumulate_gradients, autocast_for
@@ -149,4 +150,4 @@ def main() -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))

@@ -247,3 +247,18 @@ def test_lfid_setup_imports_only_the_packages_make_installs_before_torch():
                          cwd=REPO).stdout.split("\n")[-2].split()
     imported = {d for d in dependencies if modules.get(d, d.replace("-", "_")) in out}
     assert {"numpy", "tyro"} <= imported and imported <= base, (imported, base)
+
+
+def test_the_scripts_answer_bad_input_in_one_sentence():
+    """benchmarks/ and tools/ take flags and paths too: an LfidError is one
+    line (lfid.errors.run_script), as on the lfid command line."""
+    done = subprocess.run([sys.executable, "benchmarks/bench_loader.py", "/nonexistent/ds"],
+                          cwd=REPO, capture_output=True, text=True, timeout=300)
+    assert done.returncode == 2, done.stderr
+    assert done.stderr.strip().splitlines() == [
+        "bench_loader.py: error: /nonexistent/ds holds no complete dataset (no manifest.json); "
+        "build it with `lfid data build`, or finish an interrupted build by running it again."]
+    scripts = sorted((REPO / "benchmarks").glob("*.py")) + sorted((REPO / "tools").glob("*.py"))
+    entered = [p.name for p in scripts if "sys.exit(run_script(main))" in p.read_text()]
+    importing = [p.name for p in scripts if re.search(r"^from lfid", p.read_text(), re.M)]
+    assert len(entered) >= 16 and set(importing) <= set(entered)

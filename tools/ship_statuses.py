@@ -18,6 +18,7 @@ from pathlib import Path
 
 from lfid.data.cache import StatusCache, build_status_cache, verify_statuses
 from lfid.data.shipped import SHIPPED_FILE, SHIPPED_SELECTIONS, write_shipped
+from lfid.errors import run_script
 from lfid.experiment.spec import SCALES, fold_tasks
 from lfid.files import read_json
 from lfid.paths import default_cache_dir
@@ -70,4 +71,4 @@ def main(argv=None) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    sys.exit(run_script(main))
