@@ -352,6 +352,11 @@ def test_a_dry_run_plans_simulations_samples_and_bytes(tmp_path, pool, cache_dir
     cache, data, evaluation, total = (rows[k] for k in (
         "build the status cache", "build data", "evaluate", "total"))
     assert number(cache[0]) == statuses
+    described = [line for line in lines if line.startswith("  would build the status cache: ")]
+    assert [line.split(": ", 1)[1].split(" (")[0] for line in described] == [
+        "4 train+dev tasks x 200 actions", "2 test tasks x 60 actions"]
+    assert f"({cache_cost(train_tasks, 200):,} simulations, the shipped statuses' check " \
+        "included" in described[0]
     # cpu-lfi's caps: every one of the 200 actions and 100 near-solved draws per
     # train task (each draw's label a simulation); the test set's 4 + 4.
     samples = 4 * (200 + 100) + 2 * (4 + 4)

@@ -208,9 +208,9 @@ def build_status_cache(cache: StatusCache, task_ids: Sequence[str], pool: Simula
                          f"The status cache of {len(todo)} tasks x {cache.num_actions} actions")
     remaining, reused = _copy_prefixes(cache, todo)
     sources = [f"{n} tasks from the prefix of actions-{size}" for size, n in sorted(reused.items())]
-    if remaining and use_shipped and cache.tier == BALL:
-        remaining, sources = _copy_shipped(cache, remaining, pool, shipped, verify_sample,
-                                           sources)
+    if remaining and use_shipped:
+        remaining, source = _copy_shipped(cache, remaining, pool, shipped, verify_sample)
+        sources += [source] if source else []
     simulated = []
     official = official_cache_folder(cache.tier)
     if remaining and use_official and (official / OFFICIAL_FILE).exists():
@@ -297,28 +297,25 @@ def _copy_official(cache: StatusCache, todo: list, pool: Simulator, folder: Path
 
 
 def _copy_shipped(cache: StatusCache, todo: list, pool: Simulator,
-                  shipped: Optional[ShippedStatuses], verify_sample: int,
-                  sources: list) -> tuple:
+                  shipped: Optional[ShippedStatuses], verify_sample: int) -> tuple:
     """Write the tasks of ``todo`` that lfid's shipped statuses hold, once a
     sample of them agrees with the simulator; returns (the tasks still to do,
-    sources with this one added where it gave any)."""
+    the record's source line, or None where it gave none)."""
     shipped = load_shipped() if shipped is None else shipped
-    if shipped is None or shipped.num_actions < cache.num_actions \
-            or shipped.phyre != pool.versions()["phyre"]:
-        return todo, sources
-    held = set(shipped.task_ids)
+    if shipped is None or shipped.phyre != pool.versions()["phyre"]:
+        return todo, None
+    held = shipped.tasks_for(cache.num_actions, cache.tier)
     taken = [t for t in todo if t in held]
     if not taken:
-        return todo, sources
+        return todo, None
     statuses = shipped.rows(taken, cache.num_actions)
-    verify_statuses(pool, taken, cache.actions(), statuses, min(verify_sample, statuses.size),
-                    "lfid's shipped statuses",
+    checked = min(verify_sample, statuses.size)
+    verify_statuses(pool, taken, cache.actions(), statuses, checked, "lfid's shipped statuses",
                     "simulate them with `lfid cache build --no-shipped`, and report it")
     for task_id, row in zip(taken, statuses):
         cache.write(task_id, row)
     return ([t for t in todo if t not in held],
-            sources + [f"{len(taken)} tasks from lfid's shipped statuses, "
-                       f"{min(verify_sample, statuses.size)} verified"])
+            f"{len(taken)} tasks from lfid's shipped statuses, {checked} verified")
 
 
 def verify_statuses(pool: Simulator, task_ids: list, actions: np.ndarray,

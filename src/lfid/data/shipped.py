@@ -56,6 +56,13 @@ class ShippedStatuses:
     def num_actions(self) -> int:
         return self.statuses.shape[1]
 
+    def tasks_for(self, num_actions: int, tier: str) -> frozenset:
+        """The tasks whose first ``num_actions`` statuses of ``tier`` this
+        holds (none where it holds fewer actions, or another tier)."""
+        if tier != BALL or self.num_actions < num_actions:
+            return frozenset()
+        return frozenset(self.task_ids)
+
     def rows(self, task_ids: Sequence[str], num_actions: int) -> np.ndarray:
         """int8 (len(task_ids), num_actions): the first num_actions statuses
         of each (every prefix of the standard list is the same list)."""
@@ -65,12 +72,9 @@ class ShippedStatuses:
 
 def shipped_task_ids(num_actions: int, tier: str = BALL) -> frozenset:
     """The tasks whose first ``num_actions`` statuses a build can take from
-    the shipped file (empty where it is absent, or holds fewer actions or
-    another tier); what a plan's cost reckons with."""
-    shipped = load_shipped() if tier == BALL else None
-    if shipped is None or shipped.num_actions < num_actions:
-        return frozenset()
-    return frozenset(shipped.task_ids)
+    the shipped file (none where it is absent); what a plan's cost reckons with."""
+    shipped = load_shipped()
+    return frozenset() if shipped is None else shipped.tasks_for(num_actions, tier)
 
 
 def actions_digest(num_actions: int) -> str:
