@@ -288,10 +288,10 @@ def test_the_shipping_tool_refuses_statuses_a_cache_copied(pool, tmp_path, cache
                                                "ship_statuses.py"),
                            "--cache", str(root), "--out", str(out)],
                           capture_output=True, text=True, timeout=600)
-    assert done.returncode == 1 and not out.exists()
+    assert done.returncode == 2 and not out.exists()
     assert done.stderr.strip().splitlines()[-1] == (
-        f"3 of the tasks in {root / 'actions-1000'} (first: {cache_tasks[0]}) were copied "
-        f"there, not simulated; give --cache an empty folder.")
+        f"ship_statuses.py: error: 3 of the tasks in {root / 'actions-1000'} (first: "
+        f"{cache_tasks[0]}) were copied there, not simulated; give --cache an empty folder.")
 
 
 def test_a_plan_costs_a_shipped_task_at_the_check_alone(tmp_path, cache_tasks):

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from lfid.data.cache import StatusCache, build_status_cache, verify_statuses
 from lfid.data.shipped import SHIPPED_FILE, SHIPPED_SELECTIONS, write_shipped
-from lfid.errors import run_script
+from lfid.errors import LfidError, run_script
 from lfid.experiment.spec import SCALES, fold_tasks
 from lfid.files import read_json
 from lfid.paths import default_cache_dir
@@ -57,8 +57,8 @@ def main(argv=None) -> int:
         simulated = simulated_tasks(cache)
         copied = [t for t in tasks if cache.has(t) and t not in simulated]
         if copied:
-            sys.exit(f"{len(copied)} of the tasks in {cache.folder} (first: {copied[0]}) were "
-                     f"copied there, not simulated; give --cache an empty folder.")
+            raise LfidError(f"{len(copied)} of the tasks in {cache.folder} (first: {copied[0]}) "
+                            f"were copied there, not simulated; give --cache an empty folder.")
         build_status_cache(cache, tasks, pool, use_official=False, use_shipped=False)
         statuses = cache.matrix(tasks)
         verify_statuses(pool, tasks, cache.actions(), statuses, args.verify,
